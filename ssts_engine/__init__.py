@@ -1,0 +1,1 @@
+"""SSTS engine: kinematics, rendering, label-free hand-eye calibration (pure: no HTTP, no database)."""

@@ -1,0 +1,28 @@
+"""Errors the engine raises on bad input. Each message names what was wrong and how to fix it."""
+
+from __future__ import annotations
+
+
+class SstsError(ValueError):
+    """Base class of every input error the engine raises."""
+
+
+class SurgeryFormatError(SstsError):
+    """The surgery description is not valid; `field` is the JSON path of the culprit."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        self.message = message
+        super().__init__(f"surgery description: {field}: {message}")
+
+
+class JointLogError(SstsError):
+    """The joint log CSV cannot be used with this surgery."""
+
+
+class VideoError(SstsError):
+    """The video cannot be read, or does not match the camera."""
+
+
+class RenderBackendUnavailable(SstsError):
+    """The requested silhouette renderer cannot run on this machine."""
