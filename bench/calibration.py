@@ -1,0 +1,165 @@
+"""Calibration benchmark (issue 2, point 9) on generated surgeries.
+
+For each surgery (phantom-like, colon-like, in-vivo-like) it writes the video and joint log,
+reads them back as a user's would be, calibrates from the surgery's own guess, and prints:
+label IoU against ground truth at the guess, at T* and at the true T; the pose error of T*;
+the Pearson correlation between the search's score and the label IoU along its trace; the
+wall time; the same for the paper's unaccelerated recipe (full-resolution 5-iteration
+GrabCut F'1, plain branch-and-bound), and the success rate from random guesses.
+
+    .venv/bin/python bench/calibration.py                  # everything (long: ~1 h)
+    .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0   # given guesses only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, Problem, calibrate  # noqa: E402
+from ssts_engine.cli import load_calibration_frames  # noqa: E402
+from ssts_engine.geometry import camera_correction, pose_error  # noqa: E402
+from ssts_engine.surgery import Surgery  # noqa: E402
+from ssts_engine.synth import generate, preset, write_synthetic_surgery  # noqa: E402
+from ssts_engine import io  # noqa: E402
+
+PRESETS = ("phantom", "colon", "invivo")
+
+
+def mean_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> float:
+    ious = []
+    for i, gt in truth.items():
+        m = labels[i].astype(bool)
+        g = gt.astype(bool)
+        union = np.count_nonzero(m | g)
+        ious.append(np.count_nonzero(m & g) / union if union else 1.0)
+    return float(np.mean(ious))
+
+
+def trace_correlation(problem: Problem, trace, truth, samples: int, rng: np.random.Generator) -> float:
+    """Pearson correlation between score and label IoU over a random sample of the trace."""
+    entries = [t for t in trace if np.isfinite(t.score)]
+    if len(entries) > samples:
+        entries = [entries[i] for i in rng.choice(len(entries), samples, replace=False)]
+    scores = np.array([t.score for t in entries])
+    ious = np.array([mean_iou(problem.labels(problem.transform(np.array(t.x))), truth) for t in entries])
+    if scores.std() == 0 or ious.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(scores, ious)[0, 1])
+
+
+def random_guess(surgery: Surgery, T_true: np.ndarray, pivot: np.ndarray, rng: np.random.Generator) -> Surgery:
+    """A guess whose error is uniform up to the search bounds (angle and distance)."""
+    b = surgery.search_bounds
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    rot = np.radians(rng.uniform(0.0, b.rotation_deg)) * axis
+    trans = rng.uniform(0.0, b.translation_mm) * direction
+    guess = camera_correction(rot, trans, pivot) @ T_true
+    return replace(surgery, T_cam_robot_guess=guess)
+
+
+def run(args: argparse.Namespace) -> dict:
+    rng = np.random.default_rng(args.seed)
+    report = {"machine": f"{platform.node()} {platform.processor() or platform.machine()}, "
+                         f"{__import__('os').cpu_count()} cores", "surgeries": {}}
+    rows = []
+    for name in args.surgeries:
+        with tempfile.TemporaryDirectory() as tmp:
+            synth = generate(preset(name, seed=args.seed, frame_count=args.frame_count))
+            started = time.perf_counter()
+            write_synthetic_surgery(synth, Path(tmp))
+            gen_s = time.perf_counter() - started
+            surgery = io.load_surgery(Path(tmp) / "surgery.json")
+            frames = load_calibration_frames(Path(tmp) / "video.mp4", Path(tmp) / "joints.csv", surgery, None)
+            truth = {f.index: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(f.index))
+                     for f in frames}
+        T_true = synth.T_cam_robot_true
+        problem = Problem(surgery, frames)
+        iou_guess = mean_iou(problem.labels(surgery.T_cam_robot_guess), truth)
+        iou_true = mean_iou(problem.labels(T_true), truth)
+        entry = {"generation_s": gen_s, "iou_guess": iou_guess, "iou_true": iou_true, "methods": {}}
+        methods = [("robust", CalibrationConfig(seed=args.seed))]
+        if args.paper_iterations > 0:
+            methods.append(("paper", CalibrationConfig(method="paper", iterations=args.paper_iterations,
+                                                       refine=False, seed=args.seed)))
+        for label, config in methods:
+            result = calibrate(surgery, frames, config)
+            rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
+            m = {
+                "iou_tstar": mean_iou(result.labels, truth),
+                "rotation_error_deg": rot,
+                "translation_error_mm": trans,
+                "correlation": trace_correlation(problem, result.trace, truth, args.trace_samples, rng),
+                "wall_s": result.elapsed_s,
+                "evaluations": result.evaluations,
+                "iterations": config.iterations or (300 if config.method == "paper" else config.coarse_iterations),
+            }
+            entry["methods"][label] = m
+            rows.append((name, label, iou_guess, m, iou_true))
+            print(f"{name:8s} {label:7s} IoU guess {iou_guess:.3f}  T* {m['iou_tstar']:.3f}  true {iou_true:.3f}  "
+                  f"err {rot:5.2f} deg {trans:5.2f} mm  corr {m['correlation']:.2f}  "
+                  f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations)", flush=True)
+        successes = []
+        for r in range(args.runs):
+            guessed = random_guess(surgery, T_true, synth.pivot_cam, rng)
+            g_problem = Problem(guessed, frames)
+            result = calibrate(guessed, frames, CalibrationConfig(seed=args.seed + r + 1))
+            iou = mean_iou(result.labels, truth)
+            ok = iou >= iou_true - 0.05
+            successes.append(ok)
+            g_iou = mean_iou(g_problem.labels(guessed.T_cam_robot_guess), truth)
+            print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
+                  f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}  {result.elapsed_s:.1f} s", flush=True)
+        if args.runs:
+            entry["success_rate"] = float(np.mean(successes))
+            entry["runs"] = args.runs
+        report["surgeries"][name] = entry
+
+    print()
+    print("| surgery | method | IoU at guess | IoU at T* | IoU at true T | rot err (deg) | trans err (mm) "
+          "| corr(score, IoU) | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, label, g, m, t in rows:
+        print(f"| {name} | {label} | {g:.3f} | {m['iou_tstar']:.3f} | {t:.3f} | {m['rotation_error_deg']:.2f} "
+              f"| {m['translation_error_mm']:.2f} | {m['correlation']:.2f} | {m['wall_s']:.1f} |")
+    if args.runs:
+        print()
+        print("| surgery | success rate (IoU at T* within 0.05 of IoU at true T) |")
+        print("|---|---|")
+        for name, e in report["surgeries"].items():
+            print(f"| {name} | {e['success_rate'] * 100:.0f}% of {e['runs']} |")
+    return report
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--surgeries", nargs="+", default=list(PRESETS), choices=PRESETS)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frame-count", type=int, default=300)
+    p.add_argument("--runs", type=int, default=20, help="random guesses per surgery")
+    p.add_argument("--paper-iterations", type=int, default=300,
+                   help="branch-and-bound iterations of the paper's recipe (0 skips it)")
+    p.add_argument("--trace-samples", type=int, default=300)
+    p.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    args = p.parse_args()
+    report = run(args)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""The default calibration: a staged search that is robust where the paper's recipe is not.
+
+1. Coarse: label-free greyness maps at low resolution make a pose cost a render and a few
+   means, so a stochastic branch-and-bound (several restarts, one per core) tries thousands
+   of poses over the whole box.
+2. Candidates: the best distinct poses of the coarse traces.
+3. Fine: each candidate fits its own colour model, pooled over all frames (tool pixels
+   inside its projections against a ring around them), and is refined by Nelder-Mead on
+   the contrast of that model's likelihood at a higher resolution, refitting once. A wrong
+   candidate's "tool" colours are the tissue's own, so its contrast stays low: the best
+   self-consistent candidate wins.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import camera_correction
+from ..render.raster import Tube
+from ..search import nelder_mead_refine, stochastic_branch_and_bound
+from ..surgery import Camera
+from ._maps import MapScore, colour_bins, colour_model, greyness_map, likelihood_from_model
+from ._problem import Array, Problem, resize_image
+from ._types import CalibrationConfig, CalibrationProgress, ProgressCallback, TraceEntry
+
+_COARSE_BENDING_SAMPLES = 6
+_RING_FULL_RES_PX = 16
+
+
+@dataclass(frozen=True)
+class _CoarseJob:
+    maps: list[NDArray[np.float32]]
+    camera: Camera
+    tubes: list[list[Tube]]
+    ring_px: int
+    T_guess: Array
+    pivot: Array
+    lower: Array
+    upper: Array
+    iterations: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class _CoarseTrace:
+    x: NDArray[np.float64]  # (n, 6)
+    score: NDArray[np.float64]  # (n,)
+    iteration: NDArray[np.int64]
+
+
+def _run_coarse(job: _CoarseJob) -> _CoarseTrace:
+    score = MapScore(job.maps, job.camera, job.tubes, job.ring_px)
+
+    def cost(x: Array) -> float:
+        return score(camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess)
+
+    found = stochastic_branch_and_bound(
+        cost, job.lower, job.upper, job.iterations, np.random.default_rng(job.seed), start=np.zeros(6)
+    )
+    return _CoarseTrace(
+        x=np.array([e.x for e in found.trace]),
+        score=np.array([e.value for e in found.trace]),
+        iteration=np.array([e.iteration for e in found.trace]),
+    )
+
+
+def _distinct_best(x: Array, score: Array, count: int, lower: Array, upper: Array) -> list[Array]:
+    """The best poses that are at least 10% of the box apart from each other."""
+    order = np.argsort(-score)
+    width = upper - lower
+    chosen: list[Array] = []
+    for i in order:
+        if all(np.max(np.abs(x[i] - c) / width) > 0.1 for c in chosen):
+            chosen.append(x[i])
+        if len(chosen) == count:
+            break
+    return chosen
+
+
+class _FineStage:
+    """Colour models and refinement at the fine resolution."""
+
+    def __init__(self, problem: Problem, config: CalibrationConfig):
+        self.problem = problem
+        self.camera = problem.camera.scaled(config.fine_scale)
+        images = [resize_image(im, self.camera) for im in problem.images]
+        self.bins = [colour_bins(im) for im in images]
+        self.ring_px = max(1, round(_RING_FULL_RES_PX * config.fine_scale))
+        k = 2 * self.ring_px + 1
+        self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        self.config = config
+
+    def model_at(self, x: Array) -> list[NDArray[np.float32]]:
+        """Tool-likelihood maps from the colour model that pose x implies."""
+        T = self.problem.transform(x)
+        fg, bg = [], []
+        for i in range(len(self.bins)):
+            s = self.problem.render(i, T, self.camera)
+            inner = cv2.erode(s, np.ones((3, 3), np.uint8))
+            ring = cv2.dilate(s, self.kernel) - s
+            fg.append(inner.astype(bool))
+            bg.append(ring.astype(bool))
+        llr = colour_model(self.bins, fg, bg)
+        return [likelihood_from_model(b, llr) for b in self.bins]
+
+    def score(self, maps: Sequence[NDArray[np.float32]]) -> MapScore:
+        return MapScore(maps, self.camera, self.problem.tubes, self.ring_px)
+
+    def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float]:
+        p = self.problem
+        x = x0
+        value = -np.inf
+        step = 0.04 * (p.upper - p.lower)
+        for round_ in range(2):
+            score = self.score(self.model_at(x))
+
+            def cost(v: Array, score: MapScore = score) -> float:
+                s = score(p.transform(v))
+                trace.append(TraceEntry(label, round_, tuple(v), s, s))
+                return s
+
+            found = nelder_mead_refine(
+                cost, x, step, p.lower, p.upper, max_evaluations=self.config.refine_evaluations // 2
+            )
+            x, value = found.x, found.value
+            step = step / 2
+        return x, value
+
+
+def calibrate_robust(
+    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
+) -> tuple[Array, float, list[TraceEntry], int]:
+    iterations = config.coarse_iterations if config.iterations is None else config.iterations
+    coarse_cam = problem.camera.scaled(config.coarse_scale)
+    maps = [greyness_map(resize_image(im, coarse_cam)) for im in problem.images]
+    jobs = [
+        _CoarseJob(
+            maps=maps,
+            camera=coarse_cam,
+            tubes=problem.coarse_tubes(_COARSE_BENDING_SAMPLES),
+            ring_px=max(1, round(_RING_FULL_RES_PX * config.coarse_scale)),
+            T_guess=problem.T_guess,
+            pivot=problem.pivot,
+            lower=problem.lower,
+            upper=problem.upper,
+            iterations=iterations,
+            seed=config.seed * 1000 + r,
+        )
+        for r in range(max(1, config.restarts))
+    ]
+    if progress is not None:
+        progress(CalibrationProgress("coarse search", 0, len(jobs), 0.0))
+    if config.workers > 1 and len(jobs) > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs)), mp_context=ctx) as pool:
+            coarse = list(pool.map(_run_coarse, jobs))
+    else:
+        coarse = [_run_coarse(j) for j in jobs]
+    trace: list[TraceEntry] = []
+    for r, c in enumerate(coarse):
+        best = -np.inf
+        for x, s, it in zip(c.x, c.score, c.iteration, strict=True):
+            best = max(best, float(s))
+            trace.append(TraceEntry(f"coarse-{r}", int(it), tuple(x), float(s), best))
+    all_x = np.concatenate([c.x for c in coarse])
+    all_s = np.concatenate([c.score for c in coarse])
+    candidates = _distinct_best(all_x, all_s, config.candidates, problem.lower, problem.upper)
+    if progress is not None:
+        progress(CalibrationProgress("coarse search", len(jobs), len(jobs), float(all_s.max())))
+
+    fine = _FineStage(problem, config)
+    best_x, best_value = candidates[0], -np.inf
+    for k, cand in enumerate(candidates):
+        if config.refine:
+            x, value = fine.refine(cand, trace, f"fine-{k}")
+        else:
+            x = cand
+            value = fine.score(fine.model_at(cand))(problem.transform(cand))
+            trace.append(TraceEntry(f"fine-{k}", 0, tuple(cand), value, value))
+        if value > best_value:
+            best_x, best_value = x, value
+        if progress is not None:
+            progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
+    evaluations = len(all_s) + sum(1 for t in trace if t.stage.startswith("fine"))
+    return best_x, float(best_value), trace, evaluations

@@ -1,0 +1,84 @@
+"""Configuration and results of a calibration."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+Method = Literal["robust", "paper"]
+
+
+@dataclass(frozen=True)
+class PaperCostConfig:
+    """The GrabCut F'1 cost. Defaults are the paper's: full resolution, whole frame, 5 iterations."""
+
+    scale: float = 1.0
+    grabcut_iterations: int = 5
+    crop_margin_px: int | None = None
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """How to calibrate. `method="paper"` is the published recipe (GrabCut F'1 maximised by a
+    stochastic branch-and-bound); `"robust"` (the default) is the staged search described in
+    docs/calibration.md. `iterations` is the branch-and-bound's: None takes the method's
+    default (paper: 300; robust: `coarse_iterations`)."""
+
+    method: Method = "robust"
+    iterations: int | None = None
+    seed: int = 0
+    refine: bool = True
+    workers: int = 2
+    paper_cost: PaperCostConfig = PaperCostConfig()
+    # Robust method.
+    coarse_iterations: int = 3000
+    coarse_scale: float = 0.25
+    fine_scale: float = 0.5
+    restarts: int = 2
+    candidates: int = 4
+    refine_evaluations: int = 250
+
+
+@dataclass(frozen=True)
+class TraceEntry:
+    """One evaluated pose: search stage, iteration, the pose's correction x (6,), its score
+    and the best score so far in that stage."""
+
+    stage: str
+    iteration: int
+    x: tuple[float, ...]
+    score: float
+    best: float
+
+
+@dataclass(frozen=True)
+class CalibrationProgress:
+    stage: str
+    iteration: int
+    total: int
+    best_score: float
+
+
+ProgressCallback = Callable[[CalibrationProgress], None]
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """T* and what it was found from. `labels` are 0/1 masks on the raw frame grid, keyed by
+    0-based frame index; `x` is T*'s correction of the guess about `pivot_cam`."""
+
+    T_cam_robot: Array
+    score: float
+    method: Method
+    frames: tuple[int, ...]
+    x: Array
+    pivot_cam: Array
+    trace: list[TraceEntry] = field(repr=False)
+    labels: dict[int, NDArray[np.uint8]] = field(repr=False)
+    elapsed_s: float = 0.0
+    evaluations: int = 0
