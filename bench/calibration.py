@@ -26,12 +26,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, Problem, calibrate  # noqa: E402
-from ssts_engine.cli import load_calibration_frames  # noqa: E402
-from ssts_engine.geometry import camera_correction, pose_error  # noqa: E402
-from ssts_engine.surgery import Surgery  # noqa: E402
-from ssts_engine.synth import generate, preset, write_synthetic_surgery  # noqa: E402
-from ssts_engine import io  # noqa: E402
+from ssts_engine import io
+from ssts_engine.calibration import CalibrationConfig, Problem, calibrate
+from ssts_engine.cli import load_calibration_frames
+from ssts_engine.geometry import camera_correction, pose_error
+from ssts_engine.surgery import Surgery
+from ssts_engine.synth import generate, preset, write_synthetic_surgery
 
 PRESETS = ("phantom", "colon", "invivo")
 

@@ -143,7 +143,8 @@ def synth_command(
     frame_count: Annotated[int, typer.Option("--frames", help="Number of frames")] = 300,
 ) -> None:
     """Generate a synthetic surgery: video.mp4, joints.csv, surgery.json and ground truth."""
-    from .synth import generate, preset as make_preset, write_synthetic_surgery
+    from .synth import generate, write_synthetic_surgery
+    from .synth import preset as make_preset
 
     if preset not in ("phantom", "colon", "invivo"):
         raise SstsError(f"--preset must be phantom, colon or invivo, got '{preset}'")

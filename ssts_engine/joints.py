@@ -119,12 +119,15 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
         )
     header = [name.strip() for name in next(csv.reader([numbered[0][1]]))]
     clock = _clock_column(header)
-    wanted = surgery.joint_columns()
+    # Header names are stripped, so the surgery's names are matched stripped too.
+    wanted = [c.strip() for c in surgery.joint_columns()]
     missing = [c for c in wanted if c not in header]
     if missing:
-        names = ", ".join(f"'{c}'" for c in missing)
+        listed = ", ".join(f"'{c}'" for c in missing)
         plural = "s" if len(missing) > 1 else ""
-        raise JointLogError(f"joint log column{plural} {names} missing; found: {', '.join(header)}")
+        raise JointLogError(
+            f"joint log column{plural} {listed} missing; found: {', '.join(header)}"
+        )
     for name in [clock, *wanted]:
         if header.count(name) > 1:
             raise JointLogError(f"joint log column '{name}' appears {header.count(name)} times")
@@ -133,27 +136,18 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
     if not body:
         raise JointLogError("joint log has a header but no data rows")
     lines = np.array([n for n, _ in body], dtype=np.int64)
-    rows = list(csv.reader(line for _, line in body))
-    widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
-    ragged = np.flatnonzero(widths != len(header))
-    if ragged.size:
-        r = int(ragged[0])
-        raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}) has {widths[r]} fields, "
-            f"the header has {len(header)}"
-        )
-    cells = np.array(rows, dtype=str)[:, [header.index(c) for c in [clock, *wanted]]]
-    numbers = _to_float(cells, [clock, *wanted], lines)
+    names = [clock, *wanted]
+    numbers = _read_table([line for _, line in body], header, names, lines)
 
-    keys = numbers[:, 0]
-    values = numbers[:, 1:]
+    keys = np.ascontiguousarray(numbers[:, 0])
+    values = np.ascontiguousarray(numbers[:, 1:])
     if clock == "frame":
         fractional = np.flatnonzero((keys != np.round(keys)) | (keys < 0))
         if fractional.size:
             r = int(fractional[0])
             raise JointLogError(
                 f"joint log row {r + 1} (line {lines[r]}), column 'frame': "
-                f"expected a 0-based frame index, got {cells[r, 0].strip()!r}"
+                f"expected a 0-based frame index, got {float(keys[r])}"
             )
     elif keys.shape[0] < 2:
         raise JointLogError(
@@ -164,11 +158,13 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
         r = int(back[0]) + 1
         raise JointLogError(
             f"joint log column '{clock}' must be strictly increasing: row {r + 1} "
-            f"(line {lines[r]}) has {cells[r, 0].strip()} after {cells[r - 1, 0].strip()}"
+            f"(line {lines[r]}) has {float(keys[r])} after {float(keys[r - 1])}"
         )
     for array in (keys, values, lines):
         array.setflags(write=False)
-    return JointLog(clock=clock, keys=keys, columns=tuple(wanted), values=values, lines=lines)
+    return JointLog(
+        clock=clock, keys=keys, columns=tuple(surgery.joint_columns()), values=values, lines=lines
+    )
 
 
 def joints_at_frames(
@@ -300,28 +296,60 @@ def _clock_column(header: list[str]) -> Clock:
     return present[0]
 
 
+def _read_table(
+    body: list[str], header: list[str], names: list[str], lines: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """The named columns of the data rows as numbers (n, len(names))."""
+    columns = [header.index(c) for c in names]
+    if not any('"' in line for line in body):
+        # numpy's C parser is ~8x faster than csv + float(); any problem (quotes, ragged rows,
+        # text in an ignored column) falls back to the exact path below, which names it.
+        table: NDArray[np.float64] | None
+        try:
+            table = np.loadtxt(body, delimiter=",", comments=None, ndmin=2, dtype=np.float64)
+        except ValueError:
+            table = None
+        if table is not None and table.shape[1] == len(header):
+            return _check_finite(table[:, columns], names, lines)
+    rows = list(csv.reader(body))
+    widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
+    ragged = np.flatnonzero(widths != len(header))
+    if ragged.size:
+        r = int(ragged[0])
+        raise JointLogError(
+            f"joint log row {r + 1} (line {lines[r]}) has {widths[r]} fields, "
+            f"the header has {len(header)}"
+        )
+    return _to_float(np.array(rows, dtype=str)[:, columns], names, lines)
+
+
+def _check_finite(
+    numbers: NDArray[np.float64], names: list[str], lines: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    bad = ~np.isfinite(numbers)
+    if bad.any():
+        r, j = (int(x) for x in np.argwhere(bad)[0])
+        raise JointLogError(
+            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': "
+            f"value {float(numbers[r, j])} is not a finite number"
+        )
+    return numbers
+
+
 def _to_float(
     cells: NDArray[np.str_], names: list[str], lines: NDArray[np.int64]
 ) -> NDArray[np.float64]:
     """Cells to numbers; a non-numeric or non-finite cell is named by row and column."""
-    numbers: NDArray[np.float64] | None
     try:
         numbers = cells.astype(np.float64)
     except ValueError:
-        numbers = None
-    if numbers is not None:
-        bad = ~np.isfinite(numbers)
-        if not bad.any():
-            return numbers
-        r, j = (int(x) for x in np.argwhere(bad)[0])
-        what = "is not a finite number"
-    else:
         r, j = _first_unparsable(cells)
         what = "is empty" if not cells[r, j].strip() else "is not a number"
-    raise JointLogError(
-        f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': "
-        f"value {cells[r, j].strip()!r} {what}"
-    )
+        raise JointLogError(
+            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': "
+            f"value {cells[r, j].strip()!r} {what}"
+        ) from None
+    return _check_finite(numbers, names, lines)
 
 
 def _first_unparsable(cells: NDArray[np.str_]) -> tuple[int, int]:

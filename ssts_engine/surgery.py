@@ -128,7 +128,7 @@ def surgery_from_dict(doc: Any) -> Surgery:
     name = root.string("name")
     camera = _parse_camera(root.obj("camera"))
     robot = root.obj("robot")
-    arms_raw = robot.list("arms")
+    arms_raw = robot.items("arms")
     if not arms_raw.items:
         raise SurgeryFormatError("robot.arms", "expected at least one arm")
     arms = tuple(_parse_arm(arms_raw.obj_at(i)) for i in range(len(arms_raw.items)))
@@ -286,7 +286,7 @@ class _Obj:
     def optional_obj(self, key: str) -> _Obj | None:
         return None if self.data.get(key) is None else _Obj(self.data[key], self.path(key))
 
-    def list(self, key: str) -> _List:
+    def items(self, key: str) -> _List:
         value = self._get(key)
         if not isinstance(value, list):
             raise SurgeryFormatError(self.path(key), f"expected a list, got {_kind(value)}")
@@ -315,7 +315,7 @@ class _Obj:
         return value
 
     def numbers(self, key: str) -> list[float]:
-        values = self.list(key).items
+        values = self.items(key).items
         return [_as_number(v, f"{self.path(key)}[{i}]") for i, v in enumerate(values)]
 
     def transform(self, key: str) -> Array:

@@ -98,3 +98,91 @@ class MapScore:
 
     def __call__(self, T_cam_robot: Array) -> float:
         return float(np.mean(self.frame_scores(T_cam_robot)))
+
+
+def _resample(tube: Tube, spacing_mm: float) -> tuple[Array, Array]:
+    """Centreline points and unit tangents every `spacing_mm` of arc length."""
+    seg = np.linalg.norm(np.diff(tube.points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, int(np.ceil(s[-1] / spacing_mm)) + 1)
+    at = np.linspace(0.0, s[-1], n)
+    points = np.stack([np.interp(at, s, tube.points[:, k]) for k in range(3)], axis=1)
+    tangents = np.stack([np.interp(at, s, tube.tangents[:, k]) for k in range(3)], axis=1)
+    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
+    return points, tangents
+
+
+class SampledMapScore:
+    """The map score computed on probe points instead of rasterised silhouettes.
+
+    Along each arm's centreline (every `spacing_mm`), probes sit across the projected tube
+    (inside) and just beyond its projected edges (the ring). All frames share T, so one
+    pose costs a handful of vectorised array operations for all frames together: about a
+    hundred times cheaper than rendering, which is what lets the coarse search try
+    thousands of poses. A frame's contrast is weighted by the share of its inside probes
+    that fall in the image, so poses that push the arms out of view gain nothing.
+    """
+
+    _INSIDE = np.array([-0.7, -0.35, 0.0, 0.35, 0.7])
+
+    def __init__(self, maps: Sequence[Map], camera: Camera, tubes: Sequence[Sequence[Tube]],
+                 ring_px: float, spacing_mm: float = 1.5):
+        self.maps = np.stack(maps).astype(np.float32)
+        self.camera = camera
+        self.frame_count = len(maps)
+        self.ring = np.array([0.5, 1.0]) * ring_px
+        pts, tans, radius, frame = [], [], [], []
+        for f, frame_tubes in enumerate(tubes):
+            for tube in frame_tubes:
+                p, t = _resample(tube, spacing_mm)
+                pts.append(p)
+                tans.append(t)
+                radius.append(np.full(len(p), tube.radius_mm))
+                frame.append(np.full(len(p), f))
+        self.points = np.concatenate(pts)
+        self.tangents = np.concatenate(tans)
+        self.radius = np.concatenate(radius)
+        self.frame = np.concatenate(frame).astype(np.int64)
+        self.probes_per_frame = np.bincount(self.frame, minlength=self.frame_count) * len(self._INSIDE)
+
+    def __call__(self, T_cam_robot: Array) -> float:
+        return float(np.mean(self.frame_scores(T_cam_robot)))
+
+    def frame_scores(self, T_cam_robot: Array) -> NDArray[np.float64]:
+        cam = self.camera
+        R, t = T_cam_robot[:3, :3], T_cam_robot[:3, 3]
+        p = self.points @ R.T + t
+        d = self.tangents @ R.T
+        z = p[:, 2]
+        front = z > 1.0 + self.radius
+        z = np.where(front, z, 1e6)
+        u = cam.fx * p[:, 0] / z + cam.cx
+        v = cam.fy * p[:, 1] / z + cam.cy
+        # Image-plane direction of the centreline: derivative of the projection along d.
+        du = cam.fx * (d[:, 0] * z - p[:, 0] * d[:, 2])
+        dv = cam.fy * (d[:, 1] * z - p[:, 1] * d[:, 2])
+        norm = np.hypot(du, dv) + 1e-12
+        nx, ny = -dv / norm, du / norm
+        rho = 0.5 * (cam.fx + cam.fy) * self.radius / z
+        inside_off = self._INSIDE[None, :] * rho[:, None]
+        ring_off = np.concatenate([rho[:, None] + self.ring[None, :], -(rho[:, None] + self.ring[None, :])], axis=1)
+        inside = self._gather(u, v, nx, ny, inside_off, front)
+        ring = self._gather(u, v, nx, ny, ring_off, front)
+        sum_in, count_in = inside
+        sum_ring, count_ring = ring
+        with np.errstate(invalid="ignore", divide="ignore"):
+            contrast = sum_in / count_in - sum_ring / count_ring
+            visible = count_in / np.maximum(self.probes_per_frame, 1)
+        ok = (count_in > 0) & (count_ring > 0)
+        return np.where(ok, contrast * visible, 0.0)
+
+    def _gather(self, u: Array, v: Array, nx: Array, ny: Array, offsets: Array,
+                front: NDArray[np.bool_]) -> tuple[Array, Array]:
+        x = np.rint(u[:, None] + offsets * nx[:, None]).astype(np.int64)
+        y = np.rint(v[:, None] + offsets * ny[:, None]).astype(np.int64)
+        ok = front[:, None] & (x >= 0) & (x < self.camera.width) & (y >= 0) & (y < self.camera.height)
+        frame = np.broadcast_to(self.frame[:, None], x.shape)[ok]
+        values = self.maps[frame, y[ok], x[ok]]
+        sums = np.bincount(frame, weights=values, minlength=self.frame_count)
+        counts = np.bincount(frame, minlength=self.frame_count).astype(np.float64)
+        return sums.astype(np.float64), counts

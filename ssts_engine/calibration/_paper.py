@@ -9,7 +9,7 @@ import numpy as np
 from ..grabcut_cost import GrabCutSettings, grabcut_score
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
 from ._problem import Array, Problem, resize_image
-from ._types import CalibrationConfig, PaperCostConfig, ProgressCallback, CalibrationProgress, TraceEntry
+from ._types import CalibrationConfig, CalibrationProgress, PaperCostConfig, ProgressCallback, TraceEntry
 
 
 class PaperCost:

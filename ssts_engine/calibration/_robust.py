@@ -13,24 +13,22 @@
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .._parallel import run_jobs
 from ..geometry import camera_correction
 from ..render.raster import Tube
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
 from ..surgery import Camera
-from ._maps import MapScore, colour_bins, colour_model, greyness_map, likelihood_from_model
+from ._maps import SampledMapScore, colour_bins, colour_model, greyness_map, likelihood_from_model
 from ._problem import Array, Problem, resize_image
 from ._types import CalibrationConfig, CalibrationProgress, ProgressCallback, TraceEntry
 
-_COARSE_BENDING_SAMPLES = 6
 _RING_FULL_RES_PX = 16
 
 
@@ -56,7 +54,7 @@ class _CoarseTrace:
 
 
 def _run_coarse(job: _CoarseJob) -> _CoarseTrace:
-    score = MapScore(job.maps, job.camera, job.tubes, job.ring_px)
+    score = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px)
 
     def cost(x: Array) -> float:
         return score(camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess)
@@ -110,8 +108,8 @@ class _FineStage:
         llr = colour_model(self.bins, fg, bg)
         return [likelihood_from_model(b, llr) for b in self.bins]
 
-    def score(self, maps: Sequence[NDArray[np.float32]]) -> MapScore:
-        return MapScore(maps, self.camera, self.problem.tubes, self.ring_px)
+    def score(self, maps: Sequence[NDArray[np.float32]]) -> SampledMapScore:
+        return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px)
 
     def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float]:
         p = self.problem
@@ -121,7 +119,7 @@ class _FineStage:
         for round_ in range(2):
             score = self.score(self.model_at(x))
 
-            def cost(v: Array, score: MapScore = score) -> float:
+            def cost(v: Array, score: SampledMapScore = score, round_: int = round_) -> float:
                 s = score(p.transform(v))
                 trace.append(TraceEntry(label, round_, tuple(v), s, s))
                 return s
@@ -144,7 +142,7 @@ def calibrate_robust(
         _CoarseJob(
             maps=maps,
             camera=coarse_cam,
-            tubes=problem.coarse_tubes(_COARSE_BENDING_SAMPLES),
+            tubes=problem.tubes,
             ring_px=max(1, round(_RING_FULL_RES_PX * config.coarse_scale)),
             T_guess=problem.T_guess,
             pivot=problem.pivot,
@@ -157,12 +155,7 @@ def calibrate_robust(
     ]
     if progress is not None:
         progress(CalibrationProgress("coarse search", 0, len(jobs), 0.0))
-    if config.workers > 1 and len(jobs) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs)), mp_context=ctx) as pool:
-            coarse = list(pool.map(_run_coarse, jobs))
-    else:
-        coarse = [_run_coarse(j) for j in jobs]
+    coarse = run_jobs(_run_coarse, jobs, config.workers)
     trace: list[TraceEntry] = []
     for r, c in enumerate(coarse):
         best = -np.inf

@@ -39,8 +39,8 @@ class CalibrationConfig:
     coarse_iterations: int = 3000
     coarse_scale: float = 0.25
     fine_scale: float = 0.5
-    restarts: int = 2
-    candidates: int = 4
+    restarts: int = 4
+    candidates: int = 6
     refine_evaluations: int = 250
 
 

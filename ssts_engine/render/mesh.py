@@ -61,7 +61,10 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
 
     n = len(points)
     angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    offsets = np.cos(angles)[None, :, None] * u[:, None, :] + np.sin(angles)[None, :, None] * v[:, None, :]
+    offsets = (
+        np.cos(angles)[None, :, None] * u[:, None, :]
+        + np.sin(angles)[None, :, None] * v[:, None, :]
+    )
     rings = points[:, None, :] + tube.radius_mm * offsets  # (n, segments, 3)
     vertices = np.concatenate([rings.reshape(-1, 3), points[[0, -1]]], axis=0)
 
@@ -138,7 +141,6 @@ class MeshRenderer:
                 f"pyrender cannot create an offscreen OpenGL context with "
                 f"PYOPENGL_PLATFORM={platform} ({type(exc).__name__}: {exc}); {_INSTALL_HINT}"
             ) from exc
-        self._material = self._pyrender.MetallicRoughnessMaterial(doubleSided=True)
 
     def __enter__(self) -> MeshRenderer:
         return self
@@ -189,12 +191,14 @@ class MeshRenderer:
         for m in meshes_in_robot_frame:
             if len(m.faces) == 0:
                 continue
-            # A bare primitive: SEG needs positions only, and from_trimesh would compute
+            faces = np.asarray(m.faces, dtype=np.uint32)
+            # SEG always culls back faces (it ignores doubleSided): draw both windings, so
+            # that the inner wall fills in where the near plane cuts a mesh open.
+            # A bare primitive, as SEG needs positions only; from_trimesh would compute
             # normals and read bounds (np.infty, gone in numpy 2).
             primitive = pr.Primitive(
                 positions=np.asarray(m.vertices, dtype=np.float32),
-                indices=np.asarray(m.faces, dtype=np.uint32),
-                material=self._material,
+                indices=np.concatenate([faces, faces[:, ::-1]]),
             )
             node = scene.add(pr.Mesh([primitive]))
             seg[node] = (255, 255, 255)

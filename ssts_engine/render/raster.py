@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -41,6 +42,13 @@ class Tube:
     @staticmethod
     def from_backbone(b: Backbone) -> Tube:
         return Tube(points=b.points, tangents=b.tangents, radius_mm=b.radius_mm)
+
+    @cached_property
+    def ring_offsets(self) -> Array:
+        """Unit circles (n, k, 3) around the centreline, normal to it, in the robot frame;
+        computed once, since a rigid transform maps them to the camera frame unchanged."""
+        u, v = _ring_basis(self.tangents)
+        return _COS[None, :, None] * u[:, None, :] + _SIN[None, :, None] * v[:, None, :]
 
 
 def tubes_for_frame(arms: Sequence[Arm], joints: Sequence[ArmJoints]) -> list[Tube]:
@@ -94,17 +102,13 @@ def rasterize_tubes(
     limit = 1e5  # keep shifted coordinates inside int32
     for tube in tubes:
         p_cam = transform_points(T_cam_robot, tube.points)
-        t_cam = tube.tangents @ T_cam_robot[:3, :3].T
         near = _NEAR_MM + tube.radius_mm
         if not np.any(p_cam[:, 2] > near):
             continue
         p_cam, keep = _clip_to_near(p_cam, near)
-        u, v = _ring_basis(t_cam)
+        offsets = tube.ring_offsets @ T_cam_robot[:3, :3].T
         radius = np.maximum(tube.radius_mm - _EDGE_BIAS_PX * p_cam[:, 2] / f, 0.25 * tube.radius_mm)
-        rings = (
-            p_cam[:, None, :]
-            + radius[:, None, None] * (_COS[None, :, None] * u[:, None, :] + _SIN[None, :, None] * v[:, None, :])
-        )  # (n, k, 3)
+        rings = p_cam[:, None, :] + radius[:, None, None] * offsets  # (n, k, 3)
         z = np.maximum(rings[..., 2], 1e-6)
         px = camera.fx * rings[..., 0] / z + camera.cx
         py = camera.fy * rings[..., 1] / z + camera.cy

@@ -1,0 +1,422 @@
+"""The engine's file access: video, masks, JSON and the text inputs.
+
+Everything else in the engine takes arrays, text or bytes. Video goes through PyAV: frame
+indices are 0-based in presentation order, and timestamps come from the container
+(pts * time_base relative to the stream's start), never from an assumed frame rate.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import av
+import av.error
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import JointLogError, SstsError, SurgeryFormatError, VideoError
+from .joints import JointLog, compact_ranges, parse_joint_log
+from .surgery import Surgery, parse_surgery
+
+PathLike = str | os.PathLike[str]
+Image = NDArray[np.uint8]
+
+# Demuxers that read a still image: FFmpeg opens a PNG or JPEG as a one-frame "video".
+_IMAGE_FORMATS = ("image2", "_pipe")
+
+
+@dataclass(frozen=True, eq=False)
+class VideoInfo:
+    """What `probe_video` found.
+
+    Attributes:
+        width, height: frame size in pixels.
+        frame_count: decoded frames.
+        fps: the container's average rate, for display only: use `timestamps`.
+        timestamps: (frame_count,) seconds of each frame, in presentation order, from the
+            container's pts relative to the stream's start time.
+    """
+
+    width: int
+    height: int
+    frame_count: int
+    fps: float
+    timestamps: NDArray[np.float64]
+
+
+def probe_video(path: PathLike) -> VideoInfo:
+    """Decode the whole video stream once to count its frames and collect their timestamps.
+
+    Decoding (not only demuxing) makes `frame_count` the number of frames that
+    `read_frames` and `iter_frames` can deliver, and finds truncated files.
+
+    Raises:
+        VideoError: missing file, not a video, no video stream, no frame, no timestamps,
+            truncated or corrupt stream.
+    """
+    with _open(path) as container:
+        stream = container.streams.video[0]
+        pts: list[int] = []
+        for i, frame in _decode(path, container):
+            if frame.pts is None:
+                raise VideoError(
+                    f"{path}: frame {i} has no presentation timestamp (a raw elementary "
+                    "stream?); remux it into MP4 or MKV, e.g. ffmpeg -i in.h264 -c copy out.mp4"
+                )
+            pts.append(frame.pts)
+        if not pts:
+            raise VideoError(f"{path}: the video stream has no frames")
+        time_base = stream.time_base
+        if time_base is None:
+            raise VideoError(f"{path}: the video stream has no time base")
+        start = stream.start_time if stream.start_time is not None else min(pts)
+        timestamps = (np.array(pts, dtype=np.float64) - start) * float(time_base)
+        back = np.flatnonzero(np.diff(timestamps) <= 0)
+        if back.size:
+            i = int(back[0]) + 1
+            raise VideoError(
+                f"{path}: frame timestamps are not increasing at frame {i} "
+                f"({timestamps[i]:.6f} s after {timestamps[i - 1]:.6f} s); remux the video"
+            )
+        _check_complete(path, container, stream, timestamps)
+        rate = stream.average_rate
+        fps = float(rate) if rate else _median_rate(timestamps)
+        timestamps.setflags(write=False)
+        return VideoInfo(
+            width=stream.codec_context.width,
+            height=stream.codec_context.height,
+            frame_count=len(pts),
+            fps=fps,
+            timestamps=timestamps,
+        )
+
+
+def read_frames(path: PathLike, indices: Sequence[int]) -> dict[int, Image]:
+    """The requested frames as RGB uint8 (H, W, 3), keyed by frame index.
+
+    Streams through the video once and converts only the requested frames.
+
+    Raises:
+        VideoError: as `probe_video`, or an index outside the video.
+    """
+    wanted = {int(i) for i in indices}
+    if not wanted:
+        return {}
+    if min(wanted) < 0:
+        raise VideoError(f"frame indices are 0-based, got {min(wanted)}")
+    last = max(wanted)
+    found: dict[int, Image] = {}
+    count = 0
+    with _open(path) as container:
+        for i, frame in _decode(path, container):
+            count = i + 1
+            if i in wanted:
+                found[i] = frame.to_ndarray(format="rgb24")
+            if i >= last:
+                break
+    missing = sorted(wanted - found.keys())
+    if missing:
+        raise VideoError(
+            f"{path}: frames {compact_ranges(missing)} requested but the video has "
+            f"{count} frames (0-{count - 1})"
+        )
+    return found
+
+
+def iter_frames(
+    path: PathLike, start: int = 0, stop: int | None = None
+) -> Iterator[tuple[int, Image]]:
+    """Stream (index, RGB uint8 (H, W, 3)) for frames start <= index < stop, in order.
+
+    Raises:
+        VideoError: as `probe_video`.
+    """
+    if start < 0 or (stop is not None and stop < start):
+        raise ValueError(f"expected 0 <= start <= stop, got start={start}, stop={stop}")
+    with _open(path) as container:
+        for i, frame in _decode(path, container):
+            if stop is not None and i >= stop:
+                return
+            if i >= start:
+                yield i, frame.to_ndarray(format="rgb24")
+
+
+def write_video(
+    path: PathLike, frames: Iterable[Image], fps: float | Fraction, *, crf: int = 18
+) -> None:
+    """Write RGB uint8 (H, W, 3) frames as H.264 (yuv420p) at a constant `fps`.
+
+    Frame i gets pts i / fps exactly (29.97 is kept as 2997/100). The file appears only when
+    complete: it is written beside `path` and renamed.
+
+    Raises:
+        VideoError: no frames, frames of a bad or changing shape, odd width or height
+            (yuv420p halves the chroma), or a bad fps.
+    """
+    rate = Fraction(fps).limit_denominator(100_000)
+    if not (rate > 0 and np.isfinite(float(fps))):
+        raise VideoError(f"fps must be a positive number, got {fps}")
+    target = Path(path)
+    tmp = target.with_name(f".{target.stem}.partial{target.suffix}")
+    try:
+        container = av.open(str(tmp), mode="w")
+    except (av.error.FFmpegError, ValueError) as exc:
+        raise VideoError(f"{path}: cannot write a video there ({exc})") from exc
+    closed = False
+    try:
+        stream: Any = None
+        shape: tuple[int, ...] = ()
+        for i, image in enumerate(frames):
+            image = np.asarray(image)
+            if stream is None:
+                shape = image.shape
+                _check_video_frame(image, path)
+                stream = container.add_stream("libx264", rate=rate)
+                stream.width, stream.height = shape[1], shape[0]
+                stream.pix_fmt = "yuv420p"
+                stream.codec_context.time_base = 1 / rate
+                stream.options = {"crf": str(crf)}
+            elif image.shape != shape or image.dtype != np.uint8:
+                raise VideoError(
+                    f"{path}: frame {i} is {image.dtype} {image.shape}, frame 0 was uint8 {shape}"
+                )
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
+            frame.pts = i
+            frame.time_base = 1 / rate
+            container.mux(stream.encode(frame))
+        if stream is None:
+            raise VideoError(f"{path}: no frames to write")
+        container.mux(stream.encode(None))
+        container.close()
+        closed = True
+        os.replace(tmp, target)
+    except BaseException:
+        if not closed:
+            container.close()
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_text(path: PathLike) -> str:
+    """A UTF-8 text file (a BOM is dropped).
+
+    Raises:
+        SstsError: the file cannot be read or is not UTF-8; the message names the file.
+    """
+    return _read_text(path, SstsError)
+
+
+def load_surgery(path: PathLike) -> Surgery:
+    """Read and parse a surgery description; errors name the file and the field."""
+    text = _read_text(path, lambda msg: SurgeryFormatError("$", msg))
+    try:
+        return parse_surgery(text)
+    except SurgeryFormatError as exc:
+        raise SurgeryFormatError(exc.field, f"{exc.message} (in {path})") from exc
+
+
+def load_joint_log(path: PathLike, surgery: Surgery) -> JointLog:
+    """Read and parse a joint log CSV for `surgery`; errors name the file."""
+    data = _read_bytes(path, JointLogError)
+    try:
+        return parse_joint_log(data, surgery)
+    except JointLogError as exc:
+        raise JointLogError(f"{path}: {exc}") from exc
+
+
+def write_mask_png(path: PathLike, mask: NDArray[Any]) -> None:
+    """Write a (H, W) mask (bool, 0/1 or 0/255) as a 0/255 single-channel PNG, atomically.
+
+    Raises:
+        ValueError: the mask is not 2-D or holds other values.
+    """
+    m = np.asarray(mask)
+    if m.ndim != 2:
+        raise ValueError(f"a mask must have shape (H, W), got {m.shape}")
+    values = np.unique(m)
+    if m.dtype == np.bool_ or set(values.tolist()) <= {0, 1}:
+        out = (m != 0).astype(np.uint8) * 255
+    elif set(values.tolist()) <= {0, 255}:
+        out = m.astype(np.uint8)
+    else:
+        raise ValueError(
+            f"a mask must hold 0/1 or 0/255 values, got {values[:6].tolist()}"
+            + ("..." if values.size > 6 else "")
+        )
+    ok, png = cv2.imencode(".png", out)
+    if not ok:
+        raise SstsError(f"{path}: PNG encoding failed")
+    _write_atomic(path, png.tobytes())
+
+
+def read_mask_png(path: PathLike) -> Image:
+    """A mask PNG as (H, W) uint8 0/1: non-zero is foreground in a 0/1 mask, >= 128 in 0/255.
+
+    A colour PNG counts its alpha channel if it has one (as Label Studio does), otherwise its
+    brightest channel.
+
+    Raises:
+        SstsError: the file is missing or not an image; the message names the file.
+    """
+    data = _read_bytes(path, SstsError)
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise SstsError(f"{path}: not a readable image")
+    if image.ndim == 3:
+        image = image[..., 3] if image.shape[2] == 4 else image.max(axis=2)
+    top = int(image.max()) if image.size else 0
+    threshold = 1 if top <= 1 else (int(np.iinfo(image.dtype).max) + 1) // 2
+    return (image >= threshold).astype(np.uint8)
+
+
+def write_json(path: PathLike, obj: Any) -> None:
+    """Write `obj` as JSON (indent 2, numpy arrays and scalars as lists and numbers), atomically.
+
+    Raises:
+        ValueError: `obj` holds NaN or infinity (not JSON) or a type JSON cannot hold.
+    """
+    text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
+    _write_atomic(path, text.encode("utf-8"))
+
+
+def mask_filename(frame_index: int) -> str:
+    """The file name of a frame's mask: 0-based index on 5 digits, "00042.png"."""
+    if frame_index < 0:
+        raise ValueError(f"frame indices are 0-based, got {frame_index}")
+    return f"{frame_index:05d}.png"
+
+
+@contextmanager
+def _open(path: PathLike) -> Iterator[Any]:
+    """A video container opened for reading, its first video stream checked."""
+    if not Path(path).is_file():
+        raise VideoError(f"{path}: no such file")
+    try:
+        container = av.open(str(path), mode="r")
+    except av.error.FFmpegError as exc:
+        raise VideoError(
+            f"{path}: cannot open as a video ({exc.strerror}); expected a video file such as "
+            "MP4 or MKV (an MP4 cut short loses its index and cannot be opened)"
+        ) from exc
+    try:
+        fmt = container.format.name
+        if not container.streams.video:
+            raise VideoError(f"{path}: the file ({fmt}) has no video stream")
+        if any(fmt == f or fmt.endswith(f) for f in _IMAGE_FORMATS):
+            raise VideoError(f"{path}: a still image ({fmt}), not a video")
+        # Frame and slice threads: decoding is the cost of every read.
+        container.streams.video[0].thread_type = "AUTO"
+        yield container
+    finally:
+        container.close()
+
+
+def _decode(path: PathLike, container: Any) -> Iterator[tuple[int, Any]]:
+    """Decoded frames of the first video stream, numbered in presentation order."""
+    stream = container.streams.video[0]
+    i = 0
+    try:
+        for frame in container.decode(stream):
+            yield i, frame
+            i += 1
+    except av.error.FFmpegError as exc:
+        raise VideoError(
+            f"{path}: decoding failed after {i} frames ({exc.strerror}): the file is truncated "
+            "or corrupt"
+        ) from exc
+
+
+def _check_complete(
+    path: PathLike, container: Any, stream: Any, timestamps: NDArray[np.float64]
+) -> None:
+    """Compare the decoded frames with what the container declares, to catch truncation."""
+    count = timestamps.shape[0]
+    # A couple of frames may be dropped legitimately (edit lists, leading B-frames).
+    if stream.frames and count < stream.frames - 2:
+        raise VideoError(
+            f"{path}: decoded {count} frames but the container declares {stream.frames}: "
+            "the file is truncated or corrupt"
+        )
+    declared: float | None = None
+    if stream.duration is not None and stream.time_base is not None:
+        declared = float(stream.duration * stream.time_base)
+    elif container.duration is not None and len(container.streams) == 1:
+        declared = container.duration / av.time_base
+    if declared is None:
+        return
+    interval = 1.0 / _median_rate(timestamps) if count > 1 else 0.0
+    if count == 1 and stream.average_rate:
+        interval = 1.0 / float(stream.average_rate)
+    decoded = float(timestamps[-1]) + interval
+    if decoded < declared - 2.0 * interval - 0.01 * declared:
+        raise VideoError(
+            f"{path}: decoded {decoded:.3f} s of video but the container declares "
+            f"{declared:.3f} s: the file is truncated or corrupt"
+        )
+
+
+def _median_rate(timestamps: NDArray[np.float64]) -> float:
+    if timestamps.shape[0] < 2:
+        return 0.0
+    return float(1.0 / np.median(np.diff(timestamps)))
+
+
+def _check_video_frame(image: NDArray[Any], path: PathLike) -> None:
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise VideoError(
+            f"{path}: frames must be RGB uint8 of shape (H, W, 3), got {image.dtype} {image.shape}"
+        )
+    h, w = image.shape[:2]
+    if h % 2 or w % 2:
+        raise VideoError(
+            f"{path}: H.264 yuv420p needs an even width and height, got {w}x{h}; "
+            "crop or pad the frames by one pixel"
+        )
+
+
+def _read_bytes(path: PathLike, error: Callable[[str], Exception]) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror}") from exc
+
+
+def _read_text(path: PathLike, error: Callable[[str], Exception]) -> str:
+    data = _read_bytes(path, error)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from exc
+
+
+def _write_atomic(path: PathLike, data: bytes) -> None:
+    """Write to a temporary file beside `path`, then rename: readers never see half a file."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")

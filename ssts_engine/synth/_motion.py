@@ -1,0 +1,276 @@
+"""What the arms do: commanded joint trajectories, and how the true arm departs from them.
+
+The command is a smooth curve through key poses (PCHIP, so it never overshoots the joint
+ranges) plus a little hand tremor. The true arm follows it through cable backlash
+(a play operator, so the lag depends on the direction of motion), a bending gain and
+offset, and, after the free-space start, contact with tissue that bends it further.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import PchipInterpolator
+
+from ..camera import project_points
+from ..kinematics import ArmJoints, backbone
+from ..surgery import Arm, Camera
+from ._spec import SynthSpec
+
+Array = NDArray[np.float64]
+
+_KEY_SPACING_CAL_S = 0.45
+_KEY_SPACING_S = (0.7, 1.6)
+_TRUE_RATE_HZ = 400.0
+_RAMP_S = (0.25, 0.5)
+# Tremor amplitudes of the master handle: rotation (rad), insertion (mm), bending (rad).
+_TREMOR = np.array([math.radians(0.8), 0.2, math.radians(1.2)])
+
+
+@dataclass(frozen=True)
+class ModelError:
+    """How one true arm departs from its kinematic model (radians and mm)."""
+
+    bending_gain: float
+    bending_offset: float
+    bending_backlash: float
+    insertion_backlash: float
+    rotation_offset: float
+    rotation_backlash: float
+
+
+@dataclass(frozen=True)
+class ContactEpisode:
+    """A time window in which tissue pushes the arm: extra bending and a bent shaft."""
+
+    start: float
+    end: float
+    ramp: float
+    bending: float
+    shaft_bend: float
+    shaft_plane: float
+
+    def weight(self, t: Array) -> Array:
+        """0 outside, 1 in the middle, raised-cosine ramps (exactly 0 outside the window)."""
+        up = np.clip((t - self.start) / self.ramp, 0.0, 1.0)
+        down = np.clip((self.end - t) / self.ramp, 0.0, 1.0)
+        w = np.minimum(up, down)
+        return 0.5 - 0.5 * np.cos(np.pi * w)
+
+
+class ArmMotion:
+    """One arm's commanded and true joints as functions of time (seconds, video clock)."""
+
+    def __init__(
+        self,
+        key_times: Array,
+        key_values: Array,
+        grip_times: Array,
+        grip_values: Array,
+        tremor: tuple[Array, Array, Array],
+        error: ModelError,
+        episodes: tuple[ContactEpisode, ...],
+        t_range: tuple[float, float],
+    ) -> None:
+        self._command = PchipInterpolator(key_times, key_values, axis=0, extrapolate=True)
+        self._grip = PchipInterpolator(grip_times, grip_values, extrapolate=True)
+        self._tremor_amp, self._tremor_freq, self._tremor_phase = tremor
+        self.error = error
+        self.episodes = episodes
+        n = max(2, math.ceil((t_range[1] - t_range[0]) * _TRUE_RATE_HZ) + 1)
+        self._grid = np.linspace(t_range[0], t_range[1], n)
+        self._true_grid = self._actuate(self.commanded(self._grid))
+
+    def commanded(self, t: Array) -> Array:
+        """(n, 3): rotation (rad), insertion (mm), bending (rad) sent to the motors."""
+        t = np.asarray(t, dtype=np.float64)
+        q = np.asarray(self._command(t), dtype=np.float64).reshape(-1, 3)
+        phase = 2.0 * np.pi * self._tremor_freq[None] * t.reshape(-1, 1, 1) + self._tremor_phase[None]
+        q = q + np.sum(self._tremor_amp[None] * np.sin(phase), axis=1)
+        return q
+
+    def grip(self, t: Array) -> Array:
+        """(n,): gripper opening (degrees), logged but not part of the shape model."""
+        return np.clip(np.asarray(self._grip(np.asarray(t, dtype=np.float64))), 0.0, 70.0)
+
+    def contact_weight(self, t: Array) -> Array:
+        t = np.asarray(t, dtype=np.float64)
+        w = np.zeros_like(t)
+        for ep in self.episodes:
+            w = np.maximum(w, ep.weight(t))
+        return w
+
+    def true(self, t: Array) -> Array:
+        """(n, 3): the effective constant-curvature joints of the real arm."""
+        t = np.asarray(t, dtype=np.float64)
+        q = np.stack([np.interp(t, self._grid, self._true_grid[:, j]) for j in range(3)], axis=1)
+        for ep in self.episodes:
+            q[:, 2] += ep.weight(t) * ep.bending
+        return q
+
+    def shaft_bend(self, t: Array) -> Array:
+        """(n, 2): total bend (rad) of the straight section under contact, and its plane (rad)."""
+        t = np.asarray(t, dtype=np.float64)
+        out = np.zeros((t.size, 2))
+        best = np.zeros(t.size)
+        for ep in self.episodes:
+            w = ep.weight(t)
+            on = w > best
+            best[on] = w[on]
+            out[on, 0] = w[on] * ep.shaft_bend
+            out[on, 1] = ep.shaft_plane
+        return out
+
+    def _actuate(self, cmd: Array) -> Array:
+        e = self.error
+        rot = _play(cmd[:, 0], e.rotation_backlash) + e.rotation_offset
+        ins = _play(cmd[:, 1], e.insertion_backlash)
+        bend = e.bending_gain * _play(cmd[:, 2], e.bending_backlash) + e.bending_offset
+        return np.stack([rot, ins, bend], axis=1)
+
+
+def _play(x: Array, width: float) -> Array:
+    """Backlash (play operator): the output moves only once the input has taken up the slack."""
+    half = 0.5 * width
+    y = np.empty_like(x)
+    prev = float(x[0])
+    for k, v in enumerate(x.tolist()):
+        prev = min(max(prev, v - half), v + half)
+        y[k] = prev
+    return y
+
+
+def draw_model_error(rng: np.random.Generator, spec: SynthSpec) -> ModelError:
+    sign = 1.0 if rng.random() < 0.5 else -1.0
+    return ModelError(
+        bending_gain=float(rng.uniform(*spec.bending_gain)),
+        bending_offset=sign * math.radians(rng.uniform(*spec.bending_offset_deg)),
+        bending_backlash=math.radians(rng.uniform(*spec.bending_backlash_deg)),
+        insertion_backlash=float(rng.uniform(*spec.insertion_backlash_mm)),
+        rotation_offset=float(rng.choice([-1.0, 1.0])) * math.radians(rng.uniform(*spec.rotation_offset_deg)),
+        rotation_backlash=math.radians(rng.uniform(0.5, 1.5)),
+    )
+
+
+def draw_contacts(rng: np.random.Generator, spec: SynthSpec, duration: float) -> tuple[ContactEpisode, ...]:
+    """Episodes after the free-space start (the paper's calibration frames have no contact)."""
+    episodes = []
+    t = float(rng.uniform(*spec.contact_start_fraction)) * duration
+    for _ in range(spec.contact_episodes):
+        length = float(rng.uniform(*spec.contact_duration_s))
+        if t + 0.5 * length > duration:
+            break
+        ramp = min(float(rng.uniform(*_RAMP_S)), 0.3 * length)
+        episodes.append(
+            ContactEpisode(
+                start=t, end=t + length, ramp=ramp,
+                bending=float(rng.choice([-1.0, 1.0])) * math.radians(rng.uniform(*spec.contact_bending_deg)),
+                shaft_bend=math.radians(rng.uniform(*spec.contact_shaft_bend_deg)),
+                shaft_plane=float(rng.uniform(-np.pi, np.pi)),
+            )
+        )
+        t += length + float(rng.uniform(0.4, 2.0))
+    return tuple(episodes)
+
+
+def plan_motion(
+    rng: np.random.Generator,
+    spec: SynthSpec,
+    arm_cam: Arm,
+    camera: Camera,
+    t_range: tuple[float, float],
+) -> ArmMotion:
+    """Key poses that vary widely early on and stay mostly, not always, in view.
+
+    `arm_cam` is the arm with its channel pose in the camera frame, used only to check
+    where the model's tip lands in the image.
+    """
+    duration = spec.frame_count / spec.fps
+    cal_end = spec.calibration_fraction * duration
+    lo_ins, hi_ins = spec.insertion_mm
+    b_max = math.radians(spec.bending_max_deg)
+    r_max = math.radians(spec.rotation_max_deg)
+
+    n_cal = int(np.clip(round((cal_end - t_range[0]) / _KEY_SPACING_CAL_S), 3, 14))
+    times = list(np.linspace(t_range[0], cal_end, n_cal + 1)[1:])
+    # Latin hypercube over the joint ranges so that the calibration frames see varied shapes.
+    strata = [rng.permutation(n_cal) for _ in range(3)]
+    values: list[Array] = []
+    for k in range(n_cal):
+        def stratified(k: int = k) -> Array:
+            u = (np.array([s[k] for s in strata]) + rng.random(3)) / n_cal
+            return np.array([r_max * (2 * u[0] - 1), lo_ins + (hi_ins - lo_ins) * u[1], b_max * (2 * u[2] - 1)])
+        values.append(_pose_in_view(rng, spec, arm_cam, camera, stratified))
+    t = times[-1]
+    while t < t_range[1]:
+        t += float(rng.uniform(*_KEY_SPACING_S))
+        if rng.random() < 0.2:
+            times.append(t)  # the surgeon pauses
+            values.append(values[-1].copy())
+            continue
+
+        def working() -> Array:
+            return np.array([
+                np.clip(rng.normal(0.0, 0.45 * r_max), -r_max, r_max),
+                rng.uniform(lo_ins, hi_ins),
+                rng.uniform(-b_max, b_max),
+            ])
+        times.append(t)
+        values.append(_pose_in_view(rng, spec, arm_cam, camera, working))
+    # A first key before the log starts keeps the curve flat at the very beginning.
+    key_times = np.array([t_range[0] - 1.0, *times])
+    key_values = np.array([values[0], *values])
+
+    grip_times = np.arange(t_range[0] - 1.0, t_range[1] + 1.5, 1.0) + rng.uniform(-0.3, 0.3)
+    grip_times.sort()
+    grip_values = np.where(rng.random(grip_times.size) < 0.5, rng.uniform(0, 5, grip_times.size),
+                           rng.uniform(25, 60, grip_times.size))
+    m = 3
+    tremor = (
+        _TREMOR[None, :] * rng.uniform(0.3, 1.0, (m, 3)),
+        rng.uniform(0.8, 3.0, (m, 3)),
+        rng.uniform(0, 2 * np.pi, (m, 3)),
+    )
+    return ArmMotion(
+        key_times, key_values, grip_times, grip_values, tremor,
+        draw_model_error(rng, spec), draw_contacts(rng, spec, duration), t_range,
+    )
+
+
+def _pose_in_view(
+    rng: np.random.Generator,
+    spec: SynthSpec,
+    arm_cam: Arm,
+    camera: Camera,
+    draw: Callable[[], Array],
+) -> Array:
+    allow_out = rng.random() < spec.out_of_view_probability
+    best: Array = draw()
+    best_score = -np.inf
+    for _ in range(60):
+        q: Array = draw()
+        score = _view_score(arm_cam, camera, q, allow_out)
+        if score >= 1.0:
+            return q
+        if score > best_score:
+            best, best_score = q, score
+    return best
+
+
+def _view_score(arm_cam: Arm, camera: Camera, q: Array, allow_out: bool) -> float:
+    """1 when the model's bending section and tip are in the image (or only its base, when
+    the pose may leave the image), less the farther they are outside."""
+    b = backbone(arm_cam, ArmJoints(float(q[0]), float(q[1]), float(q[2])), bending_samples=4)
+    pts = b.points[-3:] if not allow_out else b.points[1:2]
+    if np.any(pts[:, 2] < 6.0):
+        return 0.0
+    px = project_points(camera, pts)
+    margin = 25.0
+    over_x = np.maximum(margin - px[:, 0], px[:, 0] - (camera.width - 1 - margin))
+    over_y = np.maximum(margin - px[:, 1], px[:, 1] - (camera.height - 1 - margin))
+    over = float(np.max(np.maximum(np.maximum(over_x, over_y), 0.0)))
+    return 1.0 / (1.0 + over / 50.0)

@@ -1,0 +1,250 @@
+"""The instrument: the true arm's shape, and how it looks (a shaded metal tube with a dark tip).
+
+Shading needs, per pixel, where across the tube it lies and which backbone point is
+nearest. Both come from two distance transforms on the tool's crop: one to the projected
+centreline (with labels, giving the nearest centreline sample) and one to the silhouette
+edge; the ratio of the two is the across-tube coordinate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import transform_points
+from ..kinematics import ArmJoints, Backbone, backbone, constant_curvature_transform
+from ..surgery import Arm, Camera
+
+Array = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+_SHAFT_SAMPLES = 10
+_S_STEP_MM = 0.25
+_S_MAX_MM = 120.0
+
+
+def true_backbone(arm: Arm, joints: ArmJoints, shaft_bend: float, shaft_plane: float) -> Backbone:
+    """The real arm's centreline (robot frame): the model's, with the straight section bent
+    by `shaft_bend` radians in the plane at `shaft_plane` when tissue pushes on it."""
+    if shaft_bend == 0.0 or joints.insertion <= 0.0:
+        return backbone(arm, joints)
+    ins = joints.insertion
+    kappa_s = shaft_bend / ins
+    kappa_b = joints.bending / arm.bending_length_mm
+    points, tangents, s_all = [], [], []
+    for s in np.linspace(0.0, ins, _SHAFT_SAMPLES + 1):
+        T = constant_curvature_transform(kappa_s, shaft_plane, float(s))
+        points.append(T[:3, 3])
+        tangents.append(T[:3, 2])
+        s_all.append(float(s))
+    T_shaft = constant_curvature_transform(kappa_s, shaft_plane, ins)
+    for s in np.linspace(0.0, arm.bending_length_mm, 17)[1:]:
+        T = T_shaft @ constant_curvature_transform(kappa_b, joints.rotation, float(s))
+        points.append(T[:3, 3])
+        tangents.append(T[:3, 2])
+        s_all.append(ins + float(s))
+    T_end = T_shaft @ constant_curvature_transform(kappa_b, joints.rotation, arm.bending_length_mm)
+    if arm.tip_length_mm > 0:
+        points.append(T_end[:3, 3] + arm.tip_length_mm * T_end[:3, 2])
+        tangents.append(T_end[:3, 2])
+        s_all.append(ins + arm.bending_length_mm + arm.tip_length_mm)
+    T = arm.T_robot_arm
+    return Backbone(
+        s=np.array(s_all),
+        points=transform_points(T, np.array(points)),
+        tangents=np.array(tangents) @ T[:3, :3].T,
+        radius_mm=arm.radius_mm,
+    )
+
+
+@dataclass(frozen=True)
+class ToolLook:
+    """An instrument's material: grey metal, varying along its length (tables over s)."""
+
+    albedo: float
+    reflection: float
+    specular: float
+    albedo_along: Array  # multiplier per _S_STEP_MM of arc length
+    specular_along: Array
+
+
+def draw_look(rng: np.random.Generator, albedo: float, reflection: float, specular: float) -> ToolLook:
+    n = int(_S_MAX_MM / _S_STEP_MM) + 1
+    def smooth(sigma: float, amp: float) -> Array:
+        x = rng.standard_normal(n + 64)
+        k = np.exp(-0.5 * (np.arange(-32, 33) / sigma) ** 2)
+        y = np.convolve(x, k / k.sum(), mode="same")[32 : 32 + n]
+        return 1.0 + amp * y / max(float(y.std()), 1e-9)
+    return ToolLook(
+        albedo=albedo, reflection=reflection, specular=specular,
+        albedo_along=smooth(6.0, 0.06), specular_along=np.clip(smooth(10.0, 0.35), 0.2, 2.0),
+    )
+
+
+@dataclass(frozen=True)
+class ToolLayer:
+    """A shaded tool on a crop of the canvas: rows y0.., columns x0..; `depth` in mm."""
+
+    x0: int
+    y0: int
+    rgb: F32
+    alpha: F32
+    depth: F32
+
+
+def shade_tool(
+    camera: Camera,
+    T_cam_robot: Array,
+    bb: Backbone,
+    silhouette: NDArray[np.uint8],
+    look: ToolLook,
+    bend_start_mm: float,
+    tip_start_mm: float,
+    grip_deg: float,
+    environment: F32,
+) -> ToolLayer | None:
+    """Shade one arm whose silhouette (canvas, 0/1) the rasteriser drew.
+
+    `environment` (canvas, 3) is the blurred tissue colour the metal mirrors.
+    """
+    x, y, w, h = cv2.boundingRect(silhouette)
+    if w == 0 or h == 0:
+        return None
+    H, W = silhouette.shape
+    pad = 4
+    x0, y0 = max(0, x - pad), max(0, y - pad)
+    x1, y1 = min(W, x + w + pad), min(H, y + h + pad)
+    f = 0.5 * (camera.fx + camera.fy)
+    near = 1.0 + bb.radius_mm
+    clipped = _clip_to_near(transform_points(T_cam_robot, bb.points), bb.s, near)
+    if clipped is None:
+        return None
+    p_front, s_front = clipped
+    # Work on a region larger than the crop so the centreline is found even just outside it.
+    ext = int(min(150, max(8, f * bb.radius_mm / float(p_front[:, 2].min()))))
+    rx0, ry0, rx1, ry1 = x0 - ext, y0 - ext, x1 + ext, y1 + ext
+    rw, rh = rx1 - rx0, ry1 - ry0
+
+    pts, s_vals = _dense_centreline(camera, p_front, s_front)
+    uv = np.rint(pts[:, :2]).astype(np.int64) - np.array([rx0, ry0])
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < rw) & (uv[:, 1] >= 0) & (uv[:, 1] < rh)
+    if not inside.any():
+        return None
+    direction = np.gradient(pts[:, :2], axis=0)
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-9)
+    idx = np.full((rh, rw), -1, np.int32)
+    keep = np.flatnonzero(inside)
+    idx[uv[keep, 1], uv[keep, 0]] = keep.astype(np.int32)
+    _, labels = cv2.distanceTransformWithLabels(
+        (idx < 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    zero_flat = np.flatnonzero(idx.ravel() >= 0)
+    sub = (slice(y0 - ry0, y1 - ry0), slice(x0 - rx0, x1 - rx0))
+    nearest_flat = zero_flat[labels[sub] - 1]
+    k = idx.ravel()[nearest_flat]
+    cy_, cx_ = np.divmod(nearest_flat, rw)
+    gy, gx = np.mgrid[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0]
+    vx, vy = (gx - cx_).astype(np.float32), (gy - cy_).astype(np.float32)
+    dist_c = np.sqrt(vx * vx + vy * vy)
+    d = direction[k]
+    side = np.where(d[..., 0] * vy - d[..., 1] * vx >= 0, 1.0, -1.0).astype(np.float32)
+
+    mask = silhouette[y0:y1, x0:x1]
+    dist_e = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+    a = np.where(mask > 0, dist_c / np.maximum(dist_c + dist_e, 1e-3), 1.0).astype(np.float32)
+    a = np.clip(a, 0.0, 1.0)
+    a_signed = side * a
+    s_px = s_vals[k].astype(np.float32)
+    z_px = pts[k, 2].astype(np.float32)
+
+    facing = np.sqrt(np.maximum(1.0 - a * a, 0.0))
+    table = np.clip(s_px / _S_STEP_MM, 0, look.albedo_along.size - 1).astype(np.int32)
+    albedo = (look.albedo * look.albedo_along[table]).astype(np.float32)
+    # The bending section's vertebrae show as faint rings under the sheath.
+    in_bend = (s_px > bend_start_mm) & (s_px < tip_start_mm)
+    rings = 1.0 - 0.10 * (0.5 + 0.5 * np.cos(2 * np.pi * (s_px - bend_start_mm) / 1.3)) ** 4
+    albedo = np.where(in_bend, albedo * rings, albedo)
+    tip = s_px >= tip_start_mm - 0.3
+    albedo = np.where(tip, 0.32 * albedo, albedo)
+    slit = 0.05 + 0.22 * min(max(grip_deg, 0.0), 60.0) / 60.0
+    jaw_gap = tip & (np.abs(a_signed) < slit) & (s_px > tip_start_mm + 1.5)
+    albedo = np.where(jaw_gap, 0.05, albedo)
+
+    # Two light guides beside the lens: two close stripes, offset with the tube's direction.
+    perp_x, perp_y = -d[..., 1], d[..., 0]
+    spec = np.zeros_like(a)
+    for (lx, ly), strength in (((0.55, -0.83), 1.0), ((-0.7, -0.7), 0.6)):
+        centre = 0.12 * (perp_x * lx + perp_y * ly)
+        spec += np.float32(strength) * np.exp(-(((a_signed - centre) / 0.11) ** 2)).astype(np.float32)
+    spec *= (look.specular * look.specular_along[table]).astype(np.float32)
+    spec = np.where(tip, 0.5 * spec, spec)
+
+    falloff = np.clip((32.0 / np.maximum(z_px, 1.0)) ** 2, 0.15, 5.0)
+    fresnel = look.reflection * (0.35 + 0.65 * a**4)
+    env = environment[y0:y1, x0:x1]
+    tint = np.array([0.97, 0.99, 1.03], np.float32)
+    diffuse = (albedo * (0.18 + 0.82 * facing))[..., None] * tint
+    rgb = (diffuse + 0.55 * spec[..., None]) * falloff[..., None] + fresnel[..., None] * env * 1.3
+    alpha = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.6)
+
+    # Out of focus close to the lens: blend toward a blurred copy.
+    near_w = np.clip((13.0 - z_px) / 7.0, 0.0, 1.0)
+    if float(near_w.max()) > 0.05:
+        sigma = 4.0
+        rgb_b = cv2.GaussianBlur(rgb * alpha[..., None], (0, 0), sigma)
+        alpha_b = cv2.GaussianBlur(alpha, (0, 0), sigma)
+        rgb_b = rgb_b / np.maximum(alpha_b, 1e-3)[..., None]
+        near_b = cv2.GaussianBlur(near_w, (0, 0), sigma)
+        rgb = rgb + (rgb_b - rgb) * near_b[..., None]
+        alpha = alpha + (alpha_b - alpha) * near_b
+    return ToolLayer(x0=x0, y0=y0, rgb=rgb.astype(np.float32), alpha=alpha.astype(np.float32),
+                     depth=z_px)
+
+
+def _clip_to_near(p_cam: Array, s: Array, near: float) -> tuple[Array, Array] | None:
+    """The centreline in front of the near plane, cut where it crosses it (as the rasteriser)."""
+    front = p_cam[:, 2] > near
+    if not front.any():
+        return None
+    pts, arc = [], []
+    for j in range(len(p_cam)):
+        if front[j]:
+            pts.append(p_cam[j])
+            arc.append(s[j])
+            continue
+        for n in (j - 1, j + 1):
+            if 0 <= n < len(p_cam) and front[n]:
+                t = (near + 1e-6 - p_cam[j, 2]) / (p_cam[n, 2] - p_cam[j, 2])
+                pts.append(p_cam[j] + t * (p_cam[n] - p_cam[j]))
+                arc.append(s[j] + t * (s[n] - s[j]))
+                break
+    if len(pts) < 2:
+        return None
+    return np.array(pts), np.array(arc)
+
+
+def _dense_centreline(camera: Camera, p_cam: Array, s: Array) -> tuple[Array, Array]:
+    """Samples at most ~0.7 px apart in the image: (n, 3) with u, v, z, and their arc length."""
+    z = p_cam[:, 2]
+    u = camera.fx * p_cam[:, 0] / z + camera.cx
+    v = camera.fy * p_cam[:, 1] / z + camera.cy
+    seg = np.hypot(np.diff(u), np.diff(v))
+    counts = np.clip(np.ceil(seg / 0.7).astype(np.int64), 1, 4000)
+    t = np.concatenate([np.arange(c) / c for c in counts] + [np.array([0.0])])
+    i = np.concatenate([np.full(c, j) for j, c in enumerate(counts)] + [np.array([len(seg) - 1])])
+    t[-1] = 1.0
+    p = p_cam[i] + t[:, None] * (p_cam[i + 1] - p_cam[i])
+    s_out = s[i] + t * (s[i + 1] - s[i])
+    pz = p[:, 2]
+    uv = np.stack([camera.fx * p[:, 0] / pz + camera.cx, camera.fy * p[:, 1] / pz + camera.cy, pz], axis=1)
+    return uv, s_out
+
+
+def arm_sections(arm: Arm, joints: ArmJoints) -> tuple[float, float]:
+    """Arc lengths (mm) where the bending section and the rigid tip start."""
+    ins = max(0.0, joints.insertion)
+    return ins, ins + arm.bending_length_mm
+
