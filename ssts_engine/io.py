@@ -8,6 +8,7 @@ indices are 0-based in presentation order, and timestamps come from the containe
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -87,7 +88,7 @@ def probe_video(path: PathLike) -> VideoInfo:
                 f"{path}: frame timestamps are not increasing at frame {i} "
                 f"({timestamps[i]:.6f} s after {timestamps[i - 1]:.6f} s); remux the video"
             )
-        _check_complete(path, container, stream, timestamps)
+        _check_complete(path, container, stream, timestamps, float(start * time_base))
         rate = stream.average_rate
         fps = float(rate) if rate else _median_rate(timestamps)
         timestamps.setflags(write=False)
@@ -126,15 +127,12 @@ def read_frames(path: PathLike, indices: Sequence[int]) -> dict[int, Image]:
     missing = sorted(wanted - found.keys())
     if missing:
         raise VideoError(
-            f"{path}: frames {compact_ranges(missing)} requested but the video has "
-            f"{count} frames (0-{count - 1})"
+            f"{path}: frames {compact_ranges(missing)} requested but the video has {count} frames (0-{count - 1})"
         )
     return found
 
 
-def iter_frames(
-    path: PathLike, start: int = 0, stop: int | None = None
-) -> Iterator[tuple[int, Image]]:
+def iter_frames(path: PathLike, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, Image]]:
     """Stream (index, RGB uint8 (H, W, 3)) for frames start <= index < stop, in order.
 
     Raises:
@@ -150,26 +148,31 @@ def iter_frames(
                 yield i, frame.to_ndarray(format="rgb24")
 
 
-def write_video(
-    path: PathLike, frames: Iterable[Image], fps: float | Fraction, *, crf: int = 18
-) -> None:
+def write_video(path: PathLike, frames: Iterable[Image], fps: float | Fraction, *, crf: int = 18) -> None:
     """Write RGB uint8 (H, W, 3) frames as H.264 (yuv420p) at a constant `fps`.
 
-    Frame i gets pts i / fps exactly (29.97 is kept as 2997/100). The file appears only when
-    complete: it is written beside `path` and renamed.
+    Frame i gets pts i / fps exactly (29.97 is kept as 2997/100). An MP4 gets its index at
+    the front (faststart). The file appears only when complete: it is written beside `path`
+    and renamed.
 
     Raises:
         VideoError: no frames, frames of a bad or changing shape, odd width or height
             (yuv420p halves the chroma), or a bad fps.
     """
-    rate = Fraction(fps).limit_denominator(100_000)
-    if not (rate > 0 and np.isfinite(float(fps))):
+    if not (isinstance(fps, Fraction) or math.isfinite(fps)) or fps <= 0:
         raise VideoError(f"fps must be a positive number, got {fps}")
+    rate = Fraction(fps).limit_denominator(100_000)
     target = Path(path)
-    tmp = target.with_name(f".{target.stem}.partial{target.suffix}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=target.suffix)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        container = av.open(str(tmp), mode="w")
+        # MP4 index first: players can start before the end arrives, and a cut file is caught.
+        options = {"movflags": "faststart"} if target.suffix.lower() in (".mp4", ".mov") else {}
+        container = av.open(str(tmp), mode="w", options=options)
     except (av.error.FFmpegError, ValueError) as exc:
+        tmp.unlink(missing_ok=True)
         raise VideoError(f"{path}: cannot write a video there ({exc})") from exc
     closed = False
     try:
@@ -186,9 +189,7 @@ def write_video(
                 stream.codec_context.time_base = 1 / rate
                 stream.options = {"crf": str(crf)}
             elif image.shape != shape or image.dtype != np.uint8:
-                raise VideoError(
-                    f"{path}: frame {i} is {image.dtype} {image.shape}, frame 0 was uint8 {shape}"
-                )
+                raise VideoError(f"{path}: frame {i} is {image.dtype} {image.shape}, frame 0 was uint8 {shape}")
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
             frame.pts = i
             frame.time_base = 1 / rate
@@ -249,8 +250,7 @@ def write_mask_png(path: PathLike, mask: NDArray[Any]) -> None:
         out = m.astype(np.uint8)
     else:
         raise ValueError(
-            f"a mask must hold 0/1 or 0/255 values, got {values[:6].tolist()}"
-            + ("..." if values.size > 6 else "")
+            f"a mask must hold 0/1 or 0/255 values, got {values[:6].tolist()}" + ("..." if values.size > 6 else "")
         )
     ok, png = cv2.imencode(".png", out)
     if not ok:
@@ -282,7 +282,8 @@ def write_json(path: PathLike, obj: Any) -> None:
     """Write `obj` as JSON (indent 2, numpy arrays and scalars as lists and numbers), atomically.
 
     Raises:
-        ValueError: `obj` holds NaN or infinity (not JSON) or a type JSON cannot hold.
+        ValueError: `obj` holds NaN or infinity, which JSON cannot hold.
+        TypeError: `obj` holds a type JSON cannot hold.
     """
     text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
     _write_atomic(path, text.encode("utf-8"))
@@ -310,7 +311,7 @@ def _open(path: PathLike) -> Iterator[Any]:
     try:
         fmt = container.format.name
         if not container.streams.video:
-            raise VideoError(f"{path}: the file ({fmt}) has no video stream")
+            raise VideoError(f"{path}: the file ({fmt}) has no video stream (audio only, or cut short?)")
         if any(fmt == f or fmt.endswith(f) for f in _IMAGE_FORMATS):
             raise VideoError(f"{path}: a still image ({fmt}), not a video")
         # Frame and slice threads: decoding is the cost of every read.
@@ -330,15 +331,18 @@ def _decode(path: PathLike, container: Any) -> Iterator[tuple[int, Any]]:
             i += 1
     except av.error.FFmpegError as exc:
         raise VideoError(
-            f"{path}: decoding failed after {i} frames ({exc.strerror}): the file is truncated "
-            "or corrupt"
+            f"{path}: decoding failed after {i} frames ({exc.strerror}): the file is truncated or corrupt"
         ) from exc
 
 
 def _check_complete(
-    path: PathLike, container: Any, stream: Any, timestamps: NDArray[np.float64]
+    path: PathLike, container: Any, stream: Any, timestamps: NDArray[np.float64], start_s: float
 ) -> None:
-    """Compare the decoded frames with what the container declares, to catch truncation."""
+    """Compare the decoded frames with what the container declares, to catch truncation.
+
+    Containers disagree on whether a declared duration counts from 0 or from the stream's
+    start: the decoded end is taken from 0, the lenient reading.
+    """
     count = timestamps.shape[0]
     # A couple of frames may be dropped legitimately (edit lists, leading B-frames).
     if stream.frames and count < stream.frames - 2:
@@ -356,7 +360,7 @@ def _check_complete(
     interval = 1.0 / _median_rate(timestamps) if count > 1 else 0.0
     if count == 1 and stream.average_rate:
         interval = 1.0 / float(stream.average_rate)
-    decoded = float(timestamps[-1]) + interval
+    decoded = start_s + float(timestamps[-1]) + interval
     if decoded < declared - 2.0 * interval - 0.01 * declared:
         raise VideoError(
             f"{path}: decoded {decoded:.3f} s of video but the container declares "
@@ -372,14 +376,11 @@ def _median_rate(timestamps: NDArray[np.float64]) -> float:
 
 def _check_video_frame(image: NDArray[Any], path: PathLike) -> None:
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise VideoError(
-            f"{path}: frames must be RGB uint8 of shape (H, W, 3), got {image.dtype} {image.shape}"
-        )
+        raise VideoError(f"{path}: frames must be RGB uint8 of shape (H, W, 3), got {image.dtype} {image.shape}")
     h, w = image.shape[:2]
     if h % 2 or w % 2:
         raise VideoError(
-            f"{path}: H.264 yuv420p needs an even width and height, got {w}x{h}; "
-            "crop or pad the frames by one pixel"
+            f"{path}: H.264 yuv420p needs an even width and height, got {w}x{h}; crop or pad the frames by one pixel"
         )
 
 

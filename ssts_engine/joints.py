@@ -68,6 +68,14 @@ class FrameJoints:
     clock: Clock
     log_range: tuple[float, float]
     query: NDArray[np.float64]
+    _position: dict[int, int] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # Frame index -> first position in the request: for_frame is called once per frame.
+        position: dict[int, int] = {}
+        for k, i in enumerate(self.frame_indices.tolist()):
+            position.setdefault(i, k)
+        object.__setattr__(self, "_position", position)
 
     def for_frame(self, i: int) -> tuple[ArmJoints, ...]:
         """The joints of frame `i` (a frame index), per arm.
@@ -76,10 +84,9 @@ class FrameJoints:
             JointLogError: the log does not cover frame `i`.
             KeyError: frame `i` was not requested.
         """
-        hits = np.flatnonzero(self.frame_indices == i)
-        if hits.size == 0:
+        k = self._position.get(i)
+        if k is None:
             raise KeyError(f"frame {i} was not among the requested frames")
-        k = int(hits[0])
         if not self.covered[k]:
             raise JointLogError(
                 f"the joint log does not cover frame {i} "
@@ -107,9 +114,7 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
         try:
             text = text.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
-            raise JointLogError(
-                f"joint log is not UTF-8 text (byte {exc.start}); save the CSV as UTF-8"
-            ) from exc
+            raise JointLogError(f"joint log is not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from exc
     text = text.removeprefix("\ufeff")
     numbered = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
     if not numbered:
@@ -117,7 +122,7 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
             "joint log is empty: expected a header line (time_s or frame, then the joint "
             f"columns {', '.join(surgery.joint_columns())}) and data rows"
         )
-    header = [name.strip() for name in next(csv.reader([numbered[0][1]]))]
+    header = [name.strip() for name in next(csv.reader([numbered[0][1]], skipinitialspace=True))]
     clock = _clock_column(header)
     # Header names are stripped, so the surgery's names are matched stripped too.
     wanted = [c.strip() for c in surgery.joint_columns()]
@@ -125,9 +130,7 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
     if missing:
         listed = ", ".join(f"'{c}'" for c in missing)
         plural = "s" if len(missing) > 1 else ""
-        raise JointLogError(
-            f"joint log column{plural} {listed} missing; found: {', '.join(header)}"
-        )
+        raise JointLogError(f"joint log column{plural} {listed} missing; found: {', '.join(header)}")
     for name in [clock, *wanted]:
         if header.count(name) > 1:
             raise JointLogError(f"joint log column '{name}' appears {header.count(name)} times")
@@ -150,9 +153,7 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
                 f"expected a 0-based frame index, got {float(keys[r])}"
             )
     elif keys.shape[0] < 2:
-        raise JointLogError(
-            "joint log has a single row: a time_s log needs at least 2 rows to interpolate"
-        )
+        raise JointLogError("joint log has a single row: a time_s log needs at least 2 rows to interpolate")
     back = np.flatnonzero(np.diff(keys) <= 0)
     if back.size:
         r = int(back[0]) + 1
@@ -162,9 +163,7 @@ def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
         )
     for array in (keys, values, lines):
         array.setflags(write=False)
-    return JointLog(
-        clock=clock, keys=keys, columns=tuple(surgery.joint_columns()), values=values, lines=lines
-    )
+    return JointLog(clock=clock, keys=keys, columns=tuple(surgery.joint_columns()), values=values, lines=lines)
 
 
 def joints_at_frames(
@@ -193,8 +192,7 @@ def joints_at_frames(
     indices = np.array(frame_indices, dtype=np.int64)
     if indices.ndim != 1 or times.shape != indices.shape:
         raise ValueError(
-            "frame_times and frame_indices must both have shape (m,), got "
-            f"{times.shape} and {indices.shape}"
+            f"frame_times and frame_indices must both have shape (m,), got {times.shape} and {indices.shape}"
         )
     if indices.size and indices.min() < 0:
         raise ValueError(f"frame indices are 0-based, got {int(indices.min())}")
@@ -217,11 +215,11 @@ def joints_at_frames(
 
     per_arm = [
         [
-            joints_from_raw(arm, float(r), float(ins), float(b))
+            joints_from_raw(arm, r, ins, b)
             for r, ins, b in zip(
-                raw[arm.joints.rotation],
-                raw[arm.joints.insertion],
-                raw[arm.joints.bending],
+                raw[arm.joints.rotation].tolist(),
+                raw[arm.joints.insertion].tolist(),
+                raw[arm.joints.bending].tolist(),
                 strict=True,
             )
         ]
@@ -285,9 +283,7 @@ def _span(clock: Clock, lo: float, hi: float | None = None) -> str:
 def _clock_column(header: list[str]) -> Clock:
     present = [c for c in _CLOCKS if c in header]
     if len(present) == 2:
-        raise JointLogError(
-            "joint log has both a 'time_s' and a 'frame' column; keep exactly one clock"
-        )
+        raise JointLogError("joint log has both a 'time_s' and a 'frame' column; keep exactly one clock")
     if not present:
         raise JointLogError(
             "joint log needs a clock column, 'time_s' (seconds on the video's clock) or "
@@ -296,9 +292,7 @@ def _clock_column(header: list[str]) -> Clock:
     return present[0]
 
 
-def _read_table(
-    body: list[str], header: list[str], names: list[str], lines: NDArray[np.int64]
-) -> NDArray[np.float64]:
+def _read_table(body: list[str], header: list[str], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
     """The named columns of the data rows as numbers (n, len(names))."""
     columns = [header.index(c) for c in names]
     if not any('"' in line for line in body):
@@ -311,21 +305,18 @@ def _read_table(
             table = None
         if table is not None and table.shape[1] == len(header):
             return _check_finite(table[:, columns], names, lines)
-    rows = list(csv.reader(body))
+    rows = list(csv.reader(body, skipinitialspace=True))
     widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
     ragged = np.flatnonzero(widths != len(header))
     if ragged.size:
         r = int(ragged[0])
         raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}) has {widths[r]} fields, "
-            f"the header has {len(header)}"
+            f"joint log row {r + 1} (line {lines[r]}) has {widths[r]} fields, the header has {len(header)}"
         )
     return _to_float(np.array(rows, dtype=str)[:, columns], names, lines)
 
 
-def _check_finite(
-    numbers: NDArray[np.float64], names: list[str], lines: NDArray[np.int64]
-) -> NDArray[np.float64]:
+def _check_finite(numbers: NDArray[np.float64], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
     bad = ~np.isfinite(numbers)
     if bad.any():
         r, j = (int(x) for x in np.argwhere(bad)[0])
@@ -336,9 +327,7 @@ def _check_finite(
     return numbers
 
 
-def _to_float(
-    cells: NDArray[np.str_], names: list[str], lines: NDArray[np.int64]
-) -> NDArray[np.float64]:
+def _to_float(cells: NDArray[np.str_], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
     """Cells to numbers; a non-numeric or non-finite cell is named by row and column."""
     try:
         numbers = cells.astype(np.float64)
@@ -346,8 +335,7 @@ def _to_float(
         r, j = _first_unparsable(cells)
         what = "is empty" if not cells[r, j].strip() else "is not a number"
         raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': "
-            f"value {cells[r, j].strip()!r} {what}"
+            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': value {cells[r, j].strip()!r} {what}"
         ) from None
     return _check_finite(numbers, names, lines)
 

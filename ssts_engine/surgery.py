@@ -131,6 +131,7 @@ def surgery_from_dict(doc: Any) -> Surgery:
     arms_raw = robot.items("arms")
     if not arms_raw.items:
         raise SurgeryFormatError("robot.arms", "expected at least one arm")
+    robot.reject_unknown({"arms"})
     arms = tuple(_parse_arm(arms_raw.obj_at(i)) for i in range(len(arms_raw.items)))
     names = [a.name for a in arms]
     if len(set(names)) != len(names):
@@ -220,9 +221,9 @@ def _parse_arm(obj: _Obj) -> Arm:
     if units is not None:
         angle = units.data.get("angle", "deg")
         length = units.data.get("length", "mm")
-        if angle not in _ANGLE_UNITS:
+        if not isinstance(angle, str) or angle not in _ANGLE_UNITS:
             raise SurgeryFormatError(units.path("angle"), f"expected 'deg' or 'rad', got {angle!r}")
-        if length not in _LENGTH_UNITS:
+        if not isinstance(length, str) or length not in _LENGTH_UNITS:
             raise SurgeryFormatError(units.path("length"), f"expected 'mm' or 'm', got {length!r}")
         units.reject_unknown({"angle", "length"})
         angle_scale, length_scale = _ANGLE_UNITS[angle], _LENGTH_UNITS[length]
@@ -296,11 +297,16 @@ class _Obj:
         value = self._get(key)
         if not isinstance(value, str) or not value.strip():
             raise SurgeryFormatError(self.path(key), f"expected a non-empty string, got {_kind(value)}")
-        return value
+        return value.strip()
 
     def integer(self, key: str, minimum: int | None = None) -> int:
         value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or int(value) != value:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or int(value) != value
+        ):
             raise SurgeryFormatError(self.path(key), f"expected an integer, got {_kind(value)}")
         if minimum is not None and value < minimum:
             raise SurgeryFormatError(self.path(key), f"must be at least {minimum}, got {value}")

@@ -45,13 +45,13 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2:
         raise ValueError(f"tube.points must be (n >= 2, 3), got shape {points.shape}")
     if tangents.shape != points.shape:
-        raise ValueError(
-            f"tube.tangents must match tube.points {points.shape}, got shape {tangents.shape}"
-        )
+        raise ValueError(f"tube.tangents must match tube.points {points.shape}, got shape {tangents.shape}")
     if segments < 3:
         raise ValueError(f"segments must be at least 3, got {segments}")
     if not tube.radius_mm > 0:
         raise ValueError(f"tube.radius_mm must be positive, got {tube.radius_mm}")
+    if not (np.all(np.isfinite(points)) and np.all(np.isfinite(tangents))):
+        raise ValueError("tube.points and tube.tangents must be finite")
     norms = np.linalg.norm(tangents, axis=1, keepdims=True)
     if np.any(norms < 1e-12):
         raise ValueError("tube.tangents must be non-zero")
@@ -61,10 +61,7 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
 
     n = len(points)
     angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
-    offsets = (
-        np.cos(angles)[None, :, None] * u[:, None, :]
-        + np.sin(angles)[None, :, None] * v[:, None, :]
-    )
+    offsets = np.cos(angles)[None, :, None] * u[:, None, :] + np.sin(angles)[None, :, None] * v[:, None, :]
     rings = points[:, None, :] + tube.radius_mm * offsets  # (n, segments, 3)
     vertices = np.concatenate([rings.reshape(-1, 3), points[[0, -1]]], axis=0)
 
@@ -75,9 +72,7 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
     k = np.arange(n - 1)[:, None] * segments
     a, b = k + j, k + j1
     c, d = a + segments, b + segments
-    side = np.concatenate(
-        [np.stack([a, b, d], axis=-1).reshape(-1, 3), np.stack([a, d, c], axis=-1).reshape(-1, 3)]
-    )
+    side = np.concatenate([np.stack([a, b, d], axis=-1).reshape(-1, 3), np.stack([a, d, c], axis=-1).reshape(-1, 3)])
     start, end = n * segments, n * segments + 1
     last = (n - 1) * segments
     cap0 = np.stack([np.full(segments, start), j1, j], axis=1)
@@ -87,23 +82,29 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
 
 
 def _parallel_transport_normals(t: Array) -> Array:
-    """Unit normals (n, 3) to the unit tangents `t`, carried by the minimal rotation."""
+    """Unit normals (n, 3) to the unit tangents `t`, each carried to the next sample by the
+    minimal rotation between the two tangents."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(t[0, 0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.empty_like(t)
-    u[0] = np.cross(t[0], helper)
-    u[0] /= np.linalg.norm(u[0])
-    for i in range(1, len(t)):
-        axis = np.cross(t[i - 1], t[i])
-        sin_a = float(np.linalg.norm(axis))
-        cos_a = float(np.dot(t[i - 1], t[i]))
-        w = u[i - 1]
-        if sin_a > 1e-12:
-            k = axis / sin_a
-            w = w * cos_a + np.cross(k, w) * sin_a + k * np.dot(k, w) * (1.0 - cos_a)
-        # Remove the drift off the tangent plane that rounding (or a reversed tangent) leaves.
-        w = w - np.dot(w, t[i]) * t[i]
-        u[i] = w / np.linalg.norm(w)
-    return u
+    first = np.cross(t[0], helper)
+    # For w normal to a, the rotation taking a to b maps w to w - (b.w) / (1 + a.b) (a + b).
+    denominators = 1.0 + np.einsum("ij,ij->i", t[:-1], t[1:])
+    sums = t[:-1] + t[1:]
+    rows = t.tolist()
+    w = (first / np.linalg.norm(first)).tolist()
+    out = [w]
+    for i in range(1, len(rows)):
+        b = rows[i]
+        bw = b[0] * w[0] + b[1] * w[1] + b[2] * w[2]
+        if denominators[i - 1] > 1e-12:  # else the tangent reverses: keep w, project below
+            f = bw / denominators[i - 1]
+            w = [w[0] - f * sums[i - 1, 0], w[1] - f * sums[i - 1, 1], w[2] - f * sums[i - 1, 2]]
+            bw = b[0] * w[0] + b[1] * w[1] + b[2] * w[2]
+        # Keep w on b's normal plane and of unit length despite rounding.
+        w = [w[0] - bw * b[0], w[1] - bw * b[1], w[2] - bw * b[2]]
+        norm = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) ** 0.5
+        w = [w[0] / norm, w[1] / norm, w[2] / norm]
+        out.append(w)
+    return np.array(out)
 
 
 def _import_pyrender() -> Any:
@@ -122,8 +123,9 @@ def _import_pyrender() -> Any:
 class MeshRenderer:
     """An offscreen pyrender context for silhouettes, re-used across frames.
 
-    Creating the context costs a few hundred ms; rendering a frame a few ms. Use it as a
-    context manager, or call `close()`.
+    Creating the context costs ~0.4 s; a 760x570 frame ~10-20 ms on Mesa's llvmpipe (CPU).
+    Use it as a context manager, or call `close()`. A camera of another size resizes the
+    framebuffer. Use each renderer from one thread at a time.
 
     Raises:
         RenderBackendUnavailable: no OpenGL library, or no context could be created.
@@ -155,9 +157,23 @@ class MeshRenderer:
 
     def close(self) -> None:
         """Free the OpenGL context (safe to call twice)."""
-        if self._renderer is not None:
-            self._renderer.delete()
-            self._renderer = None
+        renderer, self._renderer = self._renderer, None
+        if renderer is None:
+            return
+        platform = renderer._platform
+        display = getattr(platform, "_egl_display", None)
+        if display is None:
+            renderer.delete()
+            return
+        # pyrender's delete() ends in eglTerminate, and the EGL display is one per process:
+        # that would kill every other MeshRenderer's context. Free only our own.
+        from OpenGL import EGL
+
+        platform.make_current()
+        renderer._renderer.delete()
+        EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+        EGL.eglDestroyContext(display, platform._egl_context)
+        renderer._renderer = renderer._platform = None  # its __del__ now has nothing to free
 
     def render(
         self,
@@ -186,7 +202,9 @@ class MeshRenderer:
             znear=ZNEAR_MM,
             zfar=ZFAR_MM,
         )
-        scene.add(gl_camera, pose=np.linalg.inv(T) @ _GL_FROM_CV)
+        # Vertices go to the camera frame here, in float64: GL would compose in float32.
+        scene.add(gl_camera, pose=_GL_FROM_CV)
+        R, t = T[:3, :3], T[:3, 3]
         seg: dict[Any, tuple[int, int, int]] = {}
         for m in meshes_in_robot_frame:
             if len(m.faces) == 0:
@@ -197,7 +215,7 @@ class MeshRenderer:
             # A bare primitive, as SEG needs positions only; from_trimesh would compute
             # normals and read bounds (np.infty, gone in numpy 2).
             primitive = pr.Primitive(
-                positions=np.asarray(m.vertices, dtype=np.float32),
+                positions=(np.asarray(m.vertices, dtype=np.float64) @ R.T + t).astype(np.float32),
                 indices=np.concatenate([faces, faces[:, ::-1]]),
             )
             node = scene.add(pr.Mesh([primitive]))

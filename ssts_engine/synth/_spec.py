@@ -81,7 +81,7 @@ class SynthSpec:
     pivot_mm: tuple[float, float, float] = (0.0, 3.0, 30.0)
     # Appearance.
     tissue: Tissue = "phantom"
-    tool_albedo: float = 0.42
+    tool_albedo: float = 0.24
     tool_reflection: float = 0.22  # how much tissue colour the metal mirrors at grazing angles
     tool_specular: float = 1.0
     tissue_specular: float = 1.0
@@ -152,7 +152,7 @@ def _phantom(seed: int, frame_count: int) -> SynthSpec:
         robot_origin_distance_mm=140.0,
         log_rate_hz=100.0,
         guess_rotation_deg=8.0, guess_translation_mm=6.0, pivot_mm=(0.0, 3.0, 30.0),
-        tissue="phantom", tool_albedo=0.46, tool_reflection=0.18, tool_specular=0.9,
+        tissue="phantom", tool_albedo=0.26, tool_reflection=0.18, tool_specular=0.9,
         tissue_specular=0.9, exposure=1.0, noise_sigma=1.8, blur_events=1,
         drift_px=14.0, breathing_px=0.0, pushes=3,
         contact_episodes=2,
@@ -173,7 +173,7 @@ def _colon(seed: int, frame_count: int) -> SynthSpec:
         robot_origin_distance_mm=1000.0,
         log_rate_hz=37.0,
         guess_rotation_deg=9.0, guess_translation_mm=7.0, pivot_mm=(0.0, 3.5, 32.0),
-        tissue="colon", tool_albedo=0.44, tool_reflection=0.26, tool_specular=1.0,
+        tissue="colon", tool_albedo=0.24, tool_reflection=0.26, tool_specular=1.0,
         tissue_specular=1.1, exposure=1.05, noise_sigma=2.2, blur_events=3,
         drift_px=18.0, breathing_px=3.0, pushes=2,
         occlusions_partial=1, contact_episodes=2,
@@ -193,7 +193,7 @@ def _invivo(seed: int, frame_count: int) -> SynthSpec:
         robot_origin_distance_mm=950.0,
         log_rate_hz=60.0,
         guess_rotation_deg=8.5, guess_translation_mm=6.5, pivot_mm=(0.0, 3.0, 30.0),
-        tissue="invivo", tool_albedo=0.40, tool_reflection=0.32, tool_specular=1.2,
+        tissue="invivo", tool_albedo=0.22, tool_reflection=0.32, tool_specular=1.2,
         tissue_specular=1.6, exposure=1.0, noise_sigma=2.6, blur_events=3,
         drift_px=22.0, breathing_px=7.0, breathing_hz=0.23, pushes=0,
         smoke_phases=2, blood=True, occlusions_partial=2, occlusions_complete=1,

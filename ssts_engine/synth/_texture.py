@@ -61,6 +61,11 @@ def _smoothstep(x: F32, lo: float, hi: float) -> F32:
     return (u * u * (3.0 - 2.0 * u)).astype(np.float32)
 
 
+def _ridges(noise: F32, width: float) -> F32:
+    """Smooth crests along the zero lines of a noise field (folds, mucosal ridges)."""
+    return np.exp(-((noise / np.float32(width)) ** 2)).astype(np.float32)
+
+
 def _mix(a: F32 | np.ndarray, b: F32 | np.ndarray, t: F32) -> F32:
     """Per-pixel blend of colours (h, w, 3) or (3,) by t (h, w)."""
     t3 = t[..., None]
@@ -94,22 +99,40 @@ def _vessels(rng: np.random.Generator, shape: tuple[int, int], count: int,
     return cv2.GaussianBlur(out, (0, 0), 0.6 + 0.25 * width[0])
 
 
-def _surface(height: F32, strength: float) -> tuple[F32, F32, F32]:
-    """Unit normals of a height field seen from the camera (z toward the lens)."""
-    gx = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3) * np.float32(strength / 8.0)
-    gy = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3) * np.float32(strength / 8.0)
+def _surface(height: F32, slope: tuple[F32, F32]) -> tuple[F32, F32, F32]:
+    """Unit normals (x, y, z toward the lens) of a height field (mm per px) on a tilted surface.
+
+    `slope` is the tissue's own large-scale tilt (dz/dx, dz/dy): wet highlights need the
+    local relief to turn a facet back toward the lens, so they stay sparse.
+    """
+    gx = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3) * np.float32(1.0 / 8.0) + slope[0]
+    gy = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3) * np.float32(1.0 / 8.0) + slope[1]
     inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
     return (-gx * inv).astype(np.float32), (-gy * inv).astype(np.float32), inv.astype(np.float32)
 
 
-def _lit(albedo: F32, nx: F32, ny: F32, nz: F32, depth_mm: F32, ref_mm: float,
-         height: F32) -> F32:
-    """Lambert under the endoscope's lights (beside the lens), 1/z^2 fall-off, crease shadows."""
-    light = np.array([0.12, -0.18, 1.0]) / math.sqrt(1 + 0.12**2 + 0.18**2)
-    lambert = np.clip(nx * light[0] + ny * light[1] + nz * light[2], 0.0, 1.0)
-    occlusion = np.clip(1.0 + 1.5 * (height - cv2.GaussianBlur(height, (0, 0), 9.0)), 0.55, 1.0)
+def _view(shape: tuple[int, int], c: tuple[float, float], f: float) -> tuple[F32, F32, F32]:
+    """Unit vectors toward the lens, per texture pixel (where it starts, before any drift)."""
+    dx, dy = _grid(shape, c)
+    x, y = dx / np.float32(f), dy / np.float32(f)
+    inv = 1.0 / np.sqrt(1.0 + x * x + y * y)
+    return (-x * inv).astype(np.float32), (-y * inv).astype(np.float32), inv.astype(np.float32)
+
+
+def _tilt(rng: np.random.Generator, shape: tuple[int, int], degrees: float) -> tuple[F32, F32]:
+    """A smoothly varying tilt of about `degrees`, in a direction that wanders slowly."""
+    angle = np.float32(rng.uniform(0, 2 * np.pi)) + 1.2 * fbm(rng, shape, 1.5, 2)
+    mag = np.float32(math.tan(math.radians(degrees))) * (1.0 + 0.35 * fbm(rng, shape, 2.0, 2))
+    return (mag * np.cos(angle)).astype(np.float32), (mag * np.sin(angle)).astype(np.float32)
+
+
+def _lit(albedo: F32, normal: tuple[F32, F32, F32], view: tuple[F32, F32, F32], depth_mm: F32,
+         ref_mm: float, crease: F32) -> F32:
+    """Lambert under the endoscope's lights (at the lens), 1/z^2 fall-off, crease shadows."""
+    lambert = np.clip(normal[0] * view[0] + normal[1] * view[1] + normal[2] * view[2], 0.0, 1.0)
+    occlusion = np.clip(1.0 + (crease - cv2.GaussianBlur(crease, (0, 0), 12.0)), 0.6, 1.0)
     falloff = np.clip((ref_mm / depth_mm) ** 2, 0.0, 2.2)
-    shade = (0.12 + 0.88 * lambert) * occlusion * falloff
+    shade = (0.15 + 0.85 * lambert) * occlusion * falloff
     return (albedo * shade[..., None]).astype(np.float32)
 
 
@@ -118,15 +141,25 @@ def build_texture(rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, 
     """The preset's tissue on a canvas (height, width) whose optical centre is `centre`."""
     shape = (canvas[0] + 2 * margin, canvas[1] + 2 * margin)
     c = (centre[0] + margin, centre[1] + margin)
+    view = _view(shape, c, 0.5 * (spec.fx + spec.fy))
     builders = {"phantom": _phantom, "colon": _colon, "invivo": _invivo}
-    diffuse, height, wet, blood = builders[spec.tissue](rng, shape, c, spec)
-    nx, ny, nz = _surface(height, 1.0)
-    rough = np.clip(0.45 + 0.6 * fbm(rng, shape, 90.0, 2), 0.0, 1.0)
-    surface = np.stack([nx, ny, nz, (wet * rough * rough).astype(np.float32)], axis=2)
-    return TissueTexture(diffuse=diffuse, surface=surface, blood=blood, margin=margin)
+    layers = builders[spec.tissue](rng, shape, c, spec)
+    normal = _surface(layers.height, layers.slope)
+    diffuse = _lit(layers.albedo, normal, view, layers.depth, layers.ref_mm, layers.crease)
+    surface = np.stack([*normal, layers.wet], axis=2)
+    return TissueTexture(diffuse=diffuse, surface=surface, blood=layers.blood, margin=margin)
 
 
-_Layers = tuple[F32, F32, F32, F32 | None]
+@dataclass(frozen=True)
+class _Layers:
+    albedo: F32
+    height: F32  # relief, mm per pixel of slope scale
+    slope: tuple[F32, F32]
+    depth: F32  # mm from the lens
+    ref_mm: float  # depth that the exposure is set for
+    crease: F32  # large-scale relief whose hollows get darker
+    wet: F32
+    blood: F32 | None = None
 
 
 def _grid(shape: tuple[int, int], c: tuple[float, float]) -> tuple[F32, F32]:
@@ -134,36 +167,48 @@ def _grid(shape: tuple[int, int], c: tuple[float, float]) -> tuple[F32, F32]:
     return xs - np.float32(c[0]), ys - np.float32(c[1])
 
 
+def _gloss(rng: np.random.Generator, shape: tuple[int, int], base: float, patchy: float) -> F32:
+    """Wetness: glossy and matte areas, so highlights come in clusters, not everywhere."""
+    g = fbm(rng, shape, 6.0, 3)
+    return np.clip(base + patchy * g, 0.0, 1.0).astype(np.float32)
+
+
 def _phantom(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
              spec: SynthSpec) -> _Layers:
     """Plastic digestive model: pale pink-orange, a white rim, grey patches, a dark opening."""
     h, w = shape
     dx, dy = _grid(shape, c)
-    big = fbm(rng, shape, 2.5, 4)
-    detail = fbm(rng, shape, 12.0, 3)
-    albedo = _mix(np.array([0.80, 0.46, 0.36]), np.array([0.88, 0.62, 0.44]),
-                  _smoothstep(big + 0.3 * detail, -1.2, 1.2))
+    big = fbm(rng, shape, 2.0, 3)
+    folds = _ridges(fbm(rng, shape, 3.0, 2), 0.35) * _smoothstep(fbm(rng, shape, 2.0, 2), -1.2, 1.0)
+    grain = fbm(rng, shape, 40.0, 1)
+    tone = _smoothstep(fbm(rng, shape, 3.0, 2), -2.0, 2.0)
+    albedo = _mix(np.array([0.78, 0.42, 0.33]), np.array([0.90, 0.64, 0.46]), tone)
+    blush = _smoothstep(fbm(rng, shape, 4.0, 2), 0.3, 1.6)
+    albedo = _mix(albedo, np.array([0.70, 0.28, 0.24]), 0.5 * blush)
     # Grey plastic where the paint wore off, as desaturated as the tool.
-    grey = _smoothstep(fbm(rng, shape, 3.0, 4), 0.7, 1.3)
-    albedo = _mix(albedo, np.array([0.50, 0.49, 0.48]) * (1.0 + 0.1 * detail[..., None]), grey)
-    painted = _vessels(rng, shape, 10, (1.5, 3.0), (80.0, 260.0))
-    albedo = _mix(albedo, np.array([0.62, 0.24, 0.22]), 0.45 * painted)
+    grey = _smoothstep(fbm(rng, shape, 2.5, 3), 0.8, 1.3)
+    albedo = _mix(albedo, np.array([0.46, 0.45, 0.44]), grey)
+    painted = _vessels(rng, shape, 8, (2.5, 4.5), (120.0, 320.0))
+    albedo = _mix(albedo, np.array([0.58, 0.20, 0.20]), 0.5 * painted)
+    albedo *= (1.0 + 0.03 * grain)[..., None]
     # The rim of the model's opening: a white ridge along part of an ellipse.
     angle = rng.uniform(0, 2 * np.pi)
     ca, sa = math.cos(angle), math.sin(angle)
     ex = (dx * ca + dy * sa) - np.float32(rng.uniform(-0.2, 0.2) * w)
     ey = (-dx * sa + dy * ca) - np.float32(rng.uniform(0.35, 0.5) * h)
     rim_r = rng.uniform(0.45, 0.6) * h
-    ell = np.sqrt((ex / 1.4) ** 2 + ey**2) - np.float32(rim_r) + 6.0 * detail
-    rim_w = rng.uniform(10.0, 18.0)
+    ell = np.sqrt((ex / 1.4) ** 2 + ey**2) - np.float32(rim_r) + 5.0 * fbm(rng, shape, 6.0, 2)
+    rim_w = rng.uniform(10.0, 16.0)
     rim = np.exp(-((ell / rim_w) ** 2)).astype(np.float32)
-    albedo = _mix(albedo, np.array([0.86, 0.86, 0.84]), np.clip(1.3 * rim, 0.0, 1.0))
-    inside = _smoothstep(-ell, 0.5 * rim_w, 2.5 * rim_w)  # beyond the rim: the model's far side
-    height = (6.0 * big + 1.0 * detail + 4.0 * rim).astype(np.float32)
-    depth = (48.0 + 8.0 * big + 70.0 * inside).astype(np.float32)
-    diffuse = _lit(albedo, *_surface(height, 1.0), depth, 44.0, height)
-    wet = (0.55 + 0.45 * rim).astype(np.float32)
-    return diffuse, height, wet, None
+    albedo = _mix(albedo, np.array([0.85, 0.85, 0.83]), np.clip(1.4 * rim, 0.0, 1.0))
+    inside = _smoothstep(-ell, 0.8 * rim_w, 4.0 * rim_w)  # beyond the rim: the model's far side
+    height = (25.0 * big + 8.0 * folds + 0.3 * grain + 14.0 * rim).astype(np.float32)
+    depth = (46.0 + 8.0 * big + 30.0 * inside).astype(np.float32)
+    return _Layers(
+        albedo=albedo, height=height, slope=_tilt(rng, shape, 22.0), depth=depth, ref_mm=52.0,
+        crease=(3.0 * folds).astype(np.float32),
+        wet=np.maximum(_gloss(rng, shape, 0.7, 0.2), rim),
+    )
 
 
 def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
@@ -175,33 +220,38 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
     angle = rng.uniform(0, np.pi)
     ca, sa = math.cos(angle), math.sin(angle)
     ux, uy = dx - np.float32(lumen[0]), dy - np.float32(lumen[1])
+    stretch = np.float32(rng.uniform(1.0, 1.3))
     a = ux * ca + uy * sa
-    b = (-ux * sa + uy * ca) * np.float32(rng.uniform(1.0, 1.3))
-    warp = fbm(rng, shape, 3.0, 3)
-    rho = (np.sqrt(a * a + b * b) / np.float32(0.62 * max(h, w)) * (1.0 + 0.08 * warp)).astype(np.float32)
+    b = (-ux * sa + uy * ca) * stretch
+    scale = np.float32(0.62 * max(h, w))
+    rho = (np.sqrt(a * a + b * b) / scale * (1.0 + 0.08 * fbm(rng, shape, 3.0, 3))).astype(np.float32)
     theta = np.arctan2(b, a)
-    height = np.zeros(shape, np.float32)
+    folds = np.zeros(shape, np.float32)
     r = rng.uniform(0.1, 0.14)
     while r < 1.4:
-        # Folds are partial rings whose height varies around the lumen.
+        # Folds are partial rings whose height varies around the lumen; sharp on the near side.
         phase = rng.uniform(0, 2 * np.pi)
-        along = 0.55 + 0.45 * np.sin(theta * rng.integers(1, 3) + phase).astype(np.float32)
-        width = 0.10 * r
-        height += np.float32(14.0 * r) * along * np.exp(-(((rho - r) / width) ** 2)).astype(np.float32)
+        along = np.clip(0.5 + 0.7 * np.sin(theta * int(rng.integers(1, 3)) + phase), 0.0, 1.0)
+        width = 0.09 * r
+        u = (rho - np.float32(r)) / np.float32(width)
+        profile = np.where(u < 0, np.exp(-(u * u) * 2.5), np.exp(-(u * u) * 0.6)).astype(np.float32)
+        folds += along.astype(np.float32) * profile
         r *= rng.uniform(1.3, 1.5)
-    detail = fbm(rng, shape, 14.0, 3)
-    height += 0.6 * detail
-    albedo = _mix(np.array([0.86, 0.45, 0.44]), np.array([0.80, 0.36, 0.40]),
-                  _smoothstep(fbm(rng, shape, 4.0, 4), -1.5, 1.5))
-    painted = _vessels(rng, shape, 14, (1.0, 2.5), (60.0, 200.0))
-    albedo = _mix(albedo, np.array([0.58, 0.18, 0.24]), 0.4 * painted)
+    detail = fbm(rng, shape, 14.0, 2)
+    height = (18.0 * folds + 0.6 * detail).astype(np.float32)
+    albedo = _mix(np.array([0.86, 0.45, 0.44]), np.array([0.78, 0.34, 0.38]),
+                  _smoothstep(fbm(rng, shape, 4.0, 2), -1.8, 1.8))
+    painted = _vessels(rng, shape, 16, (1.5, 3.0), (60.0, 200.0))
+    albedo = _mix(albedo, np.array([0.60, 0.20, 0.26]), 0.35 * painted)
     depth = np.clip(19.0 / (rho + 0.07), 16.0, 400.0).astype(np.float32)
-    nx, ny, nz = _surface(height, 1.0)
-    # The wall runs along the view: it faces the lens more the nearer it is.
-    wall = np.clip(0.25 + 0.9 * rho, 0.25, 1.0).astype(np.float32)
-    diffuse = _lit(albedo, nx, ny, nz * wall, depth, 30.0, height)
-    wet = np.full(shape, 0.85, np.float32)
-    return diffuse, height, wet, None
+    # The wall runs along the view and leans away from the lumen: steeper close to it.
+    lean = np.float32(1.0) / np.maximum(rho, np.float32(0.12)) * np.float32(0.35)
+    rx, ry = ux / np.maximum(rho * scale, 1.0), uy / np.maximum(rho * scale, 1.0)
+    slope = ((-lean * rx).astype(np.float32), (-lean * ry).astype(np.float32))
+    return _Layers(
+        albedo=albedo, height=height, slope=slope, depth=depth, ref_mm=30.0,
+        crease=(10.0 * folds).astype(np.float32), wet=_gloss(rng, shape, 0.8, 0.25),
+    )
 
 
 def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
@@ -209,42 +259,51 @@ def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, fl
     """Porcine mucosa: deep red, vessels, fat, pale dissected patches, blood that spreads."""
     h, w = shape
     dx, dy = _grid(shape, c)
-    big = fbm(rng, shape, 2.5, 4)
+    big = fbm(rng, shape, 2.0, 3)
     mid = fbm(rng, shape, 8.0, 3)
-    albedo = _mix(np.array([0.50, 0.08, 0.07]), np.array([0.72, 0.24, 0.20]),
-                  _smoothstep(big + 0.5 * mid, -1.5, 1.5))
-    fat = _smoothstep(fbm(rng, shape, 4.0, 4), 1.0, 1.6)
-    albedo = _mix(albedo, np.array([0.78, 0.58, 0.34]), 0.8 * fat)
+    albedo = _mix(np.array([0.48, 0.07, 0.06]), np.array([0.70, 0.22, 0.18]),
+                  _smoothstep(big + 0.4 * mid, -2.0, 2.0))
+    fat = _smoothstep(fbm(rng, shape, 3.0, 3), 1.0, 1.7)
+    albedo = _mix(albedo, np.array([0.76, 0.56, 0.32]), 0.75 * fat)
     # Dissected submucosa: pale, nearly grey pink.
-    pale = _smoothstep(fbm(rng, shape, 3.0, 4), 1.1, 1.6)
-    albedo = _mix(albedo, np.array([0.70, 0.55, 0.52]), 0.85 * pale)
+    pale = _smoothstep(fbm(rng, shape, 2.5, 3), 1.0, 1.6)
+    albedo = _mix(albedo, np.array([0.66, 0.52, 0.50]), 0.85 * pale)
     deep = _vessels(rng, shape, 14, (5.0, 10.0), (150.0, 450.0))
     deep = cv2.GaussianBlur(deep, (0, 0), 3.0)
-    albedo = _mix(albedo, np.array([0.26, 0.05, 0.12]), np.clip(0.8 * deep, 0, 1))
-    small = _vessels(rng, shape, 50, (1.0, 3.0), (40.0, 180.0))
-    albedo = _mix(albedo, np.array([0.36, 0.03, 0.04]), np.clip(0.9 * small, 0, 1))
-    ridges = np.abs(fbm(rng, shape, 6.0, 4)).astype(np.float32)
-    height = (5.0 * big + 3.0 * (1.0 - ridges) + 0.5 * mid).astype(np.float32)
+    albedo = _mix(albedo, np.array([0.24, 0.05, 0.12]), np.clip(0.75 * deep, 0, 1))
+    small = _vessels(rng, shape, 45, (1.0, 2.5), (40.0, 180.0))
+    albedo = _mix(albedo, np.array([0.34, 0.03, 0.04]), np.clip(0.85 * small, 0, 1))
+    ridges = _ridges(fbm(rng, shape, 5.0, 3), 0.3)
+    height = (30.0 * big + 7.0 * ridges + 0.5 * mid).astype(np.float32)
     depth = (38.0 + 7.0 * big - 0.025 * dy).astype(np.float32)
-    diffuse = _lit(albedo, *_surface(height, 1.0), depth, 40.0, height)
-    wet = np.clip(0.7 + 0.3 * mid, 0.2, 1.0).astype(np.float32)
     blood = None
     if spec.blood:
-        duration = spec.frame_count / spec.fps
-        t_appear = np.full(shape, np.inf, np.float32)
-        for _ in range(int(rng.integers(2, 4))):
-            sx, sy = rng.uniform(0.2, 0.8) * w, rng.uniform(0.35, 0.85) * h
-            t0 = rng.uniform(0.3, 0.8) * duration
-            speed = rng.uniform(25.0, 60.0)  # px/s
-            dist = np.sqrt((dx + np.float32(c[0] - sx)) ** 2 + (dy + np.float32(c[1] - sy)) ** 2)
-            reach = dist * (1.0 + 0.5 * mid) / np.float32(speed)
-            limit = rng.uniform(0.6, 1.2) * 90.0 / speed  # pools stop spreading
-            t_src = np.where(reach < limit, t0 + reach, np.inf).astype(np.float32)
-            t_appear = np.minimum(t_appear, t_src)
-        shade = np.clip(0.5 + 0.5 * _surface(height, 1.0)[2], 0.0, 1.0)
-        shade = shade * np.clip((40.0 / depth) ** 2, 0.0, 2.0)
-        blood = np.stack([t_appear, shade.astype(np.float32)], axis=2)
-    return diffuse, height, wet, blood
+        blood = _blood(rng, shape, c, spec, dx, dy, mid, height, depth)
+    return _Layers(
+        albedo=albedo, height=height, slope=_tilt(rng, shape, 25.0), depth=depth, ref_mm=40.0,
+        crease=(6.0 * ridges + 4.0 * big).astype(np.float32), wet=_gloss(rng, shape, 0.75, 0.35),
+        blood=blood,
+    )
+
+
+def _blood(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec,
+           dx: F32, dy: F32, mid: F32, height: F32, depth: F32) -> F32:
+    """(h, w, 2): when blood reaches each pixel (s; inf: never) and how it is lit."""
+    h, w = shape
+    duration = spec.frame_count / spec.fps
+    t_appear = np.full(shape, np.inf, np.float32)
+    for _ in range(int(rng.integers(2, 4))):
+        sx, sy = rng.uniform(0.2, 0.8) * w, rng.uniform(0.35, 0.85) * h
+        t0 = rng.uniform(0.3, 0.8) * duration
+        speed = rng.uniform(25.0, 60.0)  # px/s
+        dist = np.sqrt((dx + np.float32(c[0] - sx)) ** 2 + (dy + np.float32(c[1] - sy)) ** 2)
+        reach = dist * (1.0 + 0.5 * mid) / np.float32(speed)
+        limit = rng.uniform(0.6, 1.2) * 90.0 / speed  # pools stop spreading
+        t_src = np.where(reach < limit, t0 + reach, np.inf).astype(np.float32)
+        t_appear = np.minimum(t_appear, t_src)
+    shade = np.clip(0.6 + 0.02 * (height - cv2.GaussianBlur(height, (0, 0), 8.0)), 0.3, 1.0)
+    shade = shade * np.clip((40.0 / depth) ** 2, 0.0, 2.0)
+    return np.stack([t_appear, shade.astype(np.float32)], axis=2)
 
 
 class TissueMotion:
@@ -282,6 +341,9 @@ class TissueMotion:
         self._gshape = (gh, gw)
         base_y, base_x = np.mgrid[0:h, 0:w].astype(np.float32)
         self._base = (base_x + np.float32(margin), base_y + np.float32(margin))
+        # Half-resolution pixel i covers canvas pixels 2i and 2i + 1: its centre is at 2i + 0.5.
+        hy, hx = np.mgrid[0 : (h + 1) // 2, 0 : (w + 1) // 2].astype(np.float32)
+        self._base_half = (2 * hx + np.float32(margin + 0.5), 2 * hy + np.float32(margin + 0.5))
 
     @staticmethod
     def bound(spec: SynthSpec) -> int:
@@ -292,8 +354,9 @@ class TissueMotion:
         amp, hz, phase = self._breath
         return math.sin(2 * math.pi * hz * t + phase) + 0.25 * math.sin(4 * math.pi * hz * t + 2 * phase)
 
-    def maps(self, t: float) -> tuple[F32, F32]:
-        """cv2.remap maps: where each canvas pixel samples the texture at time t."""
+    def maps(self, t: float) -> tuple[tuple[F32, F32], tuple[F32, F32]]:
+        """cv2.remap maps at time t, at full and half resolution: where each canvas pixel
+        samples the texture."""
         disp = np.zeros((*self._gshape, 2), np.float32)
         for k, (amp, hz, phase) in enumerate(self._drift):
             disp[..., k % 2] += np.float32(amp * math.sin(2 * math.pi * hz * t + phase))
@@ -308,4 +371,8 @@ class TissueMotion:
         np.clip(disp, -lim, lim, out=disp)
         h, w = self.canvas
         full = cv2.resize(disp, (w, h), interpolation=cv2.INTER_LINEAR)
-        return self._base[0] + full[..., 0], self._base[1] + full[..., 1]
+        half = cv2.resize(disp, self._base_half[0].shape[::-1], interpolation=cv2.INTER_LINEAR)
+        return (
+            (self._base[0] + full[..., 0], self._base[1] + full[..., 1]),
+            (self._base_half[0] + half[..., 0], self._base_half[1] + half[..., 1]),
+        )

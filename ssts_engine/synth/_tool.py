@@ -117,91 +117,102 @@ def shade_tool(
     pad = 4
     x0, y0 = max(0, x - pad), max(0, y - pad)
     x1, y1 = min(W, x + w + pad), min(H, y + h + pad)
-    f = 0.5 * (camera.fx + camera.fy)
-    near = 1.0 + bb.radius_mm
-    clipped = _clip_to_near(transform_points(T_cam_robot, bb.points), bb.s, near)
+    clipped = _clip_to_near(transform_points(T_cam_robot, bb.points), bb.s, 1.0 + bb.radius_mm)
     if clipped is None:
         return None
-    p_front, s_front = clipped
-    # Work on a region larger than the crop so the centreline is found even just outside it.
-    ext = int(min(150, max(8, f * bb.radius_mm / float(p_front[:, 2].min()))))
-    rx0, ry0, rx1, ry1 = x0 - ext, y0 - ext, x1 + ext, y1 + ext
-    rw, rh = rx1 - rx0, ry1 - ry0
-
-    pts, s_vals = _dense_centreline(camera, p_front, s_front)
+    pts, s_vals = _dense_centreline(camera, *clipped)
+    # Look for the centreline a little beyond the crop: the tube's axis may leave the image
+    # before its side does.
+    ext = 48
+    rx0, ry0 = x0 - ext, y0 - ext
+    rw, rh = x1 - x0 + 2 * ext, y1 - y0 + 2 * ext
     uv = np.rint(pts[:, :2]).astype(np.int64) - np.array([rx0, ry0])
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < rw) & (uv[:, 1] >= 0) & (uv[:, 1] < rh)
-    if not inside.any():
+    keep = np.flatnonzero((uv[:, 0] >= 0) & (uv[:, 0] < rw) & (uv[:, 1] >= 0) & (uv[:, 1] < rh))
+    if keep.size == 0:
         return None
     direction = np.gradient(pts[:, :2], axis=0)
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-9)
     idx = np.full((rh, rw), -1, np.int32)
-    keep = np.flatnonzero(inside)
     idx[uv[keep, 1], uv[keep, 0]] = keep.astype(np.int32)
     _, labels = cv2.distanceTransformWithLabels(
         (idx < 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
     )
-    zero_flat = np.flatnonzero(idx.ravel() >= 0)
-    sub = (slice(y0 - ry0, y1 - ry0), slice(x0 - rx0, x1 - rx0))
-    nearest_flat = zero_flat[labels[sub] - 1]
-    k = idx.ravel()[nearest_flat]
-    cy_, cx_ = np.divmod(nearest_flat, rw)
-    gy, gx = np.mgrid[y0 - ry0 : y1 - ry0, x0 - rx0 : x1 - rx0]
-    vx, vy = (gx - cx_).astype(np.float32), (gy - cy_).astype(np.float32)
-    dist_c = np.sqrt(vx * vx + vy * vy)
-    d = direction[k]
-    side = np.where(d[..., 0] * vy - d[..., 1] * vx >= 0, 1.0, -1.0).astype(np.float32)
+    centre_flat = np.flatnonzero(idx.ravel() >= 0)  # labels count zero pixels in row-major order
 
     mask = silhouette[y0:y1, x0:x1]
-    dist_e = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
-    a = np.where(mask > 0, dist_c / np.maximum(dist_c + dist_e, 1e-3), 1.0).astype(np.float32)
-    a = np.clip(a, 0.0, 1.0)
+    work = cv2.dilate(mask, np.ones((5, 5), np.uint8))
+    py, px = np.nonzero(work)
+    ry, rx = py + ext, px + ext
+    nearest = centre_flat[labels[ry, rx] - 1]
+    k = idx.ravel()[nearest]
+    cy_, cx_ = np.divmod(nearest, rw)
+    vx, vy = (rx - cx_).astype(np.float32), (ry - cy_).astype(np.float32)
+    dist_c = np.sqrt(vx * vx + vy * vy)
+    dist_e = cv2.distanceTransform(mask, cv2.DIST_L2, 3)[py, px]
+    inside = mask[py, px] > 0
+    a = np.where(inside, dist_c / np.maximum(dist_c + dist_e, 1e-3), 1.0).astype(np.float32)
+    d = direction[k].astype(np.float32)
+    side = np.where(d[:, 0] * vy - d[:, 1] * vx >= 0, 1.0, -1.0).astype(np.float32)
     a_signed = side * a
     s_px = s_vals[k].astype(np.float32)
     z_px = pts[k, 2].astype(np.float32)
+    colour = _shade(look, a, a_signed, d, s_px, z_px, bend_start_mm, tip_start_mm, grip_deg,
+                    environment[py + y0, px + x0])
 
+    hh, ww = y1 - y0, x1 - x0
+    rgb = np.zeros((hh, ww, 3), np.float32)
+    rgb[py, px] = colour
+    depth = np.full((hh, ww), np.inf, np.float32)
+    depth[py, px] = z_px
+    alpha = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.6)
+    if float(z_px.min()) < 13.0:
+        rgb, alpha = _defocus(rgb, alpha, depth)
+    return ToolLayer(x0=x0, y0=y0, rgb=rgb, alpha=alpha, depth=depth)
+
+
+def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
+           bend_start_mm: float, tip_start_mm: float, grip_deg: float, env: F32) -> F32:
+    """Colour (n, 3) of tube pixels from where they lie across (a) and along (s) the tube."""
     facing = np.sqrt(np.maximum(1.0 - a * a, 0.0))
     table = np.clip(s_px / _S_STEP_MM, 0, look.albedo_along.size - 1).astype(np.int32)
     albedo = (look.albedo * look.albedo_along[table]).astype(np.float32)
     # The bending section's vertebrae show as faint rings under the sheath.
     in_bend = (s_px > bend_start_mm) & (s_px < tip_start_mm)
-    rings = 1.0 - 0.10 * (0.5 + 0.5 * np.cos(2 * np.pi * (s_px - bend_start_mm) / 1.3)) ** 4
+    rings = 1.0 - 0.12 * (0.5 + 0.5 * np.cos(2 * np.pi * (s_px - bend_start_mm) / 1.3)) ** 4
     albedo = np.where(in_bend, albedo * rings, albedo)
     tip = s_px >= tip_start_mm - 0.3
-    albedo = np.where(tip, 0.32 * albedo, albedo)
+    albedo = np.where(tip, 0.3 * albedo, albedo)
     slit = 0.05 + 0.22 * min(max(grip_deg, 0.0), 60.0) / 60.0
     jaw_gap = tip & (np.abs(a_signed) < slit) & (s_px > tip_start_mm + 1.5)
-    albedo = np.where(jaw_gap, 0.05, albedo)
+    albedo = np.where(jaw_gap, 0.04, albedo)
 
     # Two light guides beside the lens: two close stripes, offset with the tube's direction.
-    perp_x, perp_y = -d[..., 1], d[..., 0]
+    perp_x, perp_y = -d[:, 1], d[:, 0]
     spec = np.zeros_like(a)
     for (lx, ly), strength in (((0.55, -0.83), 1.0), ((-0.7, -0.7), 0.6)):
         centre = 0.12 * (perp_x * lx + perp_y * ly)
-        spec += np.float32(strength) * np.exp(-(((a_signed - centre) / 0.11) ** 2)).astype(np.float32)
+        spec += np.float32(strength) * np.exp(-(((a_signed - centre) / 0.1) ** 2))
     spec *= (look.specular * look.specular_along[table]).astype(np.float32)
     spec = np.where(tip, 0.5 * spec, spec)
 
-    falloff = np.clip((32.0 / np.maximum(z_px, 1.0)) ** 2, 0.15, 5.0)
-    fresnel = look.reflection * (0.35 + 0.65 * a**4)
-    env = environment[y0:y1, x0:x1]
+    falloff = np.clip((30.0 / np.maximum(z_px, 1.0)) ** 2, 0.15, 3.0)
+    fresnel = look.reflection * (0.4 + 0.6 * a**4)
     tint = np.array([0.97, 0.99, 1.03], np.float32)
-    diffuse = (albedo * (0.18 + 0.82 * facing))[..., None] * tint
-    rgb = (diffuse + 0.55 * spec[..., None]) * falloff[..., None] + fresnel[..., None] * env * 1.3
-    alpha = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.6)
+    diffuse = (albedo * (0.2 + 0.8 * facing))[:, None] * tint
+    return ((diffuse + 0.7 * spec[:, None]) * falloff[:, None] + fresnel[:, None] * env * 1.4).astype(
+        np.float32
+    )
 
-    # Out of focus close to the lens: blend toward a blurred copy.
-    near_w = np.clip((13.0 - z_px) / 7.0, 0.0, 1.0)
-    if float(near_w.max()) > 0.05:
-        sigma = 4.0
-        rgb_b = cv2.GaussianBlur(rgb * alpha[..., None], (0, 0), sigma)
-        alpha_b = cv2.GaussianBlur(alpha, (0, 0), sigma)
-        rgb_b = rgb_b / np.maximum(alpha_b, 1e-3)[..., None]
-        near_b = cv2.GaussianBlur(near_w, (0, 0), sigma)
-        rgb = rgb + (rgb_b - rgb) * near_b[..., None]
-        alpha = alpha + (alpha_b - alpha) * near_b
-    return ToolLayer(x0=x0, y0=y0, rgb=rgb.astype(np.float32), alpha=alpha.astype(np.float32),
-                     depth=z_px)
+
+def _defocus(rgb: F32, alpha: F32, depth: F32) -> tuple[F32, F32]:
+    """Close to the lens the tool is out of focus: blend toward a blurred copy."""
+    sigma = 4.0
+    near = np.where(np.isfinite(depth), np.clip((13.0 - depth) / 7.0, 0.0, 1.0), 0.0).astype(np.float32)
+    rgb_b = cv2.GaussianBlur(rgb * alpha[..., None], (0, 0), sigma)
+    alpha_b = cv2.GaussianBlur(alpha, (0, 0), sigma)
+    rgb_b = rgb_b / np.maximum(alpha_b, 1e-3)[..., None]
+    near = cv2.GaussianBlur(near, (0, 0), sigma)
+    return rgb + (rgb_b - rgb) * near[..., None], alpha + (alpha_b - alpha) * near
 
 
 def _clip_to_near(p_cam: Array, s: Array, near: float) -> tuple[Array, Array] | None:

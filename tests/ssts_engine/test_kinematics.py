@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -64,9 +65,7 @@ def webster_jones(kappa: float, phi: float, s: float) -> np.ndarray:
     )
 
 
-def integrate_centreline(
-    joints: ArmJoints, arm: Arm, s_eval: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def integrate_centreline(joints: ArmJoints, arm: Arm, s_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Points and tangents at arc lengths `s_eval`, by integrating the curve numerically.
 
     dp/ds = t everywhere; in the bending section dt/ds = kappa n, dn/ds = -kappa t, with n
@@ -88,13 +87,11 @@ def integrate_centreline(
     breaks = [0.0, insertion, insertion + L, end]
     points, tangents = np.zeros((len(s_eval), 3)), np.zeros((len(s_eval), 3))
     y = y0
-    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+    for a, b in itertools.pairwise(breaks):
         if b <= a:
             continue
         sel = (s_eval >= a) & (s_eval <= b)
-        sol = solve_ivp(
-            rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True
-        )
+        sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
         if sel.any():
             out = sol.sol(s_eval[sel])
             points[sel], tangents[sel] = out[0:3].T, out[3:6].T
@@ -127,9 +124,7 @@ def test_transform_matches_webster_jones(seed: int) -> None:
         kappa = float(rng.uniform(-0.2, 0.2))
         phi = float(rng.uniform(-math.pi, math.pi))
         s = float(rng.uniform(0.0, 30.0))
-        assert_allclose(
-            constant_curvature_transform(kappa, phi, s), webster_jones(kappa, phi, s), atol=1e-12
-        )
+        assert_allclose(constant_curvature_transform(kappa, phi, s), webster_jones(kappa, phi, s), atol=1e-12)
 
 
 def test_transform_is_rigid() -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -66,6 +68,26 @@ def test_the_issue_example_parses() -> None:
     assert (s.search_bounds.rotation_deg, s.search_bounds.translation_mm) == (15.0, 15.0)
     assert s.search_bounds.pivot_mm is None
     assert parse_surgery(EXAMPLE.encode("utf-8")).name == "porcine-07"
+
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "surgery-format.md"
+
+
+def documented_example() -> str:
+    """The full example of docs/surgery-format.md (its first json block)."""
+    return re.findall(r"```json\n(.*?)```", DOCS.read_text(), re.DOTALL)[0]
+
+
+def test_the_documented_two_arm_example_parses() -> None:
+    s = parse_surgery(documented_example())
+    assert [a.name for a in s.arms] == ["left", "right"]
+    left, right = s.arms
+    assert (left.angle_scale, left.length_scale) == (pytest.approx(math.pi / 180), 1.0)
+    assert (right.angle_scale, right.length_scale) == (1.0, 1000.0)
+    assert s.camera.has_distortion
+    # The channels sit either side of the lens, tilted towards the optical axis.
+    assert left.T_robot_arm[0, 3] == -7.0 and left.T_robot_arm[0, 2] > 0
+    assert right.T_robot_arm[0, 3] == 7.0 and right.T_robot_arm[0, 2] < 0
 
 
 def _set(path: str, value: Any) -> Any:
@@ -149,9 +171,7 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize(
-    ("mutate", "field", "fragment"), [b[1:] for b in BAD], ids=[b[0] for b in BAD]
-)
+@pytest.mark.parametrize(("mutate", "field", "fragment"), [b[1:] for b in BAD], ids=[b[0] for b in BAD])
 def test_bad_input_names_the_field(mutate: Any, field: str, fragment: str) -> None:
     doc = example()
     mutate(doc)
@@ -247,7 +267,6 @@ def test_round_trip_through_dict_and_json() -> None:
 
 
 # Found while writing these tests; surgery.py belongs to another engineer (reported).
-@pytest.mark.xfail(strict=True, reason="surgery.py: robot.* unknown fields are not rejected")
 def test_unknown_field_in_robot_is_rejected() -> None:
     doc = example()
     doc["robot"]["camera"] = {}
@@ -256,9 +275,6 @@ def test_unknown_field_in_robot_is_rejected() -> None:
     assert info.value.field == "robot.camera"
 
 
-@pytest.mark.xfail(
-    strict=True, raises=TypeError, reason="surgery.py: a list as a unit raises TypeError"
-)
 def test_unit_given_as_a_list_is_a_format_error() -> None:
     doc = example()
     doc["robot"]["arms"][0]["units"]["angle"] = ["deg"]
@@ -266,9 +282,6 @@ def test_unit_given_as_a_list_is_a_format_error() -> None:
         parse_surgery(json.dumps(doc))
 
 
-@pytest.mark.xfail(
-    strict=True, raises=OverflowError, reason="surgery.py: integer() lets OverflowError escape"
-)
 def test_infinite_width_is_a_format_error() -> None:
     with pytest.raises(SurgeryFormatError):
         parse_surgery(EXAMPLE.replace('"width": 760', '"width": Infinity'))

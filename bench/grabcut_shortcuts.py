@@ -1,0 +1,86 @@
+"""Does each GrabCut shortcut change the answer? (issue 2, point 6)
+
+On each generated surgery, a fixed set of poses (half drawn over the search box, half near
+the true pose, where the search ends) is scored with the paper's cost (full resolution,
+whole frame, 5 GrabCut iterations) and with each shortcut (crop to the probable region plus
+a margin, reduced resolution, fewer iterations). For each variant it prints the time per
+pose (19 frames, all cores), the correlation of its scores with the full cost's, and the
+label IoU against ground truth of the pose it ranks best, next to the full cost's choice.
+A shortcut is kept only if that IoU drops by at most 0.01.
+
+    .venv/bin/python bench/grabcut_shortcuts.py [--poses 24] [--surgeries phantom colon invivo]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.calibration import PRESETS, mean_iou  # noqa: E402
+from ssts_engine import io  # noqa: E402
+from ssts_engine.calibration import PaperCost, PaperCostConfig, Problem  # noqa: E402
+from ssts_engine.cli import load_calibration_frames  # noqa: E402
+from ssts_engine.geometry import correction_between  # noqa: E402
+from ssts_engine.synth import generate, preset, write_synthetic_surgery  # noqa: E402
+
+VARIANTS = {
+    "paper (full, 5 it)": PaperCostConfig(),
+    "crop": PaperCostConfig(crop_margin_px=24),
+    "half": PaperCostConfig(scale=0.5),
+    "crop + half": PaperCostConfig(scale=0.5, crop_margin_px=24),
+    "crop + half, 3 it": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3),
+    "crop + half, 1 it": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=1),
+    "crop + quarter, 3 it": PaperCostConfig(scale=0.25, crop_margin_px=24, grabcut_iterations=3),
+}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--surgeries", nargs="+", default=list(PRESETS), choices=PRESETS)
+    p.add_argument("--poses", type=int, default=24)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    rng = np.random.default_rng(args.seed)
+    print("| surgery | variant | ms per pose | corr. with full | IoU of its best pose | IoU of full's best | kept |")
+    print("|---|---|---|---|---|---|---|")
+    for name in args.surgeries:
+        with tempfile.TemporaryDirectory() as tmp:
+            synth = generate(preset(name, seed=args.seed, frame_count=300))
+            write_synthetic_surgery(synth, Path(tmp))
+            surgery = io.load_surgery(Path(tmp) / "surgery.json")
+            frames = load_calibration_frames(Path(tmp) / "video.mp4", Path(tmp) / "joints.csv", surgery, None)
+            truth = {f.index: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(f.index))
+                     for f in frames}
+        problem = Problem(surgery, frames)
+        x_true = np.concatenate(correction_between(surgery.T_cam_robot_guess, synth.T_cam_robot_true, problem.pivot))
+        half = args.poses // 2
+        poses = [rng.uniform(problem.lower, problem.upper) for _ in range(args.poses - half)]
+        spread = 0.04 * (problem.upper - problem.lower)
+        poses += [np.clip(x_true + rng.normal(0, 1, 6) * spread, problem.lower, problem.upper) for _ in range(half)]
+        ious = np.array([mean_iou(problem.labels(problem.transform(x)), truth) for x in poses])
+        full_scores = None
+        for label, config in VARIANTS.items():
+            cost = PaperCost(problem, config, workers=2)
+            started = time.perf_counter()
+            scores = np.array([cost(x) for x in poses])
+            ms = (time.perf_counter() - started) / len(poses) * 1e3
+            cost.close()
+            if full_scores is None:
+                full_scores = scores
+            corr = float(np.corrcoef(scores, full_scores)[0, 1])
+            best_iou = float(ious[int(np.argmax(scores))])
+            full_best = float(ious[int(np.argmax(full_scores))])
+            kept = "yes" if best_iou >= full_best - 0.01 else "no"
+            print(f"| {name} | {label} | {ms:.0f} | {corr:.3f} | {best_iou:.3f} | {full_best:.3f} | {kept} |",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Writing a synthetic surgery to disk: what a user uploads, and the truth beside it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import av
+import cv2
+import numpy as np
+
+from ..surgery import surgery_to_dict
+from ._scene import SyntheticSurgery
+
+
+@dataclass(frozen=True)
+class SyntheticSurgeryFiles:
+    """Paths written by `write_synthetic_surgery`."""
+
+    root: Path
+    video: Path
+    joints: Path
+    surgery: Path
+    truth: Path
+    ground_truth_dir: Path
+
+
+def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> SyntheticSurgeryFiles:
+    """Write video.mp4 (H.264, raw frames), joints.csv, surgery.json, truth.json and
+    ground_truth/NNNNN.png (0/255). Frames are streamed: one in memory at a time."""
+    out_dir = Path(out_dir)
+    gt_dir = out_dir / "ground_truth"
+    gt_dir.mkdir(parents=True, exist_ok=True)
+    files = SyntheticSurgeryFiles(
+        root=out_dir, video=out_dir / "video.mp4", joints=out_dir / "joints.csv",
+        surgery=out_dir / "surgery.json", truth=out_dir / "truth.json", ground_truth_dir=gt_dir,
+    )
+    files.joints.write_text(surgery.joint_log_csv())
+    files.surgery.write_text(json.dumps(surgery_to_dict(surgery.surgery), indent=2) + "\n")
+
+    spec = surgery.spec
+    rate = Fraction(spec.fps).limit_denominator(1001)
+    occlusion: list[float] = []
+    with av.open(str(files.video), mode="w") as container:
+        stream = container.add_stream("libx264", rate=rate)
+        stream.width, stream.height = spec.width, spec.height
+        stream.pix_fmt = "yuv420p"
+        stream.bit_rate = spec.video_bit_rate
+        stream.codec_context.time_base = 1 / rate
+        stream.options = {"preset": "veryfast", "threads": "2"}
+        for i in range(surgery.frame_count):
+            f = surgery.render(i)
+            frame = av.VideoFrame.from_ndarray(f.rgb, format="rgb24")
+            frame.pts = i
+            for packet in stream.encode(frame):
+                container.mux(packet)
+            cv2.imwrite(str(gt_dir / f"{i:05d}.png"), f.ground_truth * np.uint8(255))
+            occlusion.append(f.occlusion_fraction)
+        for packet in stream.encode():
+            container.mux(packet)
+
+    files.truth.write_text(json.dumps(_truth(surgery, occlusion), indent=2) + "\n")
+    return files
+
+
+def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:
+    spec = surgery.spec
+    rot, trans = spec.guess_rotation_deg, spec.guess_translation_mm
+    names = [a.name for a in surgery.surgery.arms]
+    frames = []
+    for i in range(surgery.frame_count):
+        frames.append({
+            "index": i,
+            "time_s": float(surgery.frame_times[i]),
+            "joints": {
+                n: {"rotation_deg": float(np.degrees(q.rotation)), "insertion_mm": q.insertion,
+                    "bending_deg": float(np.degrees(q.bending))}
+                for n, q in zip(names, surgery.true_joints[i], strict=True)
+            },
+            "in_contact": bool(surgery.in_contact[i]),
+            "occlusion_fraction": occlusion[i],
+        })
+    return {
+        "preset": spec.preset,
+        "seed": spec.seed,
+        "frame_count": spec.frame_count,
+        "fps": spec.fps,
+        "T_cam_robot": surgery.T_cam_robot_true.tolist(),
+        "pivot_mm": surgery.pivot_cam.tolist(),
+        "guess_error": {"rotation_deg": rot, "translation_mm": trans},
+        "frames": frames,
+    }

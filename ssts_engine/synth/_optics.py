@@ -1,0 +1,140 @@
+"""The endoscope between the scene and the file: lens distortion, vignetting, exposure,
+motion blur and sensor noise.
+
+The scene is drawn on an undistorted pinhole canvas. With lens distortion the canvas is
+padded so that it covers every raw pixel (barrel distortion shows more than the
+same-size pinhole grid), then warped onto the raw grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..surgery import Camera
+
+F32 = NDArray[np.float32]
+U8 = NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """The pinhole grid the scene is drawn on, and how it maps onto the raw grid.
+
+    `raw_to_canvas` gives, for each raw pixel, the canvas pixel it shows (None: the same).
+    """
+
+    camera: Camera
+    raw: Camera
+    raw_to_canvas: tuple[F32, F32] | None
+
+    def image_to_raw(self, image: F32) -> F32:
+        if self.raw_to_canvas is None:
+            return image
+        mx, my = self.raw_to_canvas
+        return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    def mask_to_raw(self, mask: U8) -> U8:
+        if self.raw_to_canvas is None:
+            return mask
+        mx, my = self.raw_to_canvas
+        return cv2.remap(mask, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def make_canvas(raw: Camera) -> Canvas:
+    if not raw.has_distortion:
+        return Canvas(camera=raw, raw=raw, raw_to_canvas=None)
+    K = raw.K
+    D = np.array(raw.distortion, dtype=np.float64)
+    xs, ys = np.meshgrid(np.arange(raw.width, dtype=np.float64), np.arange(raw.height, dtype=np.float64))
+    pts = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
+    und = cv2.undistortPoints(pts, K, D, P=K).reshape(raw.height, raw.width, 2)
+    pad_x = max(0, math.ceil(max(-und[..., 0].min(), und[..., 0].max() - (raw.width - 1)))) + 2
+    pad_y = max(0, math.ceil(max(-und[..., 1].min(), und[..., 1].max() - (raw.height - 1)))) + 2
+    canvas = Camera(
+        width=raw.width + 2 * pad_x, height=raw.height + 2 * pad_y,
+        fx=raw.fx, fy=raw.fy, cx=raw.cx + pad_x, cy=raw.cy + pad_y,
+    )
+    mx = (und[..., 0] + pad_x).astype(np.float32)
+    my = (und[..., 1] + pad_y).astype(np.float32)
+    return Canvas(camera=canvas, raw=raw, raw_to_canvas=(mx, my))
+
+
+def vignetting(raw: Camera, strength: float) -> F32:
+    """(h, w, 1) light fall-off toward the image corners (cos^4 and the light cone)."""
+    ys, xs = np.mgrid[0 : raw.height, 0 : raw.width].astype(np.float32)
+    rx = (xs - np.float32(raw.cx)) / np.float32(raw.fx)
+    ry = (ys - np.float32(raw.cy)) / np.float32(raw.fy)
+    r2 = rx * rx + ry * ry
+    cos4 = 1.0 / (1.0 + r2) ** 2
+    cone = np.exp(-r2 / 0.55)
+    v = (1.0 - strength) + strength * (0.45 * cos4 + 0.55 * cone) / 1.0
+    return v.astype(np.float32)[..., None]
+
+
+def _tone_curve(levels: int, step: float) -> U8:
+    """Linear light -> 8-bit: a soft shoulder (highlights saturate late), then gamma 1/2.2.
+
+    Indexed by the square root of the light, so that shadows get enough levels.
+    """
+    x = (np.arange(levels, dtype=np.float64) * step) ** 2
+    y = x * (1.0 + x / 4.0) / (1.0 + x)
+    return np.clip(np.power(y, 1.0 / 2.2) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
+_TONE_STEP = 1.0 / 2048.0
+_TONE_LUT = _tone_curve(4096, _TONE_STEP)
+
+
+def tonemap(linear: F32, gain: float) -> U8:
+    """Linear light (h, w, 3) -> 8-bit through a 12-bit look-up table."""
+    x = cv2.multiply(linear, (gain,) * 4)
+    np.maximum(x, 0.0, out=x)
+    x = cv2.sqrt(x)
+    x *= np.float32(1.0 / _TONE_STEP)
+    np.minimum(x, np.float32(_TONE_LUT.size - 1), out=x)
+    return _TONE_LUT[x.astype(np.uint16)]
+
+
+def motion_blur(image: U8, length: float, angle: float) -> U8:
+    size = max(3, int(math.ceil(length)) | 1)
+    kernel = np.zeros((size, size), np.float32)
+    c = size // 2
+    dx, dy = math.cos(angle) * length / 2, math.sin(angle) * length / 2
+    cv2.line(kernel, (round(c - dx), round(c - dy)), (round(c + dx), round(c + dy)), 1.0, 1, cv2.LINE_AA)
+    kernel /= kernel.sum()
+    return cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
+
+
+class NoiseBank:
+    """A few frames of sensor noise; each frame takes one at a random offset and flip."""
+
+    _PAD = 24
+
+    def __init__(self, rng: np.random.Generator, raw: Camera, sigma: float, count: int = 4) -> None:
+        h, w = raw.height + self._PAD, raw.width + self._PAD
+        self.shape = (raw.height, raw.width)
+        bank = []
+        for _ in range(count):
+            luma = rng.standard_normal((h, w, 1), dtype=np.float32)
+            chroma = rng.standard_normal((h, w, 3), dtype=np.float32)
+            # Demosaicking correlates neighbouring pixels: a light blur, then renormalise.
+            n = cv2.GaussianBlur(0.8 * luma + 0.6 * chroma, (0, 0), 0.6)
+            n *= np.float32(sigma / max(float(n.std()), 1e-6))
+            bank.append(np.clip(np.rint(n), -127, 127).astype(np.int16))
+        self.bank = bank
+
+    def apply(self, image: U8, rng: np.random.Generator) -> U8:
+        n = self.bank[int(rng.integers(len(self.bank)))]
+        oy, ox = (int(v) for v in rng.integers(0, self._PAD, 2))
+        h, w = self.shape
+        patch = n[oy : oy + h, ox : ox + w]
+        if rng.random() < 0.5:
+            patch = patch[:, ::-1]
+        out = image.astype(np.int16)
+        out += patch
+        return np.clip(out, 0, 255).astype(np.uint8)

@@ -1,0 +1,561 @@
+"""A synthetic surgery: geometry, trajectories and textures built once, frames drawn on demand.
+
+`generate` is cheap (it plans motion and precomputes textures); `SyntheticSurgery.render(i)`
+draws frame i from those alone, with a random stream of its own, so frames come out the
+same whatever order they are asked for in.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import camera_correction, invert_transform, make_transform, rotation_matrix, transform_points
+from ..kinematics import ArmJoints, Backbone
+from ..render.raster import Tube, rasterize_tubes
+from ..surgery import Arm, Camera, JointNames, SearchBounds, Surgery
+from ._motion import ArmMotion, plan_motion
+from ._optics import Canvas, NoiseBank, make_canvas, motion_blur, tonemap, vignetting
+from ._spec import SynthSpec
+from ._texture import TissueMotion, TissueTexture, build_texture, fbm
+from ._tool import ToolLayer, ToolLook, arm_sections, draw_look, shade_tool, true_backbone
+
+Array = NDArray[np.float64]
+F32 = NDArray[np.float32]
+U8 = NDArray[np.uint8]
+
+# Specular exponent of each tissue: plastic is broad, mucus is sharp.
+_SHININESS = {"phantom": 70.0, "colon": 110.0, "invivo": 160.0}
+_SPECULAR_GAIN = {"phantom": 0.9, "colon": 1.1, "invivo": 1.5}
+_BLOOD_RGB = np.array([0.30, 0.015, 0.02], np.float32)
+_SMOKE_RGB = np.array([0.80, 0.78, 0.74], np.float32)
+_SMOKE_SCALE = 4
+
+
+@dataclass(frozen=True)
+class SyntheticFrame:
+    """One rendered frame on the raw grid.
+
+    `ground_truth` (h, w) 0/1: visible pixels of the modelled arms. `distractor` (h, w) 0/1:
+    visible pixels of arms that are not in the surgery description. `occlusion_fraction`:
+    the share of the modelled arms' in-image silhouette hidden by something in front.
+    """
+
+    rgb: U8
+    ground_truth: U8
+    distractor: U8
+    occlusion_fraction: float
+
+
+@dataclass(frozen=True)
+class _Window:
+    start: float
+    end: float
+    ramp: float
+
+    def weight(self, t: float) -> float:
+        w = min((t - self.start) / self.ramp, (self.end - t) / self.ramp, 1.0)
+        return 0.0 if w <= 0.0 else 0.5 - 0.5 * math.cos(math.pi * w)
+
+
+@dataclass(frozen=True)
+class _Occluder:
+    """A tissue flap in front of the tool, as a crop of the canvas that grows from an anchor."""
+
+    window: _Window
+    x0: int
+    y0: int
+    alpha: F32 = field(repr=False)
+    inner: F32 = field(repr=False)  # distance from the flap's edge (px), for its curl shading
+    anchor: tuple[float, float]
+    brightness: float
+
+
+@dataclass(frozen=True)
+class _Blur:
+    window: _Window
+    length: float
+    angle: float
+
+
+@dataclass(frozen=True)
+class _Smoke:
+    window: _Window
+    density: float
+
+
+@dataclass(frozen=True)
+class _ArmState:
+    """An arm as generated: the engine's description and the true arm's motion."""
+
+    arm: Arm
+    motion: ArmMotion
+    look: ToolLook
+    modelled: bool
+
+
+class SyntheticSurgery:
+    """A generated surgery. Frames are drawn lazily; everything else is computed up front.
+
+    Attributes: `spec`, `surgery` (with the perturbed hand-eye guess), `T_cam_robot_true`,
+    `pivot_cam` (3,), `frame_times` (n,), `log_times` (m,), `commanded_joints` and
+    `true_joints` (per frame, per modelled arm), `in_contact` (n,) bool.
+    """
+
+    def __init__(
+        self,
+        spec: SynthSpec,
+        surgery: Surgery,
+        T_cam_robot_true: Array,
+        pivot_cam: Array,
+        arms: tuple[_ArmState, ...],
+        log_times: Array,
+        canvas: Canvas,
+        texture: TissueTexture,
+        tissue_motion: TissueMotion,
+        occluders: tuple[_Occluder, ...],
+        smoke: tuple[_Smoke, ...],
+        smoke_field: F32,
+        blurs: tuple[_Blur, ...],
+        noise: NoiseBank,
+        gain_wave: tuple[float, float, float],
+    ) -> None:
+        self.spec = spec
+        self.surgery = surgery
+        self.T_cam_robot_true = T_cam_robot_true
+        self.pivot_cam = pivot_cam
+        self.frame_times = np.arange(spec.frame_count, dtype=np.float64) / spec.fps
+        self.log_times = log_times
+        self._arms = arms
+        modelled = [a for a in arms if a.modelled]
+        cmd = [a.motion.commanded(self.frame_times) for a in modelled]
+        true = [a.motion.true(self.frame_times) for a in modelled]
+        self._shaft = [a.motion.shaft_bend(self.frame_times) for a in arms]
+        self._true_all = [a.motion.true(self.frame_times) for a in arms]
+        self.commanded_joints: tuple[tuple[ArmJoints, ...], ...] = _per_frame(cmd)
+        self.true_joints: tuple[tuple[ArmJoints, ...], ...] = _per_frame(true)
+        contact = np.max([a.motion.contact_weight(self.frame_times) for a in modelled], axis=0)
+        self.in_contact: NDArray[np.bool_] = contact > 0.0
+        self._grip = [a.motion.grip(self.frame_times) for a in arms]
+        self._canvas = canvas
+        self._texture = texture
+        self._tissue_motion = tissue_motion
+        self._occluders = occluders
+        self._smoke = smoke
+        self._smoke_field = smoke_field
+        self._blurs = blurs
+        self._noise = noise
+        self._gain_wave = gain_wave
+        self._vignette = vignetting(canvas.raw, spec.vignetting)
+        self._view = _view_directions(canvas.camera)
+        self._view_half = _view_directions(canvas.camera.scaled(0.5))
+
+    @property
+    def frame_count(self) -> int:
+        return self.spec.frame_count
+
+    def true_backbones(self, i: int) -> list[Backbone]:
+        """Centrelines (robot frame) of the true modelled arms in frame i, contact included."""
+        return [self._true_backbone(j, i) for j, a in enumerate(self._arms) if a.modelled]
+
+    def joint_log_csv(self) -> str:
+        """The commanded joints at the robot's own rate: degrees, mm, video clock seconds."""
+        modelled = [a for a in self._arms if a.modelled]
+        columns = ["time_s", *self.surgery.joint_columns(), f"{modelled[0].arm.name}.grip"]
+        blocks = [self.log_times[:, None]]
+        for a in modelled:
+            q = a.motion.commanded(self.log_times)
+            blocks.append(np.stack([np.degrees(q[:, 0]), q[:, 1], np.degrees(q[:, 2])], axis=1))
+        blocks.append(modelled[0].motion.grip(self.log_times)[:, None])
+        table = np.concatenate(blocks, axis=1)
+        out = io.StringIO()
+        out.write(",".join(columns) + "\n")
+        np.savetxt(out, table, fmt=["%.6f"] + ["%.5f"] * (table.shape[1] - 1), delimiter=",")
+        return out.getvalue()
+
+    def frame(self, i: int) -> tuple[U8, U8]:
+        """Frame i on the raw grid: RGB (h, w, 3) uint8 and ground truth (h, w) uint8 0/1."""
+        f = self.render(i)
+        return f.rgb, f.ground_truth
+
+    def frames(self) -> Iterator[tuple[U8, U8]]:
+        for i in range(self.frame_count):
+            yield self.frame(i)
+
+    def render(self, i: int) -> SyntheticFrame:
+        """Draw frame i (raw grid)."""
+        if not 0 <= i < self.frame_count:
+            raise IndexError(f"frame index {i} outside [0, {self.frame_count})")
+        t = float(self.frame_times[i])
+        rng = np.random.default_rng([self.spec.seed, 7919, i])
+        cam = self._canvas.camera
+        image = self._tissue(t)
+        env = _environment(image)
+
+        sils, layers = [], []
+        for j, a in enumerate(self._arms):
+            bb = self._true_backbone(j, i)
+            sil = rasterize_tubes([Tube.from_backbone(bb)], cam, self.T_cam_robot_true)
+            bend_start, tip_start = arm_sections(a.arm, self._true_joint(j, i))
+            layer = shade_tool(cam, self.T_cam_robot_true, bb, sil, a.look, bend_start, tip_start,
+                               float(self._grip[j][i]), env)
+            sils.append(sil)
+            layers.append(layer)
+        for layer in layers:
+            if layer is not None:
+                _cast_shadow(image, layer)
+        owner = _composite_tools(image, sils, layers)
+
+        occluded = np.zeros(owner.shape, np.uint8)
+        for occ in self._occluders:
+            w = occ.window.weight(t)
+            if w > 0.0:
+                self._draw_occluder(image, occluded, occ, w, t)
+        self._draw_smoke(image, t)
+
+        modelled_ids = [j for j, a in enumerate(self._arms) if a.modelled]
+        gt = (np.isin(owner, modelled_ids) & (occluded == 0)).astype(np.uint8)
+        distractor = (np.isin(owner, [j for j in range(len(self._arms)) if j not in modelled_ids])
+                      & (occluded == 0)).astype(np.uint8)
+        silhouette = np.zeros_like(gt)
+        for j in modelled_ids:
+            silhouette |= sils[j]
+
+        raw = self._canvas.image_to_raw(image)
+        raw *= self._vignette
+        amp, hz, phase = self._gain_wave
+        gain = self.spec.exposure * (1.0 + amp * math.sin(2 * math.pi * hz * t + phase))
+        if self.spec.breathing_px > 0:
+            gain *= 1.0 + 0.03 * self._tissue_motion.breathing_phase(t)  # the tissue comes closer
+        rgb = tonemap(raw, gain)
+        for blur in self._blurs:
+            if blur.window.weight(t) > 0.3:
+                rgb = motion_blur(rgb, blur.length * blur.window.weight(t), blur.angle)
+        rgb = self._noise.apply(rgb, rng)
+        gt_raw = self._canvas.mask_to_raw(gt)
+        sil_raw = int(np.count_nonzero(self._canvas.mask_to_raw(silhouette)))
+        fraction = 0.0 if sil_raw == 0 else max(0.0, 1.0 - np.count_nonzero(gt_raw) / sil_raw)
+        return SyntheticFrame(rgb=rgb, ground_truth=gt_raw,
+                              distractor=self._canvas.mask_to_raw(distractor),
+                              occlusion_fraction=float(fraction))
+
+    def _true_joint(self, j: int, i: int) -> ArmJoints:
+        q = self._true_all[j][i]
+        return ArmJoints(float(q[0]), float(q[1]), float(q[2]))
+
+    def _true_backbone(self, j: int, i: int) -> Backbone:
+        bend, plane = self._shaft[j][i]
+        return true_backbone(self._arms[j].arm, self._true_joint(j, i), float(bend), float(plane))
+
+    def _tissue(self, t: float) -> F32:
+        """The lit tissue on the canvas at time t: diffuse, blood, wet highlights.
+
+        Highlights and blood are computed at half resolution: neither has pixel-sharp edges.
+        """
+        tex = self._texture
+        (mx, my), (hx_map, hy_map) = self._tissue_motion.maps(t)
+        m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        image = cv2.remap(tex.diffuse, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        h1, h2 = cv2.convertMaps(hx_map, hy_map, cv2.CV_16SC2)
+        surf = cv2.remap(tex.surface, h1, h2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        wet = surf[..., 3]
+        size = (image.shape[1], image.shape[0])
+        if tex.blood is not None:
+            blood = cv2.remap(tex.blood, h1, h2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            cover = np.clip((np.float32(t) - blood[..., 0]) / np.float32(0.8), 0.0, 0.92)
+            if float(cover.max()) > 0.0:
+                full_cover = cv2.resize(cover, size, interpolation=cv2.INTER_LINEAR)
+                shade = cv2.resize(blood[..., 1], size, interpolation=cv2.INTER_LINEAR)
+                image += (_BLOOD_RGB * shade[..., None] - image) * full_cover[..., None]
+                wet = wet + (1.0 - wet) * cover
+        hx, hy, hz = self._view_half
+        facing = surf[..., 0] * hx + surf[..., 1] * hy + surf[..., 2] * hz
+        np.clip(facing, 0.0, 1.0, out=facing)
+        tissue = self.spec.tissue
+        spec = cv2.pow(facing, _SHININESS[tissue]) * wet
+        spec *= np.float32(2.2 * self.spec.tissue_specular * _SPECULAR_GAIN[tissue])
+        spec = cv2.resize(spec, size, interpolation=cv2.INTER_LINEAR)
+        image += spec[..., None] * np.array([1.0, 0.97, 0.92], np.float32)
+        return image
+
+    def _draw_occluder(self, image: F32, occluded: U8, occ: _Occluder, w: float, t: float) -> None:
+        h, wd = occ.alpha.shape
+        s = 0.15 + 0.85 * w
+        ax, ay = occ.anchor
+        M = np.array([[s, 0.0, (1 - s) * ax], [0.0, s, (1 - s) * ay]], np.float32)
+        alpha = cv2.warpAffine(occ.alpha, M, (wd, h), flags=cv2.INTER_LINEAR)
+        inner = cv2.warpAffine(occ.inner, M, (wd, h), flags=cv2.INTER_LINEAR)
+        y0, x0 = occ.y0, occ.x0
+        region = image[y0 : y0 + h, x0 : x0 + wd]
+        # Shadow of the flap on what lies behind it, toward the bottom right (lights above-left).
+        shadow = cv2.GaussianBlur(_shifted(alpha, 10, 7), (0, 0), 9.0)
+        region *= (1.0 - 0.45 * shadow)[..., None]
+        # The flap is the same tissue seen from closer: a mirrored patch of the texture.
+        tex = self._texture
+        th, tw = tex.diffuse.shape[:2]
+        m = tex.margin
+        ys, xs = np.mgrid[y0 : y0 + h, x0 : x0 + wd].astype(np.float32)
+        drift = 0.4 * t
+        flap = cv2.remap(tex.diffuse, (tw - 1 - m - xs + drift).astype(np.float32),
+                         (th - 1 - m - ys).astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REFLECT)
+        curl = np.clip(inner / np.float32(22.0), 0.0, 1.0)
+        flap *= (np.float32(occ.brightness) * (0.45 + 0.55 * curl))[..., None]
+        flap += (np.float32(0.5) * curl**8 * np.float32(self.spec.tissue_specular))[..., None]
+        region += (flap - region) * alpha[..., None]
+        occluded[y0 : y0 + h, x0 : x0 + wd] |= (alpha > 0.5).astype(np.uint8)
+
+    def _draw_smoke(self, image: F32, t: float) -> None:
+        density = max((s.density * s.window.weight(t) for s in self._smoke), default=0.0)
+        if density < 0.01:
+            return
+        h, w = image.shape[:2]
+        fh, fw = self._smoke_field.shape
+        sh, sw = h // _SMOKE_SCALE + 1, w // _SMOKE_SCALE + 1
+        # Smoke rises and swirls: two layers of the same field moving differently.
+        oy = int((fh - sh) * (0.5 + 0.5 * math.sin(0.35 * t)))
+        ox = int((fw - sw) * (0.5 + 0.5 * math.cos(0.21 * t)))
+        oy2 = int((fh - sh) * (0.5 + 0.5 * math.cos(0.27 * t + 1.0)))
+        low = 0.6 * self._smoke_field[oy : oy + sh, ox : ox + sw]
+        low = low + 0.4 * self._smoke_field[oy2 : oy2 + sh, fw - sw - ox : fw - ox]
+        alpha = np.clip(0.45 + 0.45 * low, 0.0, 1.0) * np.float32(density)
+        alpha = cv2.resize(alpha, (w, h), interpolation=cv2.INTER_LINEAR)
+        hx, hy, hz = self._view
+        light = (hz**8)[..., None] * _SMOKE_RGB
+        image += (light - image) * alpha[..., None]
+
+
+def _per_frame(per_arm: list[Array]) -> tuple[tuple[ArmJoints, ...], ...]:
+    n = per_arm[0].shape[0]
+    return tuple(
+        tuple(ArmJoints(float(q[i, 0]), float(q[i, 1]), float(q[i, 2])) for q in per_arm) for i in range(n)
+    )
+
+
+def _view_directions(cam: Camera) -> tuple[F32, F32, F32]:
+    """Per pixel, the unit vector from the scene toward the lens (x, y, z)."""
+    ys, xs = np.mgrid[0 : cam.height, 0 : cam.width].astype(np.float32)
+    x = (xs - np.float32(cam.cx)) / np.float32(cam.fx)
+    y = (ys - np.float32(cam.cy)) / np.float32(cam.fy)
+    inv = 1.0 / np.sqrt(1.0 + x * x + y * y)
+    return (-x * inv).astype(np.float32), (-y * inv).astype(np.float32), inv.astype(np.float32)
+
+
+def _environment(image: F32) -> F32:
+    """The tissue colour around each pixel, which the metal mirrors."""
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), 2.5)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _shifted(a: F32, down: int, right: int) -> F32:
+    """`a` moved down and right, zeros coming in (np.roll would wrap the far edge around)."""
+    out = np.zeros_like(a)
+    out[down:, right:] = a[: a.shape[0] - down, : a.shape[1] - right]
+    return out
+
+
+def _cast_shadow(image: F32, layer: ToolLayer) -> None:
+    """A soft shadow below and right of the tool (the lights sit above-left of the lens)."""
+    h, w = layer.alpha.shape
+    region = image[layer.y0 : layer.y0 + h, layer.x0 : layer.x0 + w]
+    small = cv2.resize(layer.alpha, ((w + 3) // 4, (h + 3) // 4), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(_shifted(small, 2, 1), (0, 0), 1.5)
+    shadow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    region *= (1.0 - 0.35 * shadow)[..., None]
+
+
+def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None]) -> NDArray[np.int16]:
+    """Draw the tools far to near with a depth test; returns which arm owns each pixel (-1)."""
+    h, w = image.shape[:2]
+    owner = np.full((h, w), -1, np.int16)
+    zbuf = np.full((h, w), np.inf, np.float32)
+    order = sorted(
+        (j for j, layer in enumerate(layers) if layer is not None),
+        key=lambda j: -float(np.median(layers[j].depth)),  # type: ignore[union-attr]
+    )
+    for j in order:
+        layer = layers[j]
+        assert layer is not None
+        lh, lw = layer.alpha.shape
+        ys, xs = slice(layer.y0, layer.y0 + lh), slice(layer.x0, layer.x0 + lw)
+        front = layer.depth < zbuf[ys, xs]
+        a = layer.alpha * front
+        region = image[ys, xs]
+        region += (layer.rgb - region) * a[..., None]
+        mine = (sils[j][ys, xs] > 0) & front
+        zbuf[ys, xs][mine] = layer.depth[mine]
+        owner[ys, xs][mine] = j
+    return owner
+
+
+# ----------------------------------------------------------------------------- generation
+
+
+def generate(spec: SynthSpec) -> SyntheticSurgery:
+    """Build a synthetic surgery: poses, trajectories, textures, events (frames come later)."""
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, 2019]).spawn(8)]
+    rng_pose, rng_motion, rng_tex, rng_tissue, rng_events, rng_look, rng_noise, rng_guess = streams
+    raw = Camera(width=spec.width, height=spec.height, fx=spec.fx, fy=spec.fy, cx=spec.cx, cy=spec.cy,
+                 distortion=spec.distortion)
+    canvas = make_canvas(raw)
+    T_true = _robot_frame(rng_pose, spec.robot_origin_distance_mm)
+    pivot = np.array(spec.pivot_mm, dtype=np.float64)
+
+    duration = spec.frame_count / spec.fps
+    t_first, t_last = -spec.log_lead_s, (spec.frame_count - 1) / spec.fps + spec.log_lead_s
+    step = 1.0 / spec.log_rate_hz
+    log_times = t_first + np.arange(math.floor((t_last - t_first) / step) + 1) * step
+    # A real controller's clock wobbles by a fraction of its period.
+    log_times = log_times + rng_pose.uniform(-0.08, 0.08, log_times.size) * step
+
+    arms = []
+    for a in spec.arms:
+        T_cam_arm = _channel_pose(a.exit_mm, a.tilt_inward_deg, a.tilt_down_deg, a.roll_deg)
+        joints = JointNames(f"{a.name}.rotation", f"{a.name}.insertion", f"{a.name}.bending")
+        arm = Arm(name=a.name, T_robot_arm=invert_transform(T_true) @ T_cam_arm, diameter_mm=a.diameter_mm,
+                  bending_length_mm=a.bending_length_mm, tip_length_mm=a.tip_length_mm, joints=joints)
+        arm_cam = Arm(name=a.name, T_robot_arm=T_cam_arm, diameter_mm=a.diameter_mm,
+                      bending_length_mm=a.bending_length_mm, tip_length_mm=a.tip_length_mm, joints=joints)
+        motion = plan_motion(rng_motion, spec, arm_cam, raw, (float(log_times[0]), float(log_times[-1])))
+        look = draw_look(rng_look, spec.tool_albedo, spec.tool_reflection, spec.tool_specular)
+        arms.append(_ArmState(arm=arm, motion=motion, look=look, modelled=a.modelled))
+
+    axis = rng_guess.standard_normal(3)
+    axis /= np.linalg.norm(axis)
+    direction = rng_guess.standard_normal(3)
+    direction /= np.linalg.norm(direction)
+    correction = camera_correction(axis * math.radians(spec.guess_rotation_deg),
+                                   direction * spec.guess_translation_mm, pivot)
+    surgery = Surgery(
+        name=f"synthetic-{spec.preset}-{spec.seed}",
+        camera=raw,
+        arms=tuple(s.arm for s in arms if s.modelled),
+        T_cam_robot_guess=correction @ T_true,
+        search_bounds=SearchBounds(),
+    )
+
+    cam = canvas.camera
+    margin = TissueMotion.bound(spec)
+    texture = build_texture(rng_tex, spec, (cam.height, cam.width), (cam.cx, cam.cy), margin)
+    tissue_motion = TissueMotion(rng_tissue, spec, (cam.height, cam.width), margin)
+    arm_states = tuple(arms)
+    occluders = _plan_occluders(rng_events, spec, cam, T_true, arm_states, duration)
+    smoke = _plan_windows(rng_events, spec.smoke_phases, duration, (0.35, 0.85), (1.5, 3.0))
+    smoke_field = fbm(rng_events, (cam.height // _SMOKE_SCALE + 80, cam.width // _SMOKE_SCALE + 80), 4.0, 3)
+    blurs = tuple(
+        _Blur(window=w, length=float(rng_events.uniform(6.0, 16.0)), angle=float(rng_events.uniform(0, np.pi)))
+        for w in _plan_windows(rng_events, spec.blur_events, duration, (0.05, 0.95), (0.12, 0.35))
+    )
+    return SyntheticSurgery(
+        spec=spec, surgery=surgery, T_cam_robot_true=T_true, pivot_cam=pivot, arms=arm_states,
+        log_times=log_times, canvas=canvas, texture=texture, tissue_motion=tissue_motion,
+        occluders=occluders,
+        smoke=tuple(_Smoke(window=w, density=float(rng_events.uniform(0.45, 0.8))) for w in smoke),
+        smoke_field=smoke_field, blurs=blurs,
+        noise=NoiseBank(rng_noise, raw, spec.noise_sigma),
+        gain_wave=(float(rng_events.uniform(0.02, 0.06)), float(rng_events.uniform(0.05, 0.15)),
+                   float(rng_events.uniform(0, 2 * np.pi))),
+    )
+
+
+def _robot_frame(rng: np.random.Generator, distance_mm: float) -> Array:
+    """T_cam_robot: the robot frame's origin `distance_mm` behind the lens, turned at random."""
+    if distance_mm <= 0.0:
+        return np.eye(4)
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    angle = 2.0 * math.acos(min(1.0, abs(q[0])))
+    axis = q[1:] / max(np.linalg.norm(q[1:]), 1e-12)
+    R = rotation_matrix(axis * angle)
+    where = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), -1.0])
+    origin_cam = where / np.linalg.norm(where) * distance_mm
+    return make_transform(R, origin_cam)
+
+
+def _channel_pose(exit_mm: tuple[float, float, float], inward_deg: float, down_deg: float,
+                  roll_deg: float) -> Array:
+    """T_cam_arm of a channel exit: z along the instrument, tilted toward the centre and down."""
+    x, y, z = exit_mm
+    toward = -math.copysign(1.0, x) if x != 0 else 0.0
+    axis = np.array([toward * math.tan(math.radians(inward_deg)), math.tan(math.radians(down_deg)), 1.0])
+    axis /= np.linalg.norm(axis)
+    roll = math.radians(roll_deg)
+    ref = np.array([math.cos(roll), math.sin(roll), 0.0])
+    ex = ref - axis * float(ref @ axis)
+    ex /= np.linalg.norm(ex)
+    ey = np.cross(axis, ex)
+    return make_transform(np.stack([ex, ey, axis], axis=1), np.array([x, y, z]))
+
+
+def _plan_windows(rng: np.random.Generator, count: int, duration: float, span: tuple[float, float],
+                  length_s: tuple[float, float]) -> list[_Window]:
+    out = []
+    for _ in range(count):
+        length = min(float(rng.uniform(*length_s)), 0.5 * duration)
+        start = float(rng.uniform(*span)) * duration - 0.5 * length
+        out.append(_Window(start=start, end=start + length, ramp=max(0.25 * length, 1e-3)))
+    return out
+
+
+def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_cam_robot: Array,
+                    arms: tuple[_ArmState, ...], duration: float) -> tuple[_Occluder, ...]:
+    """Flaps placed where the first modelled arm will be: partial ones over its distal or
+    proximal part, complete ones over everything of it in view."""
+    target = next(j for j, a in enumerate(arms) if a.modelled)
+    state = arms[target]
+    plans = [False] * spec.occlusions_partial + [True] * spec.occlusions_complete
+    out = []
+    for complete in plans:
+        span = (0.35, 0.9) if complete else (0.1, 0.95)
+        length_s = (0.7, 1.4) if complete else (0.9, 2.0)
+        window = _plan_windows(rng, 1, duration, span, length_s)[0]
+        distal = rng.random() < 0.65
+        times = np.linspace(window.start + window.ramp, window.end - window.ramp, 5)
+        body = np.zeros((cam.height, cam.width), np.uint8)
+        for t in times:
+            q = state.motion.true(np.array([t]))[0]
+            bend, plane = state.motion.shaft_bend(np.array([t]))[0]
+            joints = ArmJoints(float(q[0]), float(q[1]), float(q[2]))
+            bb = true_backbone(state.arm, joints, float(bend), float(plane))
+            p = transform_points(T_cam_robot, bb.points)
+            front = p[:, 2] > 4.0
+            p, s = p[front], bb.s[front]
+            if len(p) < 2:
+                continue
+            bend_start, _ = arm_sections(state.arm, joints)
+            if not complete:
+                keep = s >= bend_start + 4.0 if distal else s <= bend_start + 2.0
+                if keep.sum() < 2:
+                    keep = np.ones(len(p), bool)
+                p = p[keep]
+            uv = np.stack([cam.fx * p[:, 0] / p[:, 2] + cam.cx, cam.fy * p[:, 1] / p[:, 2] + cam.cy], axis=1)
+            uv = np.clip(uv, -2000, 2000)
+            radius = cam.fx * state.arm.radius_mm / float(np.median(p[:, 2]))
+            thick = int(2 * radius + (40 if complete else 14))
+            cv2.polylines(body, [np.rint(uv).astype(np.int32)], False, 1, max(thick, 3))
+        if not body.any():
+            continue
+        outside = cv2.distanceTransform((body == 0).astype(np.uint8), cv2.DIST_L2, 5)
+        wobble = fbm(rng, body.shape, 6.0, 2)
+        margin = (22.0 if complete else 8.0) * (1.0 + 0.5 * wobble)
+        full = (outside < margin).astype(np.uint8)
+        x, y, w, h = cv2.boundingRect(full)
+        pad = 30
+        x0, y0 = max(0, x - pad), max(0, y - pad)
+        x1, y1 = min(cam.width, x + w + pad), min(cam.height, y + h + pad)
+        crop = full[y0:y1, x0:x1]
+        inner = cv2.distanceTransform(crop, cv2.DIST_L2, 5)
+        alpha = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 0.8)
+        ys, xs = np.nonzero(crop)
+        k = int(rng.integers(len(xs)))
+        out.append(_Occluder(window=window, x0=x0, y0=y0, alpha=alpha, inner=inner,
+                             anchor=(float(xs[k]), float(ys[k])), brightness=float(rng.uniform(1.3, 1.8))))
+    return tuple(out)
