@@ -126,11 +126,14 @@ class SampledMapScore:
     _INSIDE = np.array([-0.7, -0.35, 0.0, 0.35, 0.7])
 
     def __init__(self, maps: Sequence[Map], camera: Camera, tubes: Sequence[Sequence[Tube]],
-                 ring_px: float, spacing_mm: float = 1.5):
+                 ring_px: float, spacing_mm: float = 1.5, edge_px: float | None = None):
         self.maps = np.stack(maps).astype(np.float32)
         self.camera = camera
         self.frame_count = len(maps)
         self.ring = np.array([0.5, 1.0]) * ring_px
+        # Edge mode: probes just inside and just outside the projected edges, so a
+        # projection thinner or wider than the tool gains nothing.
+        self.edge = None if edge_px is None else np.array([0.5, 1.0]) * edge_px
         pts, tans, radius, frame = [], [], [], []
         for f, frame_tubes in enumerate(tubes):
             for tube in frame_tubes:
@@ -143,7 +146,8 @@ class SampledMapScore:
         self.tangents = np.concatenate(tans)
         self.radius = np.concatenate(radius)
         self.frame = np.concatenate(frame).astype(np.int64)
-        self.probes_per_frame = np.bincount(self.frame, minlength=self.frame_count) * len(self._INSIDE)
+        per_point = len(self._INSIDE) if self.edge is None else 2 * len(self.edge)
+        self.probes_per_frame = np.bincount(self.frame, minlength=self.frame_count) * per_point
 
     def __call__(self, T_cam_robot: Array) -> float:
         return float(np.mean(self.frame_scores(T_cam_robot)))
@@ -164,8 +168,14 @@ class SampledMapScore:
         norm = np.hypot(du, dv) + 1e-12
         nx, ny = -dv / norm, du / norm
         rho = 0.5 * (cam.fx + cam.fy) * self.radius / z
-        inside_off = self._INSIDE[None, :] * rho[:, None]
-        ring_off = np.concatenate([rho[:, None] + self.ring[None, :], -(rho[:, None] + self.ring[None, :])], axis=1)
+        if self.edge is None:
+            inside_off = self._INSIDE[None, :] * rho[:, None]
+            ring_off = np.concatenate([rho[:, None] + self.ring[None, :], -(rho[:, None] + self.ring[None, :])], axis=1)
+        else:
+            inner = np.maximum(rho[:, None] - self.edge[None, :], 0.0)
+            inside_off = np.concatenate([inner, -inner], axis=1)
+            outer = rho[:, None] + self.edge[None, :]
+            ring_off = np.concatenate([outer, -outer], axis=1)
         inside = self._gather(u, v, nx, ny, inside_off, front)
         ring = self._gather(u, v, nx, ny, ring_off, front)
         sum_in, count_in = inside

@@ -37,35 +37,54 @@ class _CoarseJob:
     maps: list[NDArray[np.float32]]
     camera: Camera
     tubes: list[list[Tube]]
-    ring_px: int
+    ring_px: float
+    edge_px: float
     T_guess: Array
     pivot: Array
     lower: Array
     upper: Array
     iterations: int
     seed: int
+    local_starts: int
+    local_evaluations: int
+    global_on_edges: bool
 
 
 @dataclass(frozen=True)
-class _CoarseTrace:
-    x: NDArray[np.float64]  # (n, 6)
+class _CoarseResult:
+    x: NDArray[np.float64]  # (n, 6) every pose the global search evaluated
     score: NDArray[np.float64]  # (n,)
     iteration: NDArray[np.int64]
+    local_x: list[Array]  # poses after the local edge search, best first
+    local_score: list[float]
 
 
-def _run_coarse(job: _CoarseJob) -> _CoarseTrace:
-    score = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px)
+def _run_coarse(job: _CoarseJob) -> _CoarseResult:
+    """Global search on the broad region score, then local searches on the sharper edge score
+    from its best distinct poses. Runs in a worker process."""
+    region = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px)
+    edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px)
 
-    def cost(x: Array) -> float:
-        return score(camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess)
+    def pose(x: Array) -> Array:
+        return camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess
 
+    global_score = edge if job.global_on_edges else region
     found = stochastic_branch_and_bound(
-        cost, job.lower, job.upper, job.iterations, np.random.default_rng(job.seed), start=np.zeros(6)
+        lambda x: global_score(pose(x)), job.lower, job.upper, job.iterations,
+        np.random.default_rng(job.seed), start=np.zeros(6),
     )
-    return _CoarseTrace(
-        x=np.array([e.x for e in found.trace]),
-        score=np.array([e.value for e in found.trace]),
-        iteration=np.array([e.iteration for e in found.trace]),
+    xs = np.array([e.x for e in found.trace])
+    scores = np.array([e.value for e in found.trace])
+    step = 0.05 * (job.upper - job.lower)
+    local = []
+    for start in _distinct_best(xs, scores, job.local_starts, job.lower, job.upper):
+        refined = nelder_mead_refine(lambda x: edge(pose(x)), start, step, job.lower, job.upper,
+                                     max_evaluations=job.local_evaluations)
+        local.append((refined.value, refined.x))
+    local.sort(key=lambda t: -t[0])
+    return _CoarseResult(
+        x=xs, score=scores, iteration=np.array([e.iteration for e in found.trace]),
+        local_x=[x for _, x in local], local_score=[v for v, _ in local],
     )
 
 
@@ -109,7 +128,8 @@ class _FineStage:
         return [likelihood_from_model(b, llr) for b in self.bins]
 
     def score(self, maps: Sequence[NDArray[np.float32]]) -> SampledMapScore:
-        return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px)
+        edge = self.config.edge_px * self.config.fine_scale
+        return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge)
 
     def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float]:
         p = self.problem
@@ -143,18 +163,22 @@ def calibrate_robust(
             maps=maps,
             camera=coarse_cam,
             tubes=problem.tubes,
-            ring_px=max(1, round(_RING_FULL_RES_PX * config.coarse_scale)),
+            ring_px=_RING_FULL_RES_PX * config.coarse_scale,
+            edge_px=config.edge_px * config.coarse_scale,
             T_guess=problem.T_guess,
             pivot=problem.pivot,
             lower=problem.lower,
             upper=problem.upper,
             iterations=iterations,
             seed=config.seed * 1000 + r,
+            local_starts=config.local_starts,
+            local_evaluations=config.local_evaluations,
+            global_on_edges=r % 2 == 1,
         )
         for r in range(max(1, config.restarts))
     ]
     if progress is not None:
-        progress(CalibrationProgress("coarse search", 0, len(jobs), 0.0))
+        progress(CalibrationProgress("coarse search", 0, 1, 0.0))
     coarse = run_jobs(_run_coarse, jobs, config.workers)
     trace: list[TraceEntry] = []
     for r, c in enumerate(coarse):
@@ -162,11 +186,13 @@ def calibrate_robust(
         for x, s, it in zip(c.x, c.score, c.iteration, strict=True):
             best = max(best, float(s))
             trace.append(TraceEntry(f"coarse-{r}", int(it), tuple(x), float(s), best))
-    all_x = np.concatenate([c.x for c in coarse])
-    all_s = np.concatenate([c.score for c in coarse])
-    candidates = _distinct_best(all_x, all_s, config.candidates, problem.lower, problem.upper)
+        for k, (x, s) in enumerate(zip(c.local_x, c.local_score, strict=True)):
+            trace.append(TraceEntry(f"local-{r}", k, tuple(x), s, max(c.local_score)))
+    local_x = np.array([x for c in coarse for x in c.local_x])
+    local_s = np.array([s for c in coarse for s in c.local_score])
+    candidates = _distinct_best(local_x, local_s, config.candidates, problem.lower, problem.upper)
     if progress is not None:
-        progress(CalibrationProgress("coarse search", len(jobs), len(jobs), float(all_s.max())))
+        progress(CalibrationProgress("coarse search", 1, 1, float(local_s.max())))
 
     fine = _FineStage(problem, config)
     best_x, best_value = candidates[0], -np.inf
@@ -181,5 +207,6 @@ def calibrate_robust(
             best_x, best_value = x, value
         if progress is not None:
             progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
-    evaluations = len(all_s) + sum(1 for t in trace if t.stage.startswith("fine"))
+    evaluations = sum(len(c.score) for c in coarse) + len(jobs) * config.local_starts * config.local_evaluations
+    evaluations += sum(1 for t in trace if t.stage.startswith("fine"))
     return best_x, float(best_value), trace, evaluations

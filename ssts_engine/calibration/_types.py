@@ -40,8 +40,11 @@ class CalibrationConfig:
     coarse_scale: float = 0.25
     fine_scale: float = 0.5
     restarts: int = 4
-    candidates: int = 6
+    candidates: int = 8
     refine_evaluations: int = 250
+    edge_px: float = 6.0
+    local_starts: int = 8
+    local_evaluations: int = 150
 
 
 @dataclass(frozen=True)
