@@ -27,19 +27,22 @@ def rotation_matrix(rotvec: Array) -> Array:
 
 
 def rotation_vector(R: Array) -> Array:
-    """Inverse of `rotation_matrix` (angle in [0, pi])."""
-    cos_t = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos_t))
+    """Inverse of `rotation_matrix` (angle in [0, pi]).
+
+    The angle comes from atan2(sin, cos), not arccos of the trace, which loses half the
+    digits near 0 and pi; near pi the axis comes from the symmetric part, signed by the
+    antisymmetric one.
+    """
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if theta < 1e-8:
-        return w / 2.0
-    if np.pi - theta < 1e-6:
-        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part.
-        M = (R + np.eye(3)) / 2.0
-        axis = M[int(np.argmax(np.diag(M)))]
-        axis = axis / np.linalg.norm(axis)
-        return axis * theta
-    return w * (theta / (2.0 * np.sin(theta)))
+    sin_t = 0.5 * float(np.linalg.norm(w))
+    cos_t = 0.5 * (float(np.trace(R)) - 1.0)
+    theta = float(np.arctan2(sin_t, cos_t))
+    if cos_t > -0.9:
+        return w * (theta / (2.0 * sin_t)) if sin_t > 0.0 else w / 2.0
+    B = 0.5 * (R + R.T) - cos_t * np.eye(3)
+    axis = B[:, int(np.argmax(np.diag(B)))]
+    axis = axis / np.linalg.norm(axis)
+    return -axis * theta if axis @ w < 0 else axis * theta
 
 
 def make_transform(R: Array, t: Array) -> Array:

@@ -71,6 +71,8 @@ def backbone_in_arm_frame(
     The straight parts need only their end points: a straight tube is the convex hull of
     its end discs, which is how the rasteriser draws it.
     """
+    if bending_samples < 1:
+        raise ValueError(f"bending_samples must be at least 1, got {bending_samples}")
     insertion = max(0.0, joints.insertion)
     L = arm.bending_length_mm
     kappa = joints.bending / L

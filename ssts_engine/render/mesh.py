@@ -1,23 +1,27 @@
 """Mesh silhouettes with pyrender: arbitrary tool meshes, and a cross-check of the rasteriser.
 
-Rendering is headless (EGL, or OSMesa when `PYOPENGL_PLATFORM=osmesa` is set). pyrender is
-imported inside the functions that need it, so importing the engine never needs OpenGL.
+Rendering is headless (EGL, or OSMesa when `PYOPENGL_PLATFORM=osmesa` is set). pyrender and
+trimesh are imported inside the functions that need them, so importing the engine never needs
+OpenGL, nor pays trimesh's ~0.5 s import.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Sequence
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
 
 from ..errors import RenderBackendUnavailable
 from ..surgery import Camera
 from .raster import Tube
+
+if TYPE_CHECKING:
+    import trimesh
 
 Array = NDArray[np.float64]
 
@@ -55,6 +59,8 @@ def tube_mesh(tube: Tube, segments: int = 32) -> trimesh.Trimesh:
     norms = np.linalg.norm(tangents, axis=1, keepdims=True)
     if np.any(norms < 1e-12):
         raise ValueError("tube.tangents must be non-zero")
+    import trimesh
+
     t = tangents / norms
     u = _parallel_transport_normals(t)
     v = np.cross(t, u)
@@ -87,8 +93,8 @@ def _parallel_transport_normals(t: Array) -> Array:
     helper = np.array([1.0, 0.0, 0.0]) if abs(t[0, 0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     first = np.cross(t[0], helper)
     # For w normal to a, the rotation taking a to b maps w to w - (b.w) / (1 + a.b) (a + b).
-    denominators = 1.0 + np.einsum("ij,ij->i", t[:-1], t[1:])
-    sums = t[:-1] + t[1:]
+    denominators = (1.0 + np.einsum("ij,ij->i", t[:-1], t[1:])).tolist()
+    sums = (t[:-1] + t[1:]).tolist()
     rows = t.tolist()
     w = (first / np.linalg.norm(first)).tolist()
     out = [w]
@@ -97,7 +103,8 @@ def _parallel_transport_normals(t: Array) -> Array:
         bw = b[0] * w[0] + b[1] * w[1] + b[2] * w[2]
         if denominators[i - 1] > 1e-12:  # else the tangent reverses: keep w, project below
             f = bw / denominators[i - 1]
-            w = [w[0] - f * sums[i - 1, 0], w[1] - f * sums[i - 1, 1], w[2] - f * sums[i - 1, 2]]
+            a_b = sums[i - 1]
+            w = [w[0] - f * a_b[0], w[1] - f * a_b[1], w[2] - f * a_b[2]]
             bw = b[0] * w[0] + b[1] * w[1] + b[2] * w[2]
         # Keep w on b's normal plane and of unit length despite rounding.
         w = [w[0] - bw * b[0], w[1] - bw * b[1], w[2] - bw * b[2]]
@@ -132,12 +139,13 @@ class MeshRenderer:
     """
 
     def __init__(self, width: int, height: int) -> None:
+        self._renderer: Any = None
         if width < 1 or height < 1:
             raise ValueError(f"image size must be positive, got {width}x{height}")
         self._pyrender = _import_pyrender()
         platform = os.environ.get("PYOPENGL_PLATFORM")
         try:
-            self._renderer: Any = self._pyrender.OffscreenRenderer(width, height)
+            self._renderer = self._pyrender.OffscreenRenderer(width, height)
         except Exception as exc:  # the platforms raise ValueError, RuntimeError, GLError, ...
             raise RenderBackendUnavailable(
                 f"pyrender cannot create an offscreen OpenGL context with "
@@ -154,6 +162,11 @@ class MeshRenderer:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+    def __del__(self) -> None:
+        # Before pyrender's own __del__, whose delete() would end the other contexts too.
+        with contextlib.suppress(Exception):
+            self.close()
 
     def close(self) -> None:
         """Free the OpenGL context (safe to call twice)."""

@@ -24,11 +24,15 @@ Array = NDArray[np.float64]
 
 _RING_POINTS = 24
 _SHIFT = 4  # sub-pixel bits for cv2.fillConvexPoly
-_NEAR_MM = 1.0
+_NEAR_MM = 0.5  # the mesh backend's near plane
+_LIMIT_PX = 1e5  # beyond this, a hull is cut to the image box before the int32 shift
 # OpenCV fills pixels that the edge touches, about half a pixel beyond the true boundary.
 _EDGE_BIAS_PX = 0.5
 _ANGLES = np.linspace(0.0, 2.0 * np.pi, _RING_POINTS, endpoint=False)
-_COS, _SIN = np.cos(_ANGLES), np.sin(_ANGLES)
+# Circumscribe the polygon (radius / cos(pi/k) would overshoot at the vertices; pi/k / sin(pi/k)
+# matches the circle's area), so the sampled ring neither under- nor over-covers on average.
+_RING_GAIN = (np.pi / _RING_POINTS) / np.sin(np.pi / _RING_POINTS)
+_COS, _SIN = _RING_GAIN * np.cos(_ANGLES), _RING_GAIN * np.sin(_ANGLES)
 
 
 @dataclass(frozen=True)
@@ -64,24 +68,32 @@ def _ring_basis(tangents: Array) -> tuple[Array, Array]:
     return u, v
 
 
-def _clip_to_near(points: Array, near: float) -> tuple[Array, NDArray[np.bool_]]:
-    """Move samples behind the near plane onto it along the centreline.
+def _clip_piece(points: Array, front: NDArray[np.bool_], near: float) -> Array:
+    """The part z >= near of the convex hull of `points`: the points in front, and where
+    every segment from one in front to one behind meets the plane."""
+    a, b = points[front], points[~front]
+    t = (near - a[:, None, 2]) / (b[None, :, 2] - a[:, None, 2])
+    cut = a[:, None, :] + t[..., None] * (b[None, :, :] - a[:, None, :])
+    out = np.concatenate([a, cut.reshape(-1, 3)])
+    out[:, 2] = np.maximum(out[:, 2], near)
+    return out
 
-    Returns the new points and which consecutive pieces keep any visible part.
-    """
-    z = points[:, 2]
-    front = z > near
-    keep = front[:-1] | front[1:]
-    out = points.copy()
-    for i in np.flatnonzero(~front):
-        # Pull a hidden sample toward its visible neighbour, onto the near plane.
-        for j in (i - 1, i + 1):
-            if 0 <= j < len(points) and front[j]:
-                a, b = points[i], points[j]
-                t = (near - a[2]) / (b[2] - a[2])
-                out[i] = a + t * (b - a)
-                break
-    return out, keep
+
+def _clip_polygon_to_box(poly: Array, lo: Array, hi: Array) -> Array:
+    """Sutherland-Hodgman: a convex polygon (m, 2) cut to the box [lo, hi], so that huge
+    projections near the lens stay inside int32 once shifted."""
+    for axis in (0, 1):
+        for bound, sign in ((lo[axis], 1.0), (hi[axis], -1.0)):
+            if len(poly) == 0:
+                return poly
+            d = sign * (poly[:, axis] - bound)
+            q, dq = np.roll(poly, -1, axis=0), np.roll(d, -1)
+            keep = d >= 0
+            cross = keep != (dq >= 0)
+            t = np.where(cross, d / np.where(cross, d - dq, 1.0), 0.0)
+            pts = np.stack([poly, poly + t[:, None] * (q - poly)], axis=1)
+            poly = pts[np.stack([keep, cross], axis=1)]
+    return poly
 
 
 def rasterize_tubes(
@@ -94,28 +106,43 @@ def rasterize_tubes(
     """Silhouette (height, width) uint8 of the tubes, `value` inside, 0 outside.
 
     `camera` sets the grid (use `Camera.scaled` for reduced images). Parts behind the
-    camera are clipped at a near plane; parts outside the image are cut by the raster.
+    camera are clipped exactly at a near plane 0.5 mm in front of the lens; parts outside
+    the image are cut by the raster.
     """
     mask = np.zeros((camera.height, camera.width), np.uint8) if out is None else out
     f = 0.5 * (camera.fx + camera.fy)
     scale = float(1 << _SHIFT)
-    limit = 1e5  # keep shifted coordinates inside int32
+    box_lo = np.array([-2.0, -2.0])
+    box_hi = np.array([camera.width + 1.0, camera.height + 1.0])
     for tube in tubes:
         p_cam = transform_points(T_cam_robot, tube.points)
-        near = _NEAR_MM + tube.radius_mm
-        if not np.any(p_cam[:, 2] > near):
-            continue
-        p_cam, keep = _clip_to_near(p_cam, near)
         offsets = tube.ring_offsets @ T_cam_robot[:3, :3].T
-        radius = np.maximum(tube.radius_mm - _EDGE_BIAS_PX * p_cam[:, 2] / f, 0.25 * tube.radius_mm)
+        depth = np.maximum(p_cam[:, 2], _NEAR_MM)
+        radius = np.maximum(tube.radius_mm - _EDGE_BIAS_PX * depth / f, 0.25 * tube.radius_mm)
         rings = p_cam[:, None, :] + radius[:, None, None] * offsets  # (n, k, 3)
-        z = np.maximum(rings[..., 2], 1e-6)
-        px = camera.fx * rings[..., 0] / z + camera.cx
-        py = camera.fy * rings[..., 1] / z + camera.cy
-        pix = np.stack([px, py], axis=-1)
-        pix = np.clip(pix * scale, -limit * scale, limit * scale).astype(np.int32)
-        for i in np.flatnonzero(keep):
-            piece = np.concatenate([pix[i], pix[i + 1]], axis=0)
-            hull = cv2.convexHull(piece)
-            cv2.fillConvexPoly(mask, hull, value, lineType=cv2.LINE_8, shift=_SHIFT)
+        front = rings[..., 2] > _NEAR_MM
+        if not front.any():
+            continue
+        z = np.maximum(rings[..., 2], _NEAR_MM)
+        pix = np.stack([camera.fx * rings[..., 0] / z + camera.cx, camera.fy * rings[..., 1] / z + camera.cy], axis=-1)
+        huge = np.abs(pix).max(axis=(1, 2)) > _LIMIT_PX
+        ipix = np.round(np.clip(pix, -_LIMIT_PX, _LIMIT_PX) * scale).astype(np.int32)
+        ring_in_front = front.all(axis=1)
+        for i in range(len(rings) - 1):
+            if ring_in_front[i] and ring_in_front[i + 1] and not (huge[i] or huge[i + 1]):
+                hull = cv2.convexHull(np.concatenate([ipix[i], ipix[i + 1]]))
+                cv2.fillConvexPoly(mask, hull, value, lineType=cv2.LINE_8, shift=_SHIFT)
+                continue
+            # A piece crossing the near plane, or projecting far beyond the image.
+            piece_front = front[i : i + 2].ravel()
+            if not piece_front.any():
+                continue
+            p3 = rings[i : i + 2].reshape(-1, 3)
+            if not piece_front.all():
+                p3 = _clip_piece(p3, piece_front, _NEAR_MM)
+            flat = np.stack([camera.fx * p3[:, 0] / p3[:, 2] + camera.cx, camera.fy * p3[:, 1] / p3[:, 2] + camera.cy], 1)
+            hull2 = cv2.convexHull(flat.astype(np.float32))[:, 0, :].astype(np.float64)
+            hull2 = _clip_polygon_to_box(hull2, box_lo, box_hi)
+            if len(hull2) >= 3:
+                cv2.fillConvexPoly(mask, np.round(hull2 * scale).astype(np.int32), value, lineType=cv2.LINE_8, shift=_SHIFT)
     return mask

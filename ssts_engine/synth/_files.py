@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+from collections import deque
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -13,7 +16,13 @@ import cv2
 import numpy as np
 
 from ..surgery import surgery_to_dict
-from ._scene import SyntheticSurgery
+from ._scene import SyntheticFrame, SyntheticSurgery
+
+# superfast keeps CABAC and the deblocking filter (the artefacts of real recordings) at a
+# third of veryfast's cost on noisy frames; the bit rate is fixed by the spec.
+_X264_PRESET = "superfast"
+_WORKERS = 2
+_AHEAD = 4
 
 
 @dataclass(frozen=True)
@@ -50,9 +59,8 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
         stream.pix_fmt = "yuv420p"
         stream.bit_rate = spec.video_bit_rate
         stream.codec_context.time_base = 1 / rate
-        stream.options = {"preset": "veryfast", "threads": "2"}
-        for i in range(surgery.frame_count):
-            f = surgery.render(i)
+        stream.options = {"preset": _X264_PRESET}
+        for i, f in enumerate(_rendered(surgery)):
             frame = av.VideoFrame.from_ndarray(f.rgb, format="rgb24")
             frame.pts = i
             for packet in stream.encode(frame):
@@ -64,6 +72,19 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
 
     files.truth.write_text(json.dumps(_truth(surgery, occlusion), indent=2) + "\n")
     return files
+
+
+def _rendered(surgery: SyntheticSurgery) -> Iterator[SyntheticFrame]:
+    """Frames in order, drawn a few ahead on worker threads (OpenCV and numpy release the
+    GIL); at most _AHEAD frames are held at once."""
+    with ThreadPoolExecutor(max_workers=_WORKERS) as pool:
+        pending: deque[Future[SyntheticFrame]] = deque()
+        for i in range(surgery.frame_count):
+            pending.append(pool.submit(surgery.render, i))
+            if len(pending) > _AHEAD:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
 
 def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:

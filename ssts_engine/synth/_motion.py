@@ -23,7 +23,7 @@ from ._spec import SynthSpec
 
 Array = NDArray[np.float64]
 
-_KEY_SPACING_CAL_S = 0.45
+_KEY_SPACING_CAL_S = 0.55
 _KEY_SPACING_S = (0.7, 1.6)
 _TRUE_RATE_HZ = 400.0
 _RAMP_S = (0.25, 0.5)
@@ -75,7 +75,9 @@ class ArmMotion:
         error: ModelError,
         episodes: tuple[ContactEpisode, ...],
         t_range: tuple[float, float],
+        limits: tuple[Array, Array],
     ) -> None:
+        self._low, self._high = limits
         self._command = PchipInterpolator(key_times, key_values, axis=0, extrapolate=True)
         self._grip = PchipInterpolator(grip_times, grip_values, extrapolate=True)
         self._tremor_amp, self._tremor_freq, self._tremor_phase = tremor
@@ -91,7 +93,8 @@ class ArmMotion:
         q = np.asarray(self._command(t), dtype=np.float64).reshape(-1, 3)
         phase = 2.0 * np.pi * self._tremor_freq[None] * t.reshape(-1, 1, 1) + self._tremor_phase[None]
         q = q + np.sum(self._tremor_amp[None] * np.sin(phase), axis=1)
-        return q
+        # The controller holds the joint limits.
+        return np.clip(q, self._low, self._high)
 
     def grip(self, t: Array) -> Array:
         """(n,): gripper opening (degrees), logged but not part of the shape model."""
@@ -195,8 +198,10 @@ def plan_motion(
     b_max = math.radians(spec.bending_max_deg)
     r_max = math.radians(spec.rotation_max_deg)
 
-    n_cal = int(np.clip(round((cal_end - t_range[0]) / _KEY_SPACING_CAL_S), 3, 14))
-    times = list(np.linspace(t_range[0], cal_end, n_cal + 1)[1:])
+    # Key poses no closer than the arm can physically move between (a short video gets fewer).
+    n_cal = int(np.clip(math.floor((cal_end - t_range[0]) / _KEY_SPACING_CAL_S), 1, 14))
+    times = list(t_range[0] + _KEY_SPACING_CAL_S * np.arange(1, n_cal + 1)
+                 * max(1.0, (cal_end - t_range[0]) / (_KEY_SPACING_CAL_S * n_cal)))
     # Latin hypercube over the joint ranges so that the calibration frames see varied shapes.
     strata = [rng.permutation(n_cal) for _ in range(3)]
     values: list[Array] = []
@@ -238,6 +243,7 @@ def plan_motion(
     return ArmMotion(
         key_times, key_values, grip_times, grip_values, tremor,
         draw_model_error(rng, spec), draw_contacts(rng, spec, duration), t_range,
+        (np.array([-r_max, 0.0, -b_max]), np.array([r_max, hi_ins + 1.0, b_max])),
     )
 
 

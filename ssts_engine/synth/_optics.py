@@ -31,12 +31,13 @@ class Canvas:
     camera: Camera
     raw: Camera
     raw_to_canvas: tuple[F32, F32] | None
+    fixed_maps: tuple[NDArray[np.int16], NDArray[np.uint16]] | None = None  # the same, for speed
 
     def image_to_raw(self, image: F32) -> F32:
-        if self.raw_to_canvas is None:
+        if self.fixed_maps is None:
             return image
-        mx, my = self.raw_to_canvas
-        return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        m1, m2 = self.fixed_maps
+        return cv2.remap(image, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
     def mask_to_raw(self, mask: U8) -> U8:
         if self.raw_to_canvas is None:
@@ -61,11 +62,12 @@ def make_canvas(raw: Camera) -> Canvas:
     )
     mx = (und[..., 0] + pad_x).astype(np.float32)
     my = (und[..., 1] + pad_y).astype(np.float32)
-    return Canvas(camera=canvas, raw=raw, raw_to_canvas=(mx, my))
+    m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+    return Canvas(camera=canvas, raw=raw, raw_to_canvas=(mx, my), fixed_maps=(m1, m2))
 
 
 def vignetting(raw: Camera, strength: float) -> F32:
-    """(h, w, 1) light fall-off toward the image corners (cos^4 and the light cone)."""
+    """(h, w, 3) light fall-off toward the image corners (cos^4 and the light cone)."""
     ys, xs = np.mgrid[0 : raw.height, 0 : raw.width].astype(np.float32)
     rx = (xs - np.float32(raw.cx)) / np.float32(raw.fx)
     ry = (ys - np.float32(raw.cy)) / np.float32(raw.fy)
@@ -73,31 +75,32 @@ def vignetting(raw: Camera, strength: float) -> F32:
     cos4 = 1.0 / (1.0 + r2) ** 2
     cone = np.exp(-r2 / 0.55)
     v = (1.0 - strength) + strength * (0.45 * cos4 + 0.55 * cone) / 1.0
-    return v.astype(np.float32)[..., None]
+    v = v.astype(np.float32)
+    return cv2.merge([v, v, v])
 
 
-def _tone_curve(levels: int, step: float) -> U8:
-    """Linear light -> 8-bit: a soft shoulder (highlights saturate late), then gamma 1/2.2.
+# The tone curve saturates at linear 2; it is indexed by the square root of the light, which
+# spends the 256 levels about as a gamma-2.2 output does.
+_TONE_MAX = 2.0
+_TONE_SCALE = 255.0 / math.sqrt(_TONE_MAX)
 
-    Indexed by the square root of the light, so that shadows get enough levels.
-    """
-    x = (np.arange(levels, dtype=np.float64) * step) ** 2
-    y = x * (1.0 + x / 4.0) / (1.0 + x)
+
+def _tone_curve() -> U8:
+    """Linear light -> 8-bit: a soft shoulder (highlights saturate late), then gamma 1/2.2."""
+    x = (np.arange(256, dtype=np.float64) / _TONE_SCALE) ** 2
+    y = np.minimum(x * (1.0 + x / 4.0) / (1.0 + x), 1.0)
     return np.clip(np.power(y, 1.0 / 2.2) * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
-_TONE_STEP = 1.0 / 2048.0
-_TONE_LUT = _tone_curve(4096, _TONE_STEP)
+_TONE_LUT = _tone_curve()
 
 
 def tonemap(linear: F32, gain: float) -> U8:
-    """Linear light (h, w, 3) -> 8-bit through a 12-bit look-up table."""
+    """Linear light (h, w, 3) -> 8-bit RGB."""
     x = cv2.multiply(linear, (gain,) * 4)
-    np.maximum(x, 0.0, out=x)
-    x = cv2.sqrt(x)
-    x *= np.float32(1.0 / _TONE_STEP)
-    np.minimum(x, np.float32(_TONE_LUT.size - 1), out=x)
-    return _TONE_LUT[x.astype(np.uint16)]
+    cv2.max(x, 0.0, dst=x)
+    index = cv2.convertScaleAbs(cv2.sqrt(x), alpha=_TONE_SCALE)
+    return cv2.LUT(index, _TONE_LUT)
 
 
 def motion_blur(image: U8, length: float, angle: float) -> U8:

@@ -31,11 +31,12 @@ F32 = NDArray[np.float32]
 U8 = NDArray[np.uint8]
 
 # Specular exponent of each tissue: plastic is broad, mucus is sharp.
-_SHININESS = {"phantom": 70.0, "colon": 110.0, "invivo": 160.0}
+_SHININESS = {"phantom": 70.0, "colon": 110.0, "invivo": 260.0}
 _SPECULAR_GAIN = {"phantom": 0.9, "colon": 1.1, "invivo": 1.5}
 _BLOOD_RGB = np.array([0.30, 0.015, 0.02], np.float32)
 _SMOKE_RGB = np.array([0.80, 0.78, 0.74], np.float32)
 _SMOKE_SCALE = 4
+_ENV_SCALE = 8
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class _Occluder:
     inner: F32 = field(repr=False)  # distance from the flap's edge (px), for its curl shading
     anchor: tuple[float, float]
     brightness: float
+    bend: F32 = field(repr=False)  # (h, w) shading across the flap: it is not flat
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,7 @@ class SyntheticSurgery:
 
     Attributes: `spec`, `surgery` (with the perturbed hand-eye guess), `T_cam_robot_true`,
     `pivot_cam` (3,), `frame_times` (n,), `log_times` (m,), `commanded_joints` and
-    `true_joints` (per frame, per modelled arm), `in_contact` (n,) bool.
+    `true_joints` (per frame, per modelled arm), `contact` (n,) 0..1 and `in_contact` (n,).
     """
 
     def __init__(
@@ -140,8 +142,9 @@ class SyntheticSurgery:
         self._true_all = [a.motion.true(self.frame_times) for a in arms]
         self.commanded_joints: tuple[tuple[ArmJoints, ...], ...] = _per_frame(cmd)
         self.true_joints: tuple[tuple[ArmJoints, ...], ...] = _per_frame(true)
-        contact = np.max([a.motion.contact_weight(self.frame_times) for a in modelled], axis=0)
-        self.in_contact: NDArray[np.bool_] = contact > 0.0
+        # How firmly tissue pushes on a modelled arm, 0..1 per frame.
+        self.contact: Array = np.max([a.motion.contact_weight(self.frame_times) for a in modelled], axis=0)
+        self.in_contact: NDArray[np.bool_] = self.contact > 0.0
         self._grip = [a.motion.grip(self.frame_times) for a in arms]
         self._canvas = canvas
         self._texture = texture
@@ -155,6 +158,7 @@ class SyntheticSurgery:
         self._vignette = vignetting(canvas.raw, spec.vignetting)
         self._view = _view_directions(canvas.camera)
         self._view_half = _view_directions(canvas.camera.scaled(0.5))
+        self._smoke_light = (self._view[2] ** 8).astype(np.float32)
 
     @property
     def frame_count(self) -> int:
@@ -204,7 +208,7 @@ class SyntheticSurgery:
             sil = rasterize_tubes([Tube.from_backbone(bb)], cam, self.T_cam_robot_true)
             bend_start, tip_start = arm_sections(a.arm, self._true_joint(j, i))
             layer = shade_tool(cam, self.T_cam_robot_true, bb, sil, a.look, bend_start, tip_start,
-                               float(self._grip[j][i]), env)
+                               float(self._grip[j][i]), env, _ENV_SCALE)
             sils.append(sil)
             layers.append(layer)
         for layer in layers:
@@ -228,7 +232,7 @@ class SyntheticSurgery:
             silhouette |= sils[j]
 
         raw = self._canvas.image_to_raw(image)
-        raw *= self._vignette
+        cv2.multiply(raw, self._vignette, dst=raw)
         amp, hz, phase = self._gain_wave
         gain = self.spec.exposure * (1.0 + amp * math.sin(2 * math.pi * hz * t + phase))
         if self.spec.breathing_px > 0:
@@ -272,16 +276,19 @@ class SyntheticSurgery:
             if float(cover.max()) > 0.0:
                 full_cover = cv2.resize(cover, size, interpolation=cv2.INTER_LINEAR)
                 shade = cv2.resize(blood[..., 1], size, interpolation=cv2.INTER_LINEAR)
-                image += (_BLOOD_RGB * shade[..., None] - image) * full_cover[..., None]
+                _blend(image, _rgb(shade * _BLOOD_RGB[0], shade * _BLOOD_RGB[1], shade * _BLOOD_RGB[2]),
+                       full_cover)
                 wet = wet + (1.0 - wet) * cover
         hx, hy, hz = self._view_half
         facing = surf[..., 0] * hx + surf[..., 1] * hy + surf[..., 2] * hz
-        np.clip(facing, 0.0, 1.0, out=facing)
         tissue = self.spec.tissue
-        spec = cv2.pow(facing, _SHININESS[tissue]) * wet
+        shininess = _SHININESS[tissue]
+        # Keep pow's results above 1e-30: denormal floats make every later operation crawl.
+        np.clip(facing, np.float32(1e-30 ** (1.0 / shininess)), 1.0, out=facing)
+        spec = cv2.pow(facing, shininess) * wet
         spec *= np.float32(2.2 * self.spec.tissue_specular * _SPECULAR_GAIN[tissue])
         spec = cv2.resize(spec, size, interpolation=cv2.INTER_LINEAR)
-        image += spec[..., None] * np.array([1.0, 0.97, 0.92], np.float32)
+        cv2.add(image, _rgb(spec, spec * np.float32(0.97), spec * np.float32(0.92)), dst=image)
         return image
 
     def _draw_occluder(self, image: F32, occluded: U8, occ: _Occluder, w: float, t: float) -> None:
@@ -291,11 +298,12 @@ class SyntheticSurgery:
         M = np.array([[s, 0.0, (1 - s) * ax], [0.0, s, (1 - s) * ay]], np.float32)
         alpha = cv2.warpAffine(occ.alpha, M, (wd, h), flags=cv2.INTER_LINEAR)
         inner = cv2.warpAffine(occ.inner, M, (wd, h), flags=cv2.INTER_LINEAR)
+        bend = cv2.warpAffine(occ.bend, M, (wd, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         y0, x0 = occ.y0, occ.x0
         region = image[y0 : y0 + h, x0 : x0 + wd]
         # Shadow of the flap on what lies behind it, toward the bottom right (lights above-left).
-        shadow = cv2.GaussianBlur(_shifted(alpha, 10, 7), (0, 0), 9.0)
-        region *= (1.0 - 0.45 * shadow)[..., None]
+        shadow = cv2.GaussianBlur(_shifted(alpha, 16, 11), (0, 0), 10.0)
+        _scale(region, 1.0 - 0.6 * shadow)
         # The flap is the same tissue seen from closer: a mirrored patch of the texture.
         tex = self._texture
         th, tw = tex.diffuse.shape[:2]
@@ -305,10 +313,10 @@ class SyntheticSurgery:
         flap = cv2.remap(tex.diffuse, (tw - 1 - m - xs + drift).astype(np.float32),
                          (th - 1 - m - ys).astype(np.float32), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REFLECT)
-        curl = np.clip(inner / np.float32(22.0), 0.0, 1.0)
-        flap *= (np.float32(occ.brightness) * (0.45 + 0.55 * curl))[..., None]
-        flap += (np.float32(0.5) * curl**8 * np.float32(self.spec.tissue_specular))[..., None]
-        region += (flap - region) * alpha[..., None]
+        # Its edge curls away from the light, and the flap bends: lit more on one side.
+        curl = np.clip(inner / np.float32(30.0), 0.0, 1.0)
+        _scale(flap, np.float32(occ.brightness) * (0.3 + 0.7 * np.sqrt(curl)) * bend)
+        _blend(region, flap, alpha)
         occluded[y0 : y0 + h, x0 : x0 + wd] |= (alpha > 0.5).astype(np.uint8)
 
     def _draw_smoke(self, image: F32, t: float) -> None:
@@ -326,9 +334,8 @@ class SyntheticSurgery:
         low = low + 0.4 * self._smoke_field[oy2 : oy2 + sh, fw - sw - ox : fw - ox]
         alpha = np.clip(0.45 + 0.45 * low, 0.0, 1.0) * np.float32(density)
         alpha = cv2.resize(alpha, (w, h), interpolation=cv2.INTER_LINEAR)
-        hx, hy, hz = self._view
-        light = (hz**8)[..., None] * _SMOKE_RGB
-        image += (light - image) * alpha[..., None]
+        glow = self._smoke_light
+        _blend(image, _rgb(glow * _SMOKE_RGB[0], glow * _SMOKE_RGB[1], glow * _SMOKE_RGB[2]), alpha)
 
 
 def _per_frame(per_arm: list[Array]) -> tuple[tuple[ArmJoints, ...], ...]:
@@ -348,11 +355,26 @@ def _view_directions(cam: Camera) -> tuple[F32, F32, F32]:
 
 
 def _environment(image: F32) -> F32:
-    """The tissue colour around each pixel, which the metal mirrors."""
+    """The tissue colour around each pixel, which the metal mirrors, at 1/_ENV_SCALE size."""
     h, w = image.shape[:2]
-    small = cv2.resize(image, (w // 8, h // 8), interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), 2.5)
-    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    small = cv2.resize(image, (w // _ENV_SCALE, h // _ENV_SCALE), interpolation=cv2.INTER_AREA)
+    return cv2.GaussianBlur(small, (0, 0), 2.5)
+
+
+def _rgb(r: F32, g: F32, b: F32) -> F32:
+    return cv2.merge([r.astype(np.float32), g.astype(np.float32), b.astype(np.float32)])
+
+
+def _blend(dst: F32, src: F32, alpha: F32) -> None:
+    """dst += (src - dst) * alpha, in place (OpenCV: numpy's broadcasting over 3 channels is slow)."""
+    diff = cv2.subtract(src, dst)
+    cv2.multiply(diff, cv2.merge([alpha, alpha, alpha]), dst=diff)
+    cv2.add(dst, diff, dst=dst)
+
+
+def _scale(dst: F32, factor: F32) -> None:
+    f = factor.astype(np.float32)
+    cv2.multiply(dst, cv2.merge([f, f, f]), dst=dst)
 
 
 def _shifted(a: F32, down: int, right: int) -> F32:
@@ -369,7 +391,7 @@ def _cast_shadow(image: F32, layer: ToolLayer) -> None:
     small = cv2.resize(layer.alpha, ((w + 3) // 4, (h + 3) // 4), interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(_shifted(small, 2, 1), (0, 0), 1.5)
     shadow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    region *= (1.0 - 0.35 * shadow)[..., None]
+    _scale(region, 1.0 - 0.35 * shadow)
 
 
 def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None]) -> NDArray[np.int16]:
@@ -389,7 +411,7 @@ def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None])
         front = layer.depth < zbuf[ys, xs]
         a = layer.alpha * front
         region = image[ys, xs]
-        region += (layer.rgb - region) * a[..., None]
+        _blend(region, layer.rgb, a.astype(np.float32))
         mine = (sils[j][ys, xs] > 0) & front
         zbuf[ys, xs][mine] = layer.depth[mine]
         owner[ys, xs][mine] = j
@@ -526,7 +548,7 @@ def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_ca
             joints = ArmJoints(float(q[0]), float(q[1]), float(q[2]))
             bb = true_backbone(state.arm, joints, float(bend), float(plane))
             p = transform_points(T_cam_robot, bb.points)
-            front = p[:, 2] > 4.0
+            front = p[:, 2] > 1.0 + state.arm.radius_mm
             p, s = p[front], bb.s[front]
             if len(p) < 2:
                 continue
@@ -537,16 +559,17 @@ def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_ca
                     keep = np.ones(len(p), bool)
                 p = p[keep]
             uv = np.stack([cam.fx * p[:, 0] / p[:, 2] + cam.cx, cam.fy * p[:, 1] / p[:, 2] + cam.cy], axis=1)
-            uv = np.clip(uv, -2000, 2000)
-            radius = cam.fx * state.arm.radius_mm / float(np.median(p[:, 2]))
-            thick = int(2 * radius + (40 if complete else 14))
-            cv2.polylines(body, [np.rint(uv).astype(np.int32)], False, 1, max(thick, 3))
+            uv = np.rint(np.clip(uv, -3000, 3000)).astype(np.int32)
+            radius = np.minimum(cam.fx * state.arm.radius_mm / p[:, 2], 800.0)
+            for k in range(len(p) - 1):
+                thick = int(2 * max(radius[k], radius[k + 1]) + (40 if complete else 14))
+                cv2.line(body, tuple(uv[k]), tuple(uv[k + 1]), 1, max(thick, 3))
         if not body.any():
             continue
         outside = cv2.distanceTransform((body == 0).astype(np.uint8), cv2.DIST_L2, 5)
         wobble = fbm(rng, body.shape, 6.0, 2)
-        margin = (22.0 if complete else 8.0) * (1.0 + 0.5 * wobble)
-        full = (outside < margin).astype(np.uint8)
+        margin = (22.0 if complete else 8.0) * np.maximum(1.0 + 0.5 * wobble, 0.2)
+        full = ((outside < margin) | (body > 0)).astype(np.uint8)
         x, y, w, h = cv2.boundingRect(full)
         pad = 30
         x0, y0 = max(0, x - pad), max(0, y - pad)
@@ -556,6 +579,11 @@ def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_ca
         alpha = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 0.8)
         ys, xs = np.nonzero(crop)
         k = int(rng.integers(len(xs)))
+        gy, gx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
+        angle = rng.uniform(0, 2 * np.pi)
+        ramp = (gx * math.cos(angle) + gy * math.sin(angle)) / np.float32(max(x1 - x0, y1 - y0))
+        bend = (0.7 + 0.6 * (ramp - ramp.min())).astype(np.float32)
         out.append(_Occluder(window=window, x0=x0, y0=y0, alpha=alpha, inner=inner,
-                             anchor=(float(xs[k]), float(ys[k])), brightness=float(rng.uniform(1.3, 1.8))))
+                             anchor=(float(xs[k]), float(ys[k])), brightness=float(rng.uniform(1.2, 1.6)),
+                             bend=bend))
     return tuple(out)

@@ -81,7 +81,7 @@ def _vessels(rng: np.random.Generator, shape: tuple[int, int], count: int,
     def grow(p: Array, heading: float, thick: float, steps: int, level: int) -> None:
         turn = rng.normal(0.0, 0.02)
         for k in range(steps):
-            turn = 0.85 * turn + rng.normal(0.0, 0.05)
+            turn = 0.8 * turn + rng.normal(0.0, 0.035)
             heading += turn
             q = p + 5.0 * np.array([math.cos(heading), math.sin(heading)])
             t = max(1, round(thick * (1.0 - 0.6 * k / steps)))
@@ -147,7 +147,13 @@ def build_texture(rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, 
     normal = _surface(layers.height, layers.slope)
     diffuse = _lit(layers.albedo, normal, view, layers.depth, layers.ref_mm, layers.crease)
     surface = np.stack([*normal, layers.wet], axis=2)
-    return TissueTexture(diffuse=diffuse, surface=surface, blood=layers.blood, margin=margin)
+    blood = None if layers.blood is None else _flush(layers.blood)
+    return TissueTexture(diffuse=_flush(diffuse), surface=_flush(surface), blood=blood, margin=margin)
+
+
+def _flush(a: F32) -> F32:
+    """Zero the denormal floats that exp() leaves: they slow every later operation tenfold."""
+    return np.where(np.abs(a) < 1e-30, np.float32(0.0), a).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -187,7 +193,8 @@ def _phantom(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, f
     albedo = _mix(albedo, np.array([0.70, 0.28, 0.24]), 0.5 * blush)
     # Grey plastic where the paint wore off, as desaturated as the tool.
     grey = _smoothstep(fbm(rng, shape, 2.5, 3), 0.8, 1.3)
-    albedo = _mix(albedo, np.array([0.46, 0.45, 0.44]), grey)
+    grey_tone = 0.52 + 0.12 * _smoothstep(fbm(rng, shape, 3.0, 2), -1.0, 1.0)
+    albedo = _mix(albedo, grey_tone[..., None] * np.array([1.0, 0.98, 0.96]), grey)
     painted = _vessels(rng, shape, 8, (2.5, 4.5), (120.0, 320.0))
     albedo = _mix(albedo, np.array([0.58, 0.20, 0.20]), 0.5 * painted)
     albedo *= (1.0 + 0.03 * grain)[..., None]
@@ -256,34 +263,49 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
 
 def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
             spec: SynthSpec) -> _Layers:
-    """Porcine mucosa: deep red, vessels, fat, pale dissected patches, blood that spreads."""
+    """Porcine stomach: deep red mucosa with rugae, vessels, fat, pale dissected submucosa."""
     h, w = shape
     dx, dy = _grid(shape, c)
     big = fbm(rng, shape, 2.0, 3)
-    mid = fbm(rng, shape, 8.0, 3)
-    albedo = _mix(np.array([0.48, 0.07, 0.06]), np.array([0.70, 0.22, 0.18]),
-                  _smoothstep(big + 0.4 * mid, -2.0, 2.0))
-    fat = _smoothstep(fbm(rng, shape, 3.0, 3), 1.0, 1.7)
-    albedo = _mix(albedo, np.array([0.76, 0.56, 0.32]), 0.75 * fat)
-    # Dissected submucosa: pale, nearly grey pink.
-    pale = _smoothstep(fbm(rng, shape, 2.5, 3), 1.0, 1.6)
-    albedo = _mix(albedo, np.array([0.66, 0.52, 0.50]), 0.85 * pale)
-    deep = _vessels(rng, shape, 14, (5.0, 10.0), (150.0, 450.0))
-    deep = cv2.GaussianBlur(deep, (0, 0), 3.0)
-    albedo = _mix(albedo, np.array([0.24, 0.05, 0.12]), np.clip(0.75 * deep, 0, 1))
-    small = _vessels(rng, shape, 45, (1.0, 2.5), (40.0, 180.0))
-    albedo = _mix(albedo, np.array([0.34, 0.03, 0.04]), np.clip(0.85 * small, 0, 1))
-    ridges = _ridges(fbm(rng, shape, 5.0, 3), 0.3)
-    height = (30.0 * big + 7.0 * ridges + 0.5 * mid).astype(np.float32)
+    mid = fbm(rng, shape, 7.0, 3)
+    fine = fbm(rng, shape, 45.0, 2)
+    mottle = _smoothstep(big + 0.6 * mid, -2.2, 2.2)
+    albedo = _mix(np.array([0.46, 0.06, 0.05]), np.array([0.72, 0.20, 0.16]), mottle)
+    albedo *= (1.0 + 0.06 * fine)[..., None]
+    fat = _smoothstep(fbm(rng, shape, 3.0, 4), 1.1, 1.8)
+    albedo = _mix(albedo, np.array([0.74, 0.52, 0.30]), 0.7 * fat)
+    # Dissected submucosa: pale, fibrous, nearly grey pink.
+    streaks = _stretched_noise(rng, shape, 3.0, rng.uniform(0, np.pi))
+    pale = _smoothstep(fbm(rng, shape, 2.0, 4), 1.0, 1.7)
+    albedo = _mix(albedo, np.array([0.70, 0.52, 0.48]) * (1.0 + 0.12 * streaks[..., None]), 0.85 * pale)
+    deep = cv2.GaussianBlur(_vessels(rng, shape, 12, (5.0, 9.0), (150.0, 450.0)), (0, 0), 3.5)
+    albedo = _mix(albedo, np.array([0.25, 0.03, 0.05]), np.clip(0.7 * deep, 0, 1) * (1.0 - pale))
+    small = cv2.GaussianBlur(_vessels(rng, shape, 40, (1.0, 2.5), (40.0, 180.0)), (0, 0), 0.8)
+    albedo = _mix(albedo, np.array([0.34, 0.03, 0.04]), np.clip(0.7 * small, 0, 1) * (1.0 - pale))
+    # Rugae: long soft folds of the stomach wall.
+    rugae = _ridges(_stretched_noise(rng, shape, 2.5, rng.uniform(0, np.pi)), 0.5)
+    rugae *= _smoothstep(fbm(rng, shape, 2.0, 2), -0.8, 1.0)
+    height = (28.0 * big + 9.0 * rugae + 2.0 * mid + 0.12 * fine).astype(np.float32)
     depth = (38.0 + 7.0 * big - 0.025 * dy).astype(np.float32)
     blood = None
     if spec.blood:
         blood = _blood(rng, shape, c, spec, dx, dy, mid, height, depth)
     return _Layers(
         albedo=albedo, height=height, slope=_tilt(rng, shape, 25.0), depth=depth, ref_mm=40.0,
-        crease=(6.0 * ridges + 4.0 * big).astype(np.float32), wet=_gloss(rng, shape, 0.75, 0.35),
+        crease=(5.0 * rugae + 3.0 * big).astype(np.float32), wet=_gloss(rng, shape, 0.7, 0.4) * (1.0 - 0.5 * pale),
         blood=blood,
     )
+
+
+def _stretched_noise(rng: np.random.Generator, shape: tuple[int, int], cells: float, angle: float) -> F32:
+    """Noise stretched four times along `angle`: folds, fibres."""
+    h, w = shape
+    big = int(math.ceil(math.hypot(h, w)))
+    n = fbm(rng, (big, big // 4 + 2), cells, 3)
+    n = cv2.resize(n, (big, big), interpolation=cv2.INTER_CUBIC)
+    M = cv2.getRotationMatrix2D((big / 2, big / 2), math.degrees(angle), 1.0)
+    M[:, 2] -= [(big - w) / 2, (big - h) / 2]
+    return cv2.warpAffine(n, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
 def _blood(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec,

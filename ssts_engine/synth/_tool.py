@@ -24,6 +24,7 @@ F32 = NDArray[np.float32]
 _SHAFT_SAMPLES = 10
 _S_STEP_MM = 0.25
 _S_MAX_MM = 120.0
+_FOCUS_NEAR_MM = 13.0  # nearer than this the fixed-focus endoscope blurs
 
 
 def true_backbone(arm: Arm, joints: ArmJoints, shaft_bend: float, shaft_plane: float) -> Backbone:
@@ -105,69 +106,95 @@ def shade_tool(
     tip_start_mm: float,
     grip_deg: float,
     environment: F32,
+    env_scale: int,
 ) -> ToolLayer | None:
     """Shade one arm whose silhouette (canvas, 0/1) the rasteriser drew.
 
-    `environment` (canvas, 3) is the blurred tissue colour the metal mirrors.
+    `environment` (canvas / env_scale, 3) is the blurred tissue colour the metal mirrors. The shading
+    varies smoothly across the tube, so it is computed at half resolution; the edge (alpha)
+    comes from the full-resolution silhouette.
     """
     x, y, w, h = cv2.boundingRect(silhouette)
     if w == 0 or h == 0:
         return None
     H, W = silhouette.shape
     pad = 4
-    x0, y0 = max(0, x - pad), max(0, y - pad)
-    x1, y1 = min(W, x + w + pad), min(H, y + h + pad)
+    # Even crop corners and sizes, so that half-resolution pixels tile the crop exactly.
+    x0, y0 = max(0, x - pad) & ~1, max(0, y - pad) & ~1
+    x1, y1 = min(W, (x + w + pad + 1) & ~1), min(H, (y + h + pad + 1) & ~1)
     clipped = _clip_to_near(transform_points(T_cam_robot, bb.points), bb.s, 1.0 + bb.radius_mm)
     if clipped is None:
         return None
-    pts, s_vals = _dense_centreline(camera, *clipped)
+    pts, s_vals = _dense_centreline(camera, *clipped, spacing_px=1.4)
+    mask = silhouette[y0:y1, x0:x1]
+    hh, ww = y1 - y0, x1 - x0
+    half_mask = (cv2.resize(mask, (ww // 2, hh // 2), interpolation=cv2.INTER_AREA) > 0).astype(np.uint8)
+    # Half-resolution pixel i has its centre at full-resolution coordinate 2i + 0.5.
+    uv_half = (pts[:, :2] - np.array([x0, y0]) - 0.5) / 2.0
+    geo = _tube_coordinates(uv_half, half_mask)
+    if geo is None:
+        return None
+    py, px, k, a, a_signed = geo
+    d = _directions(uv_half)[k]
+    s_px = s_vals[k].astype(np.float32)
+    z_px = pts[k, 2].astype(np.float32)
+    # The environment image is 1/env_scale of the canvas; sample it at these pixels' centres.
+    ex = ((x0 + 2.0 * px + 1.0) / env_scale - 0.5).astype(np.float32).reshape(-1, 1)
+    ey = ((y0 + 2.0 * py + 1.0) / env_scale - 0.5).astype(np.float32).reshape(-1, 1)
+    env = cv2.remap(environment, ex, ey, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+    colour = _shade(look, a, a_signed, d, s_px, z_px, bend_start_mm, tip_start_mm, grip_deg, env)
+
+    rgb_half = np.zeros((hh // 2, ww // 2, 3), np.float32)
+    rgb_half[py, px] = colour
+    depth_half = np.full((hh // 2, ww // 2), np.inf, np.float32)
+    depth_half[py, px] = z_px
+    alpha = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.6)
+    if float(z_px.min()) < _FOCUS_NEAR_MM:
+        rgb_half, alpha = _defocus(rgb_half, alpha, depth_half)
+    rgb = cv2.resize(rgb_half, (ww, hh), interpolation=cv2.INTER_LINEAR)
+    depth = cv2.resize(depth_half, (ww, hh), interpolation=cv2.INTER_NEAREST)
+    return ToolLayer(x0=x0, y0=y0, rgb=rgb, alpha=alpha, depth=depth)
+
+
+def _tube_coordinates(
+    uv: Array, mask: NDArray[np.uint8]
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp], F32, F32] | None:
+    """For the pixels around the silhouette: rows, columns, nearest centreline sample, and
+    the across-tube coordinate (0 on the axis, 1 on the edge), unsigned and signed."""
+    hh, ww = mask.shape
     # Look for the centreline a little beyond the crop: the tube's axis may leave the image
     # before its side does.
-    ext = 48
-    rx0, ry0 = x0 - ext, y0 - ext
-    rw, rh = x1 - x0 + 2 * ext, y1 - y0 + 2 * ext
-    uv = np.rint(pts[:, :2]).astype(np.int64) - np.array([rx0, ry0])
-    keep = np.flatnonzero((uv[:, 0] >= 0) & (uv[:, 0] < rw) & (uv[:, 1] >= 0) & (uv[:, 1] < rh))
+    ext = 24
+    rw, rh = ww + 2 * ext, hh + 2 * ext
+    iuv = np.rint(uv).astype(np.int64) + ext
+    keep = np.flatnonzero((iuv[:, 0] >= 0) & (iuv[:, 0] < rw) & (iuv[:, 1] >= 0) & (iuv[:, 1] < rh))
     if keep.size == 0:
         return None
-    direction = np.gradient(pts[:, :2], axis=0)
-    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-9)
     idx = np.full((rh, rw), -1, np.int32)
-    idx[uv[keep, 1], uv[keep, 0]] = keep.astype(np.int32)
+    idx[iuv[keep, 1], iuv[keep, 0]] = keep.astype(np.int32)
     _, labels = cv2.distanceTransformWithLabels(
         (idx < 0).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
     )
     centre_flat = np.flatnonzero(idx.ravel() >= 0)  # labels count zero pixels in row-major order
-
-    mask = silhouette[y0:y1, x0:x1]
-    work = cv2.dilate(mask, np.ones((5, 5), np.uint8))
+    work = cv2.dilate(mask, np.ones((3, 3), np.uint8))
     py, px = np.nonzero(work)
     ry, rx = py + ext, px + ext
     nearest = centre_flat[labels[ry, rx] - 1]
     k = idx.ravel()[nearest]
-    cy_, cx_ = np.divmod(nearest, rw)
-    vx, vy = (rx - cx_).astype(np.float32), (ry - cy_).astype(np.float32)
+    cy, cx = np.divmod(nearest, rw)
+    vx, vy = (rx - cx).astype(np.float32), (ry - cy).astype(np.float32)
     dist_c = np.sqrt(vx * vx + vy * vy)
     dist_e = cv2.distanceTransform(mask, cv2.DIST_L2, 3)[py, px]
     inside = mask[py, px] > 0
     a = np.where(inside, dist_c / np.maximum(dist_c + dist_e, 1e-3), 1.0).astype(np.float32)
-    d = direction[k].astype(np.float32)
+    d = _directions(uv)[k]
     side = np.where(d[:, 0] * vy - d[:, 1] * vx >= 0, 1.0, -1.0).astype(np.float32)
-    a_signed = side * a
-    s_px = s_vals[k].astype(np.float32)
-    z_px = pts[k, 2].astype(np.float32)
-    colour = _shade(look, a, a_signed, d, s_px, z_px, bend_start_mm, tip_start_mm, grip_deg,
-                    environment[py + y0, px + x0])
+    return py, px, k, a, side * a
 
-    hh, ww = y1 - y0, x1 - x0
-    rgb = np.zeros((hh, ww, 3), np.float32)
-    rgb[py, px] = colour
-    depth = np.full((hh, ww), np.inf, np.float32)
-    depth[py, px] = z_px
-    alpha = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.6)
-    if float(z_px.min()) < 13.0:
-        rgb, alpha = _defocus(rgb, alpha, depth)
-    return ToolLayer(x0=x0, y0=y0, rgb=rgb, alpha=alpha, depth=depth)
+
+def _directions(uv: Array) -> F32:
+    d = np.gradient(uv, axis=0)
+    return (d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)).astype(np.float32)
 
 
 def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
@@ -191,7 +218,7 @@ def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
     spec = np.zeros_like(a)
     for (lx, ly), strength in (((0.55, -0.83), 1.0), ((-0.7, -0.7), 0.6)):
         centre = 0.12 * (perp_x * lx + perp_y * ly)
-        spec += np.float32(strength) * np.exp(-(((a_signed - centre) / 0.1) ** 2))
+        spec += np.float32(strength) * np.exp(-np.minimum(((a_signed - centre) / 0.1) ** 2, 60.0))
     spec *= (look.specular * look.specular_along[table]).astype(np.float32)
     spec = np.where(tip, 0.5 * spec, spec)
 
@@ -204,15 +231,20 @@ def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
     )
 
 
-def _defocus(rgb: F32, alpha: F32, depth: F32) -> tuple[F32, F32]:
+def _defocus(rgb_half: F32, alpha: F32, depth_half: F32) -> tuple[F32, F32]:
     """Close to the lens the tool is out of focus: blend toward a blurred copy."""
-    sigma = 4.0
-    near = np.where(np.isfinite(depth), np.clip((13.0 - depth) / 7.0, 0.0, 1.0), 0.0).astype(np.float32)
-    rgb_b = cv2.GaussianBlur(rgb * alpha[..., None], (0, 0), sigma)
-    alpha_b = cv2.GaussianBlur(alpha, (0, 0), sigma)
+    sigma = 2.0  # half-resolution pixels
+    near = np.where(np.isfinite(depth_half), np.clip((_FOCUS_NEAR_MM - depth_half) / 7.0, 0.0, 1.0), 0.0)
+    near = cv2.GaussianBlur(near.astype(np.float32), (0, 0), sigma)
+    hh, ww = alpha.shape
+    alpha_half = cv2.resize(alpha, (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
+    rgb_b = cv2.GaussianBlur(rgb_half * alpha_half[..., None], (0, 0), sigma)
+    alpha_b = cv2.GaussianBlur(alpha_half, (0, 0), sigma)
     rgb_b = rgb_b / np.maximum(alpha_b, 1e-3)[..., None]
-    near = cv2.GaussianBlur(near, (0, 0), sigma)
-    return rgb + (rgb_b - rgb) * near[..., None], alpha + (alpha_b - alpha) * near
+    rgb = rgb_half + (rgb_b - rgb_half) * near[..., None]
+    near_full = cv2.resize(near, (ww, hh), interpolation=cv2.INTER_LINEAR)
+    alpha_b_full = cv2.resize(alpha_b, (ww, hh), interpolation=cv2.INTER_LINEAR)
+    return rgb.astype(np.float32), (alpha + (alpha_b_full - alpha) * near_full).astype(np.float32)
 
 
 def _clip_to_near(p_cam: Array, s: Array, near: float) -> tuple[Array, Array] | None:
@@ -237,13 +269,13 @@ def _clip_to_near(p_cam: Array, s: Array, near: float) -> tuple[Array, Array] | 
     return np.array(pts), np.array(arc)
 
 
-def _dense_centreline(camera: Camera, p_cam: Array, s: Array) -> tuple[Array, Array]:
-    """Samples at most ~0.7 px apart in the image: (n, 3) with u, v, z, and their arc length."""
+def _dense_centreline(camera: Camera, p_cam: Array, s: Array, spacing_px: float) -> tuple[Array, Array]:
+    """Samples at most `spacing_px` apart in the image: (n, 3) with u, v, z, and arc length."""
     z = p_cam[:, 2]
     u = camera.fx * p_cam[:, 0] / z + camera.cx
     v = camera.fy * p_cam[:, 1] / z + camera.cy
     seg = np.hypot(np.diff(u), np.diff(v))
-    counts = np.clip(np.ceil(seg / 0.7).astype(np.int64), 1, 4000)
+    counts = np.clip(np.ceil(seg / spacing_px).astype(np.int64), 1, 4000)
     t = np.concatenate([np.arange(c) / c for c in counts] + [np.array([0.0])])
     i = np.concatenate([np.full(c, j) for j, c in enumerate(counts)] + [np.array([len(seg) - 1])])
     t[-1] = 1.0

@@ -36,7 +36,7 @@ def angle_between(R1: np.ndarray, R2: np.ndarray) -> float:
     return float(Rotation.from_matrix(R1.T @ R2).magnitude())
 
 
-# Angles from exact zero through the small-angle branch to near pi.
+# Angles from exact zero through the small-angle branch up to 3 rad.
 ANGLES = [0.0, 1e-14, 1e-10, 1e-7, 1e-4, 0.3, 1.5, 3.0]
 # Near pi, rotation_vector loses digits: see test_rotation_vector_near_pi.
 NEAR_PI_GAPS = [0.0, 1e-9, 5e-7, 1.1e-6, 2e-6, 1e-5, 1e-3]
@@ -72,13 +72,7 @@ def test_rotation_vector_inverts_rotation_matrix(angle: float) -> None:
         assert_allclose(got, Rotation.from_matrix(R).as_rotvec(), atol=1e-9)
 
 
-@pytest.mark.parametrize(
-    "gap",
-    [
-        pytest.param(g, marks=pytest.mark.xfail(strict=True, reason="rotation_vector: arccos near pi"))
-        for g in NEAR_PI_GAPS
-    ],
-)
+@pytest.mark.parametrize("gap", NEAR_PI_GAPS)
 def test_rotation_vector_near_pi(gap: float) -> None:
     """Near pi, arccos((tr R - 1) / 2) carries an error of ~eps / gap and sin(theta) ~ gap,
     so the vector's length is off by up to 3e-3 rad (at gap ~1e-6). atan2(|w| / 2,

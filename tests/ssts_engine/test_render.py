@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import subprocess
 import sys
 import textwrap
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from ssts_engine.errors import RenderBackendUnavailable
 from ssts_engine.geometry import make_transform, transform_points
-from ssts_engine.kinematics import ArmJoints, backbone
+from ssts_engine.kinematics import ArmJoints, backbone, backbone_in_arm_frame
 from ssts_engine.render.mesh import MeshRenderer, tube_mesh
 from ssts_engine.render.raster import Tube, rasterize_tubes
 from ssts_engine.surgery import Arm, Camera, JointNames
@@ -27,7 +27,8 @@ from ssts_engine.surgery import Arm, Camera, JointNames
 CAMERA = Camera(width=760, height=570, fx=550.0, fy=550.0, cx=381.2, cy=283.7)
 ARM = Arm(
     name="left",
-    T_robot_arm=np.eye(4),
+    # A channel exit beside the robot's origin, slightly turned: frames compose as in use.
+    T_robot_arm=make_transform(Rotation.from_euler("y", 10, degrees=True).as_matrix(), np.array([4.0, -3.0, 0.0])),
     diameter_mm=3.2,
     bending_length_mm=20.0,
     tip_length_mm=6.0,
@@ -172,7 +173,7 @@ def test_tube_mesh_does_not_twist_along_a_bend() -> None:
     # An arm's backbone is planar: a frame carried without twist keeps its angle to the
     # bending plane's normal.
     rotation = 0.4
-    b = backbone(ARM, ArmJoints(rotation=rotation, insertion=5.0, bending=2.8), bending_samples=64)
+    b = backbone_in_arm_frame(ARM, ArmJoints(rotation=rotation, insertion=5.0, bending=2.8), bending_samples=64)
     tube = Tube.from_backbone(b)
     u, _ = _ring_frames(tube_mesh(tube, 16).vertices, tube, 16)
     binormal = np.array([-math.sin(rotation), math.cos(rotation), 0.0])
@@ -281,7 +282,6 @@ def test_rasteriser_agrees_with_mesh_renderer(renderer: MeshRenderer, kind: str)
 
 
 @pytest.mark.gl
-@pytest.mark.xfail(strict=True, reason="raster.py clips the centreline 1 mm + r before the lens")
 def test_near_plane_grazing_the_lens(renderer: MeshRenderer) -> None:
     """A tube passing 0.6 mm off the lens, crossing its plane: the mesh renderer draws all of
     it from 0.5 mm in front of the lens on; the rasteriser drops what lies within
@@ -357,6 +357,9 @@ def test_mesh_renderer_close_leaves_other_renderers_working(renderer: MeshRender
     small.close()  # twice is fine
     with pytest.raises(RuntimeError, match="closed"):
         small.render([], CAMERA.scaled(0.1), np.eye(4))
+    forgotten = MeshRenderer(64, 48)
+    del forgotten  # never closed: collected
+    gc.collect()
     # Closing one context must not end the others (EGL has one display per process).
     assert np.array_equal(renderer.render_tubes([tube], CAMERA, T), before)
 
@@ -378,39 +381,28 @@ def test_importing_the_engine_needs_no_opengl() -> None:
         os.environ.pop("PYOPENGL_PLATFORM", None)
         import ssts_engine.render.mesh
         assert "pyrender" not in sys.modules and "OpenGL" not in sys.modules, "imported GL"
+        assert "trimesh" not in sys.modules, "imported trimesh (~0.5 s)"
         assert "PYOPENGL_PLATFORM" not in os.environ, "set the platform at import"
         """
     )
     assert result.returncode == 0, result.stderr
 
 
-BACKEND_ERROR = """
-    from ssts_engine.errors import RenderBackendUnavailable
-    from ssts_engine.render.mesh import MeshRenderer
-    try:
+INSTALL = "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1"
+
+
+def test_unknown_platform_error_names_the_packages(monkeypatch: pytest.MonkeyPatch) -> None:
+    # pyrender reads the platform when it creates a context: what a machine without EGL gets.
+    monkeypatch.setenv("PYOPENGL_PLATFORM", "no-such-platform")
+    with pytest.raises(RenderBackendUnavailable) as info:
         MeshRenderer(64, 48)
-    except RenderBackendUnavailable as exc:
-        print(exc)
-    else:
-        raise SystemExit("no error")
-"""
+    assert INSTALL in str(info.value)
+    assert "scripts/setup.sh" in str(info.value)
+    assert "no-such-platform" in str(info.value)
 
 
-def test_missing_platform_error_names_the_packages() -> None:
-    result = _run_python(BACKEND_ERROR, PYOPENGL_PLATFORM="no-such-platform")
-    assert result.returncode == 0, result.stderr
-    assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1" in result.stdout
-    assert "scripts/setup.sh" in result.stdout
-    assert "no-such-platform" in result.stdout
-
-
-def test_unloadable_gl_library_error_names_the_packages(tmp_path: Path) -> None:
-    # What pyrender's import raises when PyOpenGL cannot dlopen libEGL.
-    fake = tmp_path / "pyrender"
-    fake.mkdir()
-    (fake / "__init__.py").write_text("raise ImportError('Unable to load EGL library')\n")
-    path = os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])
-    result = _run_python(BACKEND_ERROR, PYTHONPATH=path)
-    assert result.returncode == 0, result.stderr
-    assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1" in result.stdout
-    assert "Unable to load EGL library" in result.stdout
+def test_unloadable_gl_library_error_names_the_packages(monkeypatch: pytest.MonkeyPatch) -> None:
+    # What the import raises when PyOpenGL cannot dlopen libEGL: an ImportError.
+    monkeypatch.setitem(sys.modules, "pyrender", None)
+    with pytest.raises(RenderBackendUnavailable, match=INSTALL):
+        MeshRenderer(64, 48)

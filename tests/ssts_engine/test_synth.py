@@ -1,0 +1,303 @@
+"""Synthetic surgeries: determinism, ground truth against an independent rasterisation,
+the joint log, the model and guess errors, and the written files."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+import pytest
+
+from ssts_engine.camera import lens_maps, mask_to_raw
+from ssts_engine.errors import SstsError
+from ssts_engine.geometry import pose_error, transform_points
+from ssts_engine.kinematics import backbone
+from ssts_engine.render import rasterize_tubes, tubes_for_frame
+from ssts_engine.surgery import parse_surgery
+from ssts_engine.synth import SyntheticSurgery, generate, preset, write_synthetic_surgery
+
+FRAMES = 16
+
+
+@pytest.fixture(scope="module")
+def phantom() -> SyntheticSurgery:
+    return generate(preset("phantom", seed=3, frame_count=FRAMES))
+
+
+@pytest.fixture(scope="module")
+def colon() -> SyntheticSurgery:
+    return generate(preset("colon", seed=5, frame_count=FRAMES))
+
+
+@pytest.fixture(scope="module")
+def invivo() -> SyntheticSurgery:
+    return generate(preset("invivo", seed=1, frame_count=24))
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return 1.0 if union == 0 else np.count_nonzero(a & b) / union
+
+
+def _csv(surgery: SyntheticSurgery) -> tuple[list[str], np.ndarray]:
+    text = surgery.joint_log_csv()
+    header = text.splitlines()[0].split(",")
+    return header, np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1)
+
+
+# ----------------------------------------------------------------------------- spec
+
+
+def test_preset_rejects_unknown_names_and_bad_values() -> None:
+    with pytest.raises(SstsError, match="unknown preset"):
+        preset("laparoscopy", seed=0)  # type: ignore[arg-type]
+    with pytest.raises(SstsError, match="unknown SynthSpec field"):
+        preset("phantom", seed=0, frame_rate=30)
+    with pytest.raises(SstsError, match="frame_count"):
+        preset("phantom", seed=0, frame_count=0)
+    with pytest.raises(SstsError, match="even"):
+        preset("phantom", seed=0, width=761)
+
+
+def test_overrides_replace_fields() -> None:
+    spec = preset("invivo", seed=2, frame_count=40, smoke_phases=0, log_rate_hz=80.0)
+    assert (spec.frame_count, spec.smoke_phases, spec.log_rate_hz, spec.seed) == (40, 0, 80.0, 2)
+
+
+def test_frame_shapes_and_index_check(phantom: SyntheticSurgery) -> None:
+    rgb, gt = phantom.frame(0)
+    assert rgb.shape == (570, 760, 3) and rgb.dtype == np.uint8
+    assert gt.shape == (570, 760) and gt.dtype == np.uint8
+    assert set(np.unique(gt)) <= {0, 1}
+    assert phantom.frame_times.shape == (FRAMES,)
+    assert len(phantom.commanded_joints) == FRAMES and len(phantom.commanded_joints[0]) == 1
+    with pytest.raises(IndexError):
+        phantom.frame(FRAMES)
+
+
+# ----------------------------------------------------------------------------- determinism
+
+
+def test_same_seed_same_bytes_in_any_order(phantom: SyntheticSurgery) -> None:
+    again = generate(preset("phantom", seed=3, frame_count=FRAMES))
+    # Draw in another order: frames must not depend on what was drawn before.
+    late = again.frame(11)
+    early = again.frame(2)
+    assert np.array_equal(late[0], phantom.frame(11)[0])
+    assert np.array_equal(early[0], phantom.frame(2)[0])
+    assert np.array_equal(early[1], phantom.frame(2)[1])
+    assert again.joint_log_csv() == phantom.joint_log_csv()
+
+
+def test_other_seed_differs(phantom: SyntheticSurgery) -> None:
+    other = generate(preset("phantom", seed=4, frame_count=FRAMES))
+    assert not np.array_equal(other.frame(2)[0], phantom.frame(2)[0])
+    assert other.joint_log_csv() != phantom.joint_log_csv()
+    assert not np.allclose(other.T_cam_robot_true, phantom.T_cam_robot_true)
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def test_ground_truth_is_the_rasterised_true_arm(phantom: SyntheticSurgery) -> None:
+    cam = phantom.surgery.camera
+    checked = 0
+    for i in range(FRAMES):
+        f = phantom.render(i)
+        assert not phantom.in_contact[i]  # the first frames are free-space motion
+        expected = rasterize_tubes(tubes_for_frame(phantom.surgery.arms, phantom.true_joints[i]),
+                                   cam, phantom.T_cam_robot_true)
+        assert f.occlusion_fraction == 0.0
+        assert np.array_equal(f.ground_truth, expected), f"frame {i}"
+        checked += int(expected.any())
+    assert checked >= FRAMES // 2
+
+
+def test_ground_truth_follows_the_lens_distortion(colon: SyntheticSurgery) -> None:
+    cam = colon.surgery.camera
+    assert cam.has_distortion
+    maps = lens_maps(cam)
+    assert maps is not None
+    # Where the raw grid lands inside the same-size pinhole grid the engine's own
+    # mask_to_raw must give the same mask (beyond it the generator's padded canvas sees more).
+    ux, uy = maps.undistorted_to_raw
+    covered = (ux >= 0.5) & (ux <= cam.width - 1.5) & (uy >= 0.5) & (uy <= cam.height - 1.5)
+    assert 0.5 < covered.mean() < 0.95  # strong barrel distortion
+    for i in (0, 5, 10, 15):
+        f = colon.render(i)
+        if f.occlusion_fraction > 0.0:
+            continue
+        pinhole = rasterize_tubes(tubes_for_frame(colon.surgery.arms, colon.true_joints[i]),
+                                  cam, colon.T_cam_robot_true)
+        expected = mask_to_raw(pinhole, maps)
+        gt = f.ground_truth
+        differ = np.count_nonzero((gt != expected) & covered)
+        assert differ <= 0.004 * max(np.count_nonzero(gt & covered), 1) + 20, f"frame {i}: {differ} px"
+        # Without the lens model the silhouette would be noticeably off.
+        assert _iou(gt & covered, pinhole & covered) < 0.97 or not pinhole.any()
+
+
+def test_robot_frame_is_far_and_turned_and_arms_exit_beside_the_lens(colon: SyntheticSurgery) -> None:
+    T = colon.T_cam_robot_true
+    assert 900.0 < np.linalg.norm(T[:3, 3]) < 1100.0
+    assert np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1))) > 5.0
+    for arm in colon.surgery.arms:
+        T_cam_arm = T @ arm.T_robot_arm
+        x, y, z = T_cam_arm[:3, 3]
+        assert 6.0 < abs(x) < 8.0 and 4.0 <= y <= 6.0 and 1.0 <= z <= 3.0
+        tilt = np.degrees(np.arccos(T_cam_arm[2, 2]))
+        assert 3.0 <= tilt <= 12.0
+
+
+def test_model_error_exists_but_is_moderate(phantom: SyntheticSurgery) -> None:
+    ious = []
+    for i in range(0, FRAMES, 2):
+        model = rasterize_tubes(tubes_for_frame(phantom.surgery.arms, phantom.commanded_joints[i]),
+                                phantom.surgery.camera, phantom.T_cam_robot_true)
+        gt = phantom.frame(i)[1]
+        if gt.any():
+            ious.append(_iou(model > 0, gt > 0))
+    assert len(ious) >= 4
+    assert 0.5 < float(np.mean(ious)) < 0.97
+
+
+def test_contact_comes_later_and_bends_the_arm() -> None:
+    s = generate(preset("phantom", seed=0, frame_count=300))
+    n = s.frame_count
+    assert not s.in_contact[: int(0.25 * n)].any()
+    later = np.flatnonzero(s.in_contact)
+    assert later.size > 0.1 * n
+    # In contact the real shaft is bent: its tip leaves the model's even with the true joints.
+    i = int(np.argmax(s.contact))
+    arm = s.surgery.arms[0]
+    unbent = backbone(arm, s.true_joints[i][0]).points[-1]
+    bent = s.true_backbones(i)[0].points[-1]
+    assert np.linalg.norm(bent - unbent) > 1.0
+
+
+def test_guess_error_matches_the_spec() -> None:
+    for name in ("phantom", "colon", "invivo"):
+        spec = preset(name, seed=7, frame_count=4)
+        s = generate(spec)
+        rot, trans = pose_error(s.surgery.T_cam_robot_guess, s.T_cam_robot_true, s.pivot_cam)
+        assert rot == pytest.approx(spec.guess_rotation_deg, abs=1e-6)
+        assert trans == pytest.approx(spec.guess_translation_mm, abs=1e-6)
+        # The pivot is in the arms' workspace, in front of the lens.
+        assert 20.0 < s.pivot_cam[2] < 45.0
+
+
+def test_poses_vary_early_and_stay_mostly_in_view() -> None:
+    s = generate(preset("colon", seed=11, frame_count=300))
+    cal = slice(0, int(0.2 * s.frame_count))
+    q = np.array([[(j.rotation, j.insertion, j.bending) for j in frame] for frame in s.commanded_joints])
+    early = q[cal]
+    assert np.ptp(np.degrees(early[..., 2]), axis=0).min() > 60.0  # bending sweeps
+    assert np.ptp(early[..., 1], axis=0).min() > 8.0  # insertion moves
+    assert np.ptp(np.degrees(early[..., 0]), axis=0).min() > 40.0  # rotation turns
+    assert 7.5 <= q[..., 1].min() and q[..., 1].max() <= 35.5
+    assert np.abs(np.degrees(q[..., 2])).max() <= 81.0
+    in_view = []
+    cam = s.surgery.camera
+    for i in range(0, s.frame_count, 10):
+        for arm, joints in zip(s.surgery.arms, s.true_joints[i], strict=True):
+            tip = transform_points(s.T_cam_robot_true, tubes_for_frame([arm], [joints])[0].points[-1:])[0]
+            u, v = cam.fx * tip[0] / tip[2] + cam.cx, cam.fy * tip[1] / tip[2] + cam.cy
+            in_view.append(0 <= u < cam.width and 0 <= v < cam.height)
+    assert 0.7 < float(np.mean(in_view)) <= 1.0
+
+
+# ----------------------------------------------------------------------------- joint log
+
+
+def test_joint_log_interpolates_to_the_commanded_joints(colon: SyntheticSurgery) -> None:
+    header, table = _csv(colon)
+    assert header == ["time_s", *colon.surgery.joint_columns(), "left.grip"]
+    t = table[:, 0]
+    assert np.all(np.diff(t) > 0)
+    assert t[0] < 0.0 and t[-1] > colon.frame_times[-1]
+    period = float(np.median(np.diff(t)))
+    assert period == pytest.approx(1.0 / colon.spec.log_rate_hz, rel=0.05)
+    assert abs(period - 1.0 / colon.spec.fps) > 0.005  # the robot's clock, not the camera's
+    for a, arm in enumerate(colon.surgery.arms):
+        for c, column in enumerate((arm.joints.rotation, arm.joints.insertion, arm.joints.bending)):
+            logged = np.interp(colon.frame_times, t, table[:, header.index(column)])
+            values = np.array([getattr(q[a], ("rotation", "insertion", "bending")[c])
+                               for q in colon.commanded_joints])
+            expected = values if c == 1 else np.degrees(values)  # the log is in degrees and mm
+            tolerance = 0.05 if c == 1 else 0.5
+            assert np.abs(logged - expected).max() < tolerance, column
+
+
+# ----------------------------------------------------------------------------- appearance
+
+
+def test_invivo_second_arm_is_visible_but_not_ground_truth(invivo: SyntheticSurgery) -> None:
+    assert [a.name for a in invivo.surgery.arms] == ["left"]
+    assert not any(c.startswith("right.") for c in invivo.surgery.joint_columns())
+    seen = 0
+    for i in range(0, invivo.frame_count, 3):
+        f = invivo.render(i)
+        assert not np.any(f.ground_truth & f.distractor)
+        if np.count_nonzero(f.distractor) > 2000 and np.count_nonzero(f.ground_truth) > 2000:
+            hsv = cv2.cvtColor(f.rgb, cv2.COLOR_RGB2HSV)
+            sat_d = hsv[..., 1][f.distractor > 0].mean()
+            sat_t = hsv[..., 1][f.ground_truth > 0].mean()
+            sat_b = hsv[..., 1][(f.distractor | f.ground_truth) == 0].mean()
+            # It looks like the tool (grey metal), not like the red tissue around it.
+            assert abs(sat_d - sat_t) < 0.5 * (sat_b - sat_t)
+            seen += 1
+    assert seen >= 2
+
+
+def test_invivo_occlusions_hide_the_tool_from_the_ground_truth() -> None:
+    s = generate(preset("invivo", seed=4, frame_count=20, occlusions_partial=0, occlusions_complete=1,
+                        smoke_phases=0, blur_events=0))
+    fractions = [s.render(i).occlusion_fraction for i in range(0, 20, 2)]
+    assert max(fractions) > 0.9
+    assert min(fractions) < 0.05
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def test_written_surgery_round_trips(tmp_path: Path) -> None:
+    s = generate(preset("colon", seed=2, frame_count=12))
+    files = write_synthetic_surgery(s, tmp_path / "colon")
+    with av.open(str(files.video)) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        decoded = [(f.time, f.to_ndarray(format="rgb24")) for f in container.decode(stream)]
+    assert len(decoded) == 12
+    for i, (time_s, rgb) in enumerate(decoded):
+        assert rgb.shape == (570, 760, 3)
+        assert time_s == pytest.approx(i / s.spec.fps, abs=1e-3)
+        if i % 4 == 0:
+            frame, gt = s.frame(i)
+            mse = np.mean((rgb.astype(np.float64) - frame) ** 2)
+            assert 10 * math.log10(255.0**2 / mse) > 30.0
+            png = cv2.imread(str(files.ground_truth_dir / f"{i:05d}.png"), cv2.IMREAD_GRAYSCALE)
+            assert np.array_equal(png, gt * 255)
+    assert files.joints.read_text() == s.joint_log_csv()
+    surgery = parse_surgery(files.surgery.read_text())
+    assert np.allclose(surgery.T_cam_robot_guess, s.surgery.T_cam_robot_guess, atol=1e-9)
+    assert [a.name for a in surgery.arms] == ["left", "right"]
+    assert surgery.camera.distortion == s.surgery.camera.distortion
+    truth = json.loads(files.truth.read_text())
+    assert truth["preset"] == "colon" and truth["seed"] == 2 and truth["frame_count"] == 12
+    assert np.allclose(truth["T_cam_robot"], s.T_cam_robot_true)
+    assert truth["guess_error"] == {"rotation_deg": 9.0, "translation_mm": 7.0}
+    rot, trans = pose_error(surgery.T_cam_robot_guess, np.array(truth["T_cam_robot"]),
+                            np.array(truth["pivot_mm"]))
+    assert (rot, trans) == (pytest.approx(9.0), pytest.approx(7.0))
+    first = truth["frames"][0]
+    assert set(first) == {"index", "time_s", "joints", "in_contact", "occlusion_fraction"}
+    q = first["joints"]["left"]
+    true = s.true_joints[0][0]
+    assert (math.radians(q["rotation_deg"]), q["insertion_mm"], math.radians(q["bending_deg"])) == (
+        pytest.approx((true.rotation, true.insertion, true.bending))
+    )
