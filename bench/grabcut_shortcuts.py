@@ -23,12 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.calibration import PRESETS, mean_iou  # noqa: E402
-from ssts_engine import io  # noqa: E402
-from ssts_engine.calibration import PaperCost, PaperCostConfig, Problem  # noqa: E402
-from ssts_engine.cli import load_calibration_frames  # noqa: E402
-from ssts_engine.geometry import correction_between  # noqa: E402
-from ssts_engine.synth import generate, preset, write_synthetic_surgery  # noqa: E402
+from bench.calibration import PRESETS, mean_iou
+from ssts_engine import io
+from ssts_engine.calibration import PaperCost, PaperCostConfig, Problem
+from ssts_engine.cli import load_calibration_frames
+from ssts_engine.geometry import correction_between
+from ssts_engine.synth import generate, preset, write_synthetic_surgery
 
 VARIANTS = {
     "paper (full, 5 it)": PaperCostConfig(),

@@ -125,9 +125,9 @@ def rasterize_tubes(
             continue
         z = np.maximum(rings[..., 2], _NEAR_MM)
         pix = np.stack([camera.fx * rings[..., 0] / z + camera.cx, camera.fy * rings[..., 1] / z + camera.cy], axis=-1)
-        huge = np.abs(pix).max(axis=(1, 2)) > _LIMIT_PX
+        huge = np.asarray(np.abs(pix).max(axis=(1, 2)) > _LIMIT_PX)
         ipix = np.round(np.clip(pix, -_LIMIT_PX, _LIMIT_PX) * scale).astype(np.int32)
-        ring_in_front = front.all(axis=1)
+        ring_in_front = np.asarray(front.all(axis=1))
         for i in range(len(rings) - 1):
             if ring_in_front[i] and ring_in_front[i + 1] and not (huge[i] or huge[i + 1]):
                 hull = cv2.convexHull(np.concatenate([ipix[i], ipix[i + 1]]))
@@ -140,9 +140,12 @@ def rasterize_tubes(
             p3 = rings[i : i + 2].reshape(-1, 3)
             if not piece_front.all():
                 p3 = _clip_piece(p3, piece_front, _NEAR_MM)
-            flat = np.stack([camera.fx * p3[:, 0] / p3[:, 2] + camera.cx, camera.fy * p3[:, 1] / p3[:, 2] + camera.cy], 1)
+            flat = np.stack(
+                [camera.fx * p3[:, 0] / p3[:, 2] + camera.cx, camera.fy * p3[:, 1] / p3[:, 2] + camera.cy], axis=1
+            )
             hull2 = cv2.convexHull(flat.astype(np.float32))[:, 0, :].astype(np.float64)
             hull2 = _clip_polygon_to_box(hull2, box_lo, box_hi)
             if len(hull2) >= 3:
-                cv2.fillConvexPoly(mask, np.round(hull2 * scale).astype(np.int32), value, lineType=cv2.LINE_8, shift=_SHIFT)
+                polygon = np.round(hull2 * scale).astype(np.int32)
+                cv2.fillConvexPoly(mask, polygon, value, lineType=cv2.LINE_8, shift=_SHIFT)
     return mask
