@@ -48,6 +48,7 @@ class _CoarseJob:
     local_starts: int
     local_evaluations: int
     global_on_edges: bool
+    blur_px: float
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,8 @@ class _CoarseResult:
 def _run_coarse(job: _CoarseJob) -> _CoarseResult:
     """Global search on the broad region score, then local searches on the sharper edge score
     from its best distinct poses. Runs in a worker process."""
-    region = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px)
+    blurred = [cv2.GaussianBlur(m, (0, 0), job.blur_px) for m in job.maps] if job.blur_px > 0 else job.maps
+    region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px)
     edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px)
 
     def pose(x: Array) -> Array:
@@ -174,6 +176,7 @@ def calibrate_robust(
             local_starts=config.local_starts,
             local_evaluations=config.local_evaluations,
             global_on_edges=r % 2 == 1,
+            blur_px=config.coarse_blur_px * config.coarse_scale,
         )
         for r in range(max(1, config.restarts))
     ]

@@ -43,6 +43,7 @@ class CalibrationConfig:
     candidates: int = 8
     refine_evaluations: int = 250
     edge_px: float = 6.0
+    coarse_blur_px: float = 8.0
     local_starts: int = 8
     local_evaluations: int = 150
 

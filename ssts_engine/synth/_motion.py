@@ -1,9 +1,10 @@
 """What the arms do: commanded joint trajectories, and how the true arm departs from them.
 
 The command is a smooth curve through key poses (PCHIP, so it never overshoots the joint
-ranges) plus a little hand tremor. The true arm follows it through cable backlash
-(a play operator, so the lag depends on the direction of motion), a bending gain and
-offset, and, after the free-space start, contact with tissue that bends it further.
+ranges) plus a little hand tremor. The true arm follows it late (servo and cable
+response), through cable backlash (a play operator, so the error depends on the direction
+of motion), with a bending gain and offset and zero errors; its shape is not quite the
+model's (see _tool.true_backbone); after the free-space start, tissue bends it further.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
+from scipy.signal import lfilter, lfilter_zi
 
 from ..camera import project_points
 from ..kinematics import ArmJoints, backbone
@@ -39,8 +41,14 @@ class ModelError:
     bending_offset: float
     bending_backlash: float
     insertion_backlash: float
+    insertion_offset: float
     rotation_offset: float
     rotation_backlash: float
+    lag_s: float  # servo and cable response: the arm follows the command late
+    curvature_skew: float  # friction: the section bends more near its base than its tip
+    length_scale: float  # effective over nominal bending length
+    set_bend: float  # the straight section's permanent slight bend (rad) ...
+    set_plane: float  # ... in this plane (rad)
 
 
 @dataclass(frozen=True)
@@ -116,24 +124,37 @@ class ArmMotion:
         return q
 
     def shaft_bend(self, t: Array) -> Array:
-        """(n, 2): total bend (rad) of the straight section under contact, and its plane (rad)."""
+        """(n, 2): total bend (rad) of the straight section and its plane (rad): its permanent
+        set plus, under contact, what the tissue adds (bends add as vectors)."""
         t = np.asarray(t, dtype=np.float64)
-        out = np.zeros((t.size, 2))
-        best = np.zeros(t.size)
+        e = self.error
+        bx = np.full(t.size, e.set_bend * math.cos(e.set_plane))
+        by = np.full(t.size, e.set_bend * math.sin(e.set_plane))
         for ep in self.episodes:
             w = ep.weight(t)
-            on = w > best
-            best[on] = w[on]
-            out[on, 0] = w[on] * ep.shaft_bend
-            out[on, 1] = ep.shaft_plane
-        return out
+            bx += w * ep.shaft_bend * math.cos(ep.shaft_plane)
+            by += w * ep.shaft_bend * math.sin(ep.shaft_plane)
+        return np.stack([np.hypot(bx, by), np.arctan2(by, bx)], axis=1)
 
     def _actuate(self, cmd: Array) -> Array:
         e = self.error
+        cmd = _lag(cmd, e.lag_s, 1.0 / _TRUE_RATE_HZ)
         rot = _play(cmd[:, 0], e.rotation_backlash) + e.rotation_offset
-        ins = _play(cmd[:, 1], e.insertion_backlash)
+        ins = _play(cmd[:, 1], e.insertion_backlash) + e.insertion_offset
         bend = e.bending_gain * _play(cmd[:, 2], e.bending_backlash) + e.bending_offset
         return np.stack([rot, ins, bend], axis=1)
+
+
+def _lag(x: Array, tau: float, dt: float) -> Array:
+    """First-order response with time constant `tau`, starting at rest on the first value."""
+    if tau <= 0.0:
+        return x
+    alpha = dt / (tau + dt)
+    zi = lfilter_zi([alpha], [1.0, alpha - 1.0])
+    out = np.empty_like(x)
+    for j in range(x.shape[1]):
+        out[:, j], _ = lfilter([alpha], [1.0, alpha - 1.0], x[:, j], zi=zi * x[0, j])
+    return out
 
 
 def _play(x: Array, width: float) -> Array:
@@ -149,13 +170,22 @@ def _play(x: Array, width: float) -> Array:
 
 def draw_model_error(rng: np.random.Generator, spec: SynthSpec) -> ModelError:
     sign = 1.0 if rng.random() < 0.5 else -1.0
+    def signed(low: float, high: float) -> float:
+        return float(rng.choice([-1.0, 1.0])) * float(rng.uniform(low, high))
+
     return ModelError(
         bending_gain=float(rng.uniform(*spec.bending_gain)),
         bending_offset=sign * math.radians(rng.uniform(*spec.bending_offset_deg)),
         bending_backlash=math.radians(rng.uniform(*spec.bending_backlash_deg)),
         insertion_backlash=float(rng.uniform(*spec.insertion_backlash_mm)),
-        rotation_offset=float(rng.choice([-1.0, 1.0])) * math.radians(rng.uniform(*spec.rotation_offset_deg)),
-        rotation_backlash=math.radians(rng.uniform(0.5, 1.5)),
+        insertion_offset=signed(*spec.insertion_offset_mm),
+        rotation_offset=math.radians(signed(*spec.rotation_offset_deg)),
+        rotation_backlash=math.radians(rng.uniform(*spec.rotation_backlash_deg)),
+        lag_s=float(rng.uniform(*spec.actuation_lag_s)),
+        curvature_skew=float(rng.uniform(*spec.curvature_skew)),
+        length_scale=1.0 + float(rng.uniform(-1.0, 1.0)) * spec.bending_length_error,
+        set_bend=math.radians(rng.uniform(*spec.shaft_set_deg)),
+        set_plane=float(rng.uniform(-np.pi, np.pi)),
     )
 
 

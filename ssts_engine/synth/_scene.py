@@ -24,7 +24,7 @@ from ._motion import ArmMotion, plan_motion
 from ._optics import Canvas, NoiseBank, make_canvas, motion_blur, tonemap, vignetting
 from ._spec import SynthSpec
 from ._texture import TissueMotion, TissueTexture, build_texture, fbm
-from ._tool import ToolLayer, ToolLook, arm_sections, draw_look, shade_tool, true_backbone
+from ._tool import ShapeError, ToolLayer, ToolLook, arm_sections, draw_look, shade_tool, true_backbone
 
 Array = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -206,7 +206,7 @@ class SyntheticSurgery:
         for j, a in enumerate(self._arms):
             bb = self._true_backbone(j, i)
             sil = rasterize_tubes([Tube.from_backbone(bb)], cam, self.T_cam_robot_true)
-            bend_start, tip_start = arm_sections(a.arm, self._true_joint(j, i))
+            bend_start, tip_start = arm_sections(a.arm, self._true_joint(j, i), self._shape(j, i))
             layer = shade_tool(cam, self.T_cam_robot_true, bb, sil, a.look, bend_start, tip_start,
                                float(self._grip[j][i]), env, _ENV_SCALE)
             sils.append(sil)
@@ -253,9 +253,14 @@ class SyntheticSurgery:
         q = self._true_all[j][i]
         return ArmJoints(float(q[0]), float(q[1]), float(q[2]))
 
-    def _true_backbone(self, j: int, i: int) -> Backbone:
+    def _shape(self, j: int, i: int) -> ShapeError:
+        e = self._arms[j].motion.error
         bend, plane = self._shaft[j][i]
-        return true_backbone(self._arms[j].arm, self._true_joint(j, i), float(bend), float(plane))
+        return ShapeError(shaft_bend=float(bend), shaft_plane=float(plane),
+                          curvature_skew=e.curvature_skew, length_scale=e.length_scale)
+
+    def _true_backbone(self, j: int, i: int) -> Backbone:
+        return true_backbone(self._arms[j].arm, self._true_joint(j, i), self._shape(j, i))
 
     def _tissue(self, t: float) -> F32:
         """The lit tissue on the canvas at time t: diffuse, blood, wet highlights.
@@ -546,13 +551,15 @@ def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_ca
             q = state.motion.true(np.array([t]))[0]
             bend, plane = state.motion.shaft_bend(np.array([t]))[0]
             joints = ArmJoints(float(q[0]), float(q[1]), float(q[2]))
-            bb = true_backbone(state.arm, joints, float(bend), float(plane))
+            e = state.motion.error
+            shape = ShapeError(float(bend), float(plane), e.curvature_skew, e.length_scale)
+            bb = true_backbone(state.arm, joints, shape)
             p = transform_points(T_cam_robot, bb.points)
             front = p[:, 2] > 1.0 + state.arm.radius_mm
             p, s = p[front], bb.s[front]
             if len(p) < 2:
                 continue
-            bend_start, _ = arm_sections(state.arm, joints)
+            bend_start, _ = arm_sections(state.arm, joints, shape)
             if not complete:
                 keep = s >= bend_start + 4.0 if distal else s <= bend_start + 2.0
                 if keep.sum() < 2:

@@ -69,7 +69,13 @@ class SynthSpec:
     bending_offset_deg: tuple[float, float] = (2.0, 4.0)  # magnitude; the sign is drawn
     bending_backlash_deg: tuple[float, float] = (2.0, 5.0)
     insertion_backlash_mm: tuple[float, float] = (1.0, 2.0)
-    rotation_offset_deg: tuple[float, float] = (0.5, 2.5)
+    rotation_offset_deg: tuple[float, float] = (0.5, 2.5)  # magnitude; the sign is drawn
+    rotation_backlash_deg: tuple[float, float] = (0.5, 1.5)
+    insertion_offset_mm: tuple[float, float] = (0.3, 1.2)  # zero error; the sign is drawn
+    actuation_lag_s: tuple[float, float] = (0.03, 0.08)
+    curvature_skew: tuple[float, float] = (0.2, 0.5)  # bends more near the base: not constant
+    bending_length_error: float = 0.06  # the effective bending length is off by up to this
+    shaft_set_deg: tuple[float, float] = (1.0, 3.0)  # the straight section is never quite straight
     contact_start_fraction: tuple[float, float] = (0.25, 0.35)
     contact_episodes: int = 2
     contact_duration_s: tuple[float, float] = (1.2, 2.5)

@@ -27,31 +27,55 @@ _S_MAX_MM = 120.0
 _FOCUS_NEAR_MM = 13.0  # nearer than this the fixed-focus endoscope blurs
 
 
-def true_backbone(arm: Arm, joints: ArmJoints, shaft_bend: float, shaft_plane: float) -> Backbone:
-    """The real arm's centreline (robot frame): the model's, with the straight section bent
-    by `shaft_bend` radians in the plane at `shaft_plane` when tissue pushes on it."""
-    if shaft_bend == 0.0 or joints.insertion <= 0.0:
+@dataclass(frozen=True)
+class ShapeError:
+    """How the real arm's shape departs from constant curvature, beyond its joint values.
+
+    `shaft_bend` (rad) bends the straight section in the plane at `shaft_plane` (its set,
+    plus contact); `curvature_skew` c makes the bending section's curvature fall linearly
+    from (1 + c) to (1 - c) times its mean along the section; `length_scale` stretches it.
+    """
+
+    shaft_bend: float = 0.0
+    shaft_plane: float = 0.0
+    curvature_skew: float = 0.0
+    length_scale: float = 1.0
+
+    @property
+    def none(self) -> bool:
+        return self.shaft_bend == 0.0 and self.curvature_skew == 0.0 and self.length_scale == 1.0
+
+
+def true_backbone(arm: Arm, joints: ArmJoints, shape: ShapeError) -> Backbone:
+    """The real arm's centreline (robot frame). With no shape error it is the model's."""
+    if shape.none or joints.insertion <= 0.0:
         return backbone(arm, joints)
     ins = joints.insertion
-    kappa_s = shaft_bend / ins
-    kappa_b = joints.bending / arm.bending_length_mm
     points, tangents, s_all = [], [], []
-    for s in np.linspace(0.0, ins, _SHAFT_SAMPLES + 1):
-        T = constant_curvature_transform(kappa_s, shaft_plane, float(s))
-        points.append(T[:3, 3])
-        tangents.append(T[:3, 2])
-        s_all.append(float(s))
-    T_shaft = constant_curvature_transform(kappa_s, shaft_plane, ins)
-    for s in np.linspace(0.0, arm.bending_length_mm, 17)[1:]:
-        T = T_shaft @ constant_curvature_transform(kappa_b, joints.rotation, float(s))
-        points.append(T[:3, 3])
-        tangents.append(T[:3, 2])
-        s_all.append(ins + float(s))
-    T_end = T_shaft @ constant_curvature_transform(kappa_b, joints.rotation, arm.bending_length_mm)
+    if shape.shaft_bend != 0.0:
+        kappa_s = shape.shaft_bend / ins
+        for s in np.linspace(0.0, ins, _SHAFT_SAMPLES + 1):
+            T = constant_curvature_transform(kappa_s, shape.shaft_plane, float(s))
+            points.append(T[:3, 3])
+            tangents.append(T[:3, 2])
+            s_all.append(float(s))
+        T_shaft = constant_curvature_transform(kappa_s, shape.shaft_plane, ins)
+    else:
+        points += [np.zeros(3), np.array([0.0, 0.0, ins])]
+        tangents += [np.array([0.0, 0.0, 1.0])] * 2
+        s_all += [0.0, ins]
+        T_shaft = np.eye(4)
+        T_shaft[2, 3] = ins
+    length = arm.bending_length_mm * shape.length_scale
+    p_bend, t_bend, s_bend = _skewed_section(joints.bending, joints.rotation, length, shape.curvature_skew)
+    R, o = T_shaft[:3, :3], T_shaft[:3, 3]
+    points += list(p_bend[1:] @ R.T + o)
+    tangents += list(t_bend[1:] @ R.T)
+    s_all += list(ins + s_bend[1:])
     if arm.tip_length_mm > 0:
-        points.append(T_end[:3, 3] + arm.tip_length_mm * T_end[:3, 2])
-        tangents.append(T_end[:3, 2])
-        s_all.append(ins + arm.bending_length_mm + arm.tip_length_mm)
+        points.append(points[-1] + arm.tip_length_mm * tangents[-1])
+        tangents.append(tangents[-1])
+        s_all.append(ins + length + arm.tip_length_mm)
     T = arm.T_robot_arm
     return Backbone(
         s=np.array(s_all),
@@ -59,6 +83,24 @@ def true_backbone(arm: Arm, joints: ArmJoints, shaft_bend: float, shaft_plane: f
         tangents=np.array(tangents) @ T[:3, :3].T,
         radius_mm=arm.radius_mm,
     )
+
+
+def _skewed_section(bending: float, plane: float, length: float, skew: float,
+                    samples: int = 16) -> tuple[Array, Array, Array]:
+    """A planar section of total angle `bending` whose curvature falls linearly along it,
+    turned into the plane at `plane`; integrated numerically (8 steps per sample)."""
+    fine = samples * 8
+    s = np.linspace(0.0, length, fine + 1)
+    theta = bending / length * (s + skew * (s - s * s / length))
+    ds = length / fine
+    sin_t, cos_t = np.sin(theta), np.cos(theta)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (sin_t[1:] + sin_t[:-1]) * ds)])
+    z = np.concatenate([[0.0], np.cumsum(0.5 * (cos_t[1:] + cos_t[:-1]) * ds)])
+    c, sn = np.cos(plane), np.sin(plane)
+    pick = slice(0, fine + 1, 8)
+    points = np.stack([x * c, x * sn, z], axis=1)[pick]
+    tangents = np.stack([sin_t * c, sin_t * sn, cos_t], axis=1)[pick]
+    return points, tangents, s[pick]
 
 
 @dataclass(frozen=True)
@@ -286,8 +328,8 @@ def _dense_centreline(camera: Camera, p_cam: Array, s: Array, spacing_px: float)
     return uv, s_out
 
 
-def arm_sections(arm: Arm, joints: ArmJoints) -> tuple[float, float]:
+def arm_sections(arm: Arm, joints: ArmJoints, shape: ShapeError) -> tuple[float, float]:
     """Arc lengths (mm) where the bending section and the rigid tip start."""
     ins = max(0.0, joints.insertion)
-    return ins, ins + arm.bending_length_mm
+    return ins, ins + arm.bending_length_mm * (1.0 if shape.none else shape.length_scale)
 

@@ -16,8 +16,8 @@ import pytest
 from ssts_engine.camera import lens_maps, mask_to_raw
 from ssts_engine.errors import SstsError
 from ssts_engine.geometry import pose_error, transform_points
-from ssts_engine.kinematics import backbone
-from ssts_engine.render import rasterize_tubes, tubes_for_frame
+from ssts_engine.kinematics import ArmJoints
+from ssts_engine.render import Tube, rasterize_tubes, tubes_for_frame
 from ssts_engine.surgery import parse_surgery
 from ssts_engine.synth import SyntheticSurgery, generate, preset, write_synthetic_surgery
 
@@ -109,13 +109,37 @@ def test_ground_truth_is_the_rasterised_true_arm(phantom: SyntheticSurgery) -> N
     checked = 0
     for i in range(FRAMES):
         f = phantom.render(i)
-        assert not phantom.in_contact[i]  # the first frames are free-space motion
-        expected = rasterize_tubes(tubes_for_frame(phantom.surgery.arms, phantom.true_joints[i]),
-                                   cam, phantom.T_cam_robot_true)
+        tubes = [Tube.from_backbone(b) for b in phantom.true_backbones(i)]
+        expected = rasterize_tubes(tubes, cam, phantom.T_cam_robot_true)
         assert f.occlusion_fraction == 0.0
         assert np.array_equal(f.ground_truth, expected), f"frame {i}"
         checked += int(expected.any())
     assert checked >= FRAMES // 2
+
+
+_NO_MODEL_ERROR = dict(
+    bending_gain=(1.0, 1.0), bending_offset_deg=(0.0, 0.0), bending_backlash_deg=(0.0, 0.0),
+    insertion_backlash_mm=(0.0, 0.0), insertion_offset_mm=(0.0, 0.0), rotation_offset_deg=(0.0, 0.0),
+    rotation_backlash_deg=(0.0, 0.0), actuation_lag_s=(0.0, 0.0), curvature_skew=(0.0, 0.0),
+    bending_length_error=0.0, shaft_set_deg=(0.0, 0.0), contact_episodes=0,
+)
+
+
+def test_without_model_error_the_ground_truth_is_the_model_at_the_true_pose() -> None:
+    # The engine's own kinematics and rasteriser, fed the logged joints, must then give the GT.
+    s = generate(preset("phantom", seed=8, frame_count=12, **_NO_MODEL_ERROR))
+    header, table = _csv(s)
+    for i in range(0, 12, 3):
+        joints = []
+        for arm in s.surgery.arms:
+            rot, ins, bend = (np.interp(s.frame_times[i], table[:, 0], table[:, header.index(c)])
+                              for c in (arm.joints.rotation, arm.joints.insertion, arm.joints.bending))
+            joints.append(ArmJoints(math.radians(rot), ins, math.radians(bend)))
+        expected = rasterize_tubes(tubes_for_frame(s.surgery.arms, joints), s.surgery.camera,
+                                   s.T_cam_robot_true)
+        gt = s.frame(i)[1]
+        assert expected.any()
+        assert np.count_nonzero(gt != expected) <= 0.002 * np.count_nonzero(expected), f"frame {i}"
 
 
 def test_ground_truth_follows_the_lens_distortion(colon: SyntheticSurgery) -> None:
@@ -132,8 +156,8 @@ def test_ground_truth_follows_the_lens_distortion(colon: SyntheticSurgery) -> No
         f = colon.render(i)
         if f.occlusion_fraction > 0.0:
             continue
-        pinhole = rasterize_tubes(tubes_for_frame(colon.surgery.arms, colon.true_joints[i]),
-                                  cam, colon.T_cam_robot_true)
+        tubes = [Tube.from_backbone(b) for b in colon.true_backbones(i)]
+        pinhole = rasterize_tubes(tubes, cam, colon.T_cam_robot_true)
         expected = mask_to_raw(pinhole, maps)
         gt = f.ground_truth
         differ = np.count_nonzero((gt != expected) & covered)
@@ -172,12 +196,14 @@ def test_contact_comes_later_and_bends_the_arm() -> None:
     assert not s.in_contact[: int(0.25 * n)].any()
     later = np.flatnonzero(s.in_contact)
     assert later.size > 0.1 * n
-    # In contact the real shaft is bent: its tip leaves the model's even with the true joints.
-    i = int(np.argmax(s.contact))
-    arm = s.surgery.arms[0]
-    unbent = backbone(arm, s.true_joints[i][0]).points[-1]
-    bent = s.true_backbones(i)[0].points[-1]
-    assert np.linalg.norm(bent - unbent) > 1.0
+    # In contact the real shaft is bent well beyond its slight permanent set.
+    def shaft_bend_deg(i: int) -> float:
+        b = s.true_backbones(i)[0]
+        start = int(np.argmin(np.abs(b.s - s.true_joints[i][0].insertion)))
+        return float(np.degrees(np.arccos(np.clip(b.tangents[0] @ b.tangents[start], -1, 1))))
+
+    assert shaft_bend_deg(int(np.argmax(s.contact))) > 4.0
+    assert shaft_bend_deg(0) < 3.5
 
 
 def test_guess_error_matches_the_spec() -> None:
