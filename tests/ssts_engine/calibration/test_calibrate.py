@@ -60,7 +60,7 @@ def test_labels_lie_on_the_raw_grid_of_a_distorted_camera(colon_case: Case) -> N
     raw_labels = problem.labels(T)
     undistorted = {f.index: problem.render(k, T) for k, f in enumerate(case.frames)}
     # The raw labels are the undistorted render remapped, and fit the raw frames' truth better.
-    for k, f in enumerate(case.frames):
+    for f in case.frames:
         assert np.array_equal(raw_labels[f.index], mask_to_raw(undistorted[f.index], problem.lens))
     assert mean_iou(raw_labels, case.truth) > mean_iou(undistorted, case.truth) + 0.02
 
