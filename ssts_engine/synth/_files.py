@@ -44,8 +44,12 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
     gt_dir = out_dir / "ground_truth"
     gt_dir.mkdir(parents=True, exist_ok=True)
     files = SyntheticSurgeryFiles(
-        root=out_dir, video=out_dir / "video.mp4", joints=out_dir / "joints.csv",
-        surgery=out_dir / "surgery.json", truth=out_dir / "truth.json", ground_truth_dir=gt_dir,
+        root=out_dir,
+        video=out_dir / "video.mp4",
+        joints=out_dir / "joints.csv",
+        surgery=out_dir / "surgery.json",
+        truth=out_dir / "truth.json",
+        ground_truth_dir=gt_dir,
     )
     files.joints.write_text(surgery.joint_log_csv())
     files.surgery.write_text(json.dumps(surgery_to_dict(surgery.surgery), indent=2) + "\n")
@@ -93,17 +97,22 @@ def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:
     names = [a.name for a in surgery.surgery.arms]
     frames = []
     for i in range(surgery.frame_count):
-        frames.append({
-            "index": i,
-            "time_s": float(surgery.frame_times[i]),
-            "joints": {
-                n: {"rotation_deg": float(np.degrees(q.rotation)), "insertion_mm": q.insertion,
-                    "bending_deg": float(np.degrees(q.bending))}
-                for n, q in zip(names, surgery.true_joints[i], strict=True)
-            },
-            "in_contact": bool(surgery.in_contact[i]),
-            "occlusion_fraction": occlusion[i],
-        })
+        frames.append(
+            {
+                "index": i,
+                "time_s": float(surgery.frame_times[i]),
+                "joints": {
+                    n: {
+                        "rotation_deg": float(np.degrees(q.rotation)),
+                        "insertion_mm": q.insertion,
+                        "bending_deg": float(np.degrees(q.bending)),
+                    }
+                    for n, q in zip(names, surgery.true_joints[i], strict=True)
+                },
+                "in_contact": bool(surgery.in_contact[i]),
+                "occlusion_fraction": occlusion[i],
+            }
+        )
     return {
         "preset": spec.preset,
         "seed": spec.seed,

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
-from scipy.signal import lfilter, lfilter_zi
 
 from ..camera import project_points
 from ..kinematics import ArmJoints, backbone
@@ -150,10 +149,11 @@ def _lag(x: Array, tau: float, dt: float) -> Array:
     if tau <= 0.0:
         return x
     alpha = dt / (tau + dt)
-    zi = lfilter_zi([alpha], [1.0, alpha - 1.0])
     out = np.empty_like(x)
-    for j in range(x.shape[1]):
-        out[:, j], _ = lfilter([alpha], [1.0, alpha - 1.0], x[:, j], zi=zi * x[0, j])
+    y = x[0].copy()
+    for k in range(len(x)):
+        y += alpha * (x[k] - y)
+        out[k] = y
     return out
 
 
@@ -170,6 +170,7 @@ def _play(x: Array, width: float) -> Array:
 
 def draw_model_error(rng: np.random.Generator, spec: SynthSpec) -> ModelError:
     sign = 1.0 if rng.random() < 0.5 else -1.0
+
     def signed(low: float, high: float) -> float:
         return float(rng.choice([-1.0, 1.0])) * float(rng.uniform(low, high))
 
@@ -200,7 +201,9 @@ def draw_contacts(rng: np.random.Generator, spec: SynthSpec, duration: float) ->
         ramp = min(float(rng.uniform(*_RAMP_S)), 0.3 * length)
         episodes.append(
             ContactEpisode(
-                start=t, end=t + length, ramp=ramp,
+                start=t,
+                end=t + length,
+                ramp=ramp,
                 bending=float(rng.choice([-1.0, 1.0])) * math.radians(rng.uniform(*spec.contact_bending_deg)),
                 shaft_bend=math.radians(rng.uniform(*spec.contact_shaft_bend_deg)),
                 shaft_plane=float(rng.uniform(-np.pi, np.pi)),
@@ -230,15 +233,19 @@ def plan_motion(
 
     # Key poses no closer than the arm can physically move between (a short video gets fewer).
     n_cal = int(np.clip(math.floor((cal_end - t_range[0]) / _KEY_SPACING_CAL_S), 1, 14))
-    times = list(t_range[0] + _KEY_SPACING_CAL_S * np.arange(1, n_cal + 1)
-                 * max(1.0, (cal_end - t_range[0]) / (_KEY_SPACING_CAL_S * n_cal)))
+    times = list(
+        t_range[0]
+        + _KEY_SPACING_CAL_S * np.arange(1, n_cal + 1) * max(1.0, (cal_end - t_range[0]) / (_KEY_SPACING_CAL_S * n_cal))
+    )
     # Latin hypercube over the joint ranges so that the calibration frames see varied shapes.
     strata = [rng.permutation(n_cal) for _ in range(3)]
     values: list[Array] = []
     for k in range(n_cal):
+
         def stratified(k: int = k) -> Array:
             u = (np.array([s[k] for s in strata]) + rng.random(3)) / n_cal
             return np.array([r_max * (2 * u[0] - 1), lo_ins + (hi_ins - lo_ins) * u[1], b_max * (2 * u[2] - 1)])
+
         values.append(_pose_in_view(rng, spec, arm_cam, camera, stratified))
     t = times[-1]
     while t < t_range[1]:
@@ -249,11 +256,14 @@ def plan_motion(
             continue
 
         def working() -> Array:
-            return np.array([
-                np.clip(rng.normal(0.0, 0.45 * r_max), -r_max, r_max),
-                rng.uniform(lo_ins, hi_ins),
-                rng.uniform(-b_max, b_max),
-            ])
+            return np.array(
+                [
+                    np.clip(rng.normal(0.0, 0.45 * r_max), -r_max, r_max),
+                    rng.uniform(lo_ins, hi_ins),
+                    rng.uniform(-b_max, b_max),
+                ]
+            )
+
         times.append(t)
         values.append(_pose_in_view(rng, spec, arm_cam, camera, working))
     # A first key before the log starts keeps the curve flat at the very beginning.
@@ -262,8 +272,9 @@ def plan_motion(
 
     grip_times = np.arange(t_range[0] - 1.0, t_range[1] + 1.5, 1.0) + rng.uniform(-0.3, 0.3)
     grip_times.sort()
-    grip_values = np.where(rng.random(grip_times.size) < 0.5, rng.uniform(0, 5, grip_times.size),
-                           rng.uniform(25, 60, grip_times.size))
+    grip_values = np.where(
+        rng.random(grip_times.size) < 0.5, rng.uniform(0, 5, grip_times.size), rng.uniform(25, 60, grip_times.size)
+    )
     m = 3
     tremor = (
         _TREMOR[None, :] * rng.uniform(0.3, 1.0, (m, 3)),
@@ -271,8 +282,14 @@ def plan_motion(
         rng.uniform(0, 2 * np.pi, (m, 3)),
     )
     return ArmMotion(
-        key_times, key_values, grip_times, grip_values, tremor,
-        draw_model_error(rng, spec), draw_contacts(rng, spec, duration), t_range,
+        key_times,
+        key_values,
+        grip_times,
+        grip_values,
+        tremor,
+        draw_model_error(rng, spec),
+        draw_contacts(rng, spec, duration),
+        t_range,
         (np.array([-r_max, 0.0, -b_max]), np.array([r_max, hi_ins + 1.0, b_max])),
     )
 

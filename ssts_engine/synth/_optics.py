@@ -57,8 +57,12 @@ def make_canvas(raw: Camera) -> Canvas:
     pad_x = max(0, math.ceil(max(-und[..., 0].min(), und[..., 0].max() - (raw.width - 1)))) + 2
     pad_y = max(0, math.ceil(max(-und[..., 1].min(), und[..., 1].max() - (raw.height - 1)))) + 2
     canvas = Camera(
-        width=raw.width + 2 * pad_x, height=raw.height + 2 * pad_y,
-        fx=raw.fx, fy=raw.fy, cx=raw.cx + pad_x, cy=raw.cy + pad_y,
+        width=raw.width + 2 * pad_x,
+        height=raw.height + 2 * pad_y,
+        fx=raw.fx,
+        fy=raw.fy,
+        cx=raw.cx + pad_x,
+        cy=raw.cy + pad_y,
     )
     mx = (und[..., 0] + pad_x).astype(np.float32)
     my = (und[..., 1] + pad_y).astype(np.float32)
@@ -104,7 +108,7 @@ def tonemap(linear: F32, gain: float) -> U8:
 
 
 def motion_blur(image: U8, length: float, angle: float) -> U8:
-    size = max(3, int(math.ceil(length)) | 1)
+    size = max(3, math.ceil(length) | 1)
     kernel = np.zeros((size, size), np.float32)
     c = size // 2
     dx, dy = math.cos(angle) * length / 2, math.sin(angle) * length / 2

@@ -10,18 +10,20 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import camera_correction, invert_transform, make_transform, rotation_matrix, transform_points
+from ..geometry import camera_correction, invert_transform, make_transform, rotation_matrix
 from ..kinematics import ArmJoints, Backbone
 from ..render.raster import Tube, rasterize_tubes
 from ..surgery import Arm, Camera, JointNames, SearchBounds, Surgery
+from ._events import SMOKE_SCALE, Blur, Occluder, Smoke, draw_occluder, draw_smoke, plan_occluders, plan_windows
 from ._motion import ArmMotion, plan_motion
 from ._optics import Canvas, NoiseBank, make_canvas, motion_blur, tonemap, vignetting
+from ._pixels import blend, rgb, scale, shifted
 from ._spec import SynthSpec
 from ._texture import TissueMotion, TissueTexture, build_texture, fbm
 from ._tool import ShapeError, ToolLayer, ToolLook, arm_sections, draw_look, shade_tool, true_backbone
@@ -33,9 +35,7 @@ U8 = NDArray[np.uint8]
 # Specular exponent of each tissue: plastic is broad, mucus is sharp.
 _SHININESS = {"phantom": 70.0, "colon": 110.0, "invivo": 260.0}
 _SPECULAR_GAIN = {"phantom": 0.9, "colon": 1.1, "invivo": 1.5}
-_BLOOD_RGB = np.array([0.30, 0.015, 0.02], np.float32)
-_SMOKE_RGB = np.array([0.80, 0.78, 0.74], np.float32)
-_SMOKE_SCALE = 4
+_BLOOD_RGB = np.array([0.45, 0.02, 0.025], np.float32)
 _ENV_SCALE = 8
 
 
@@ -52,44 +52,6 @@ class SyntheticFrame:
     ground_truth: U8
     distractor: U8
     occlusion_fraction: float
-
-
-@dataclass(frozen=True)
-class _Window:
-    start: float
-    end: float
-    ramp: float
-
-    def weight(self, t: float) -> float:
-        w = min((t - self.start) / self.ramp, (self.end - t) / self.ramp, 1.0)
-        return 0.0 if w <= 0.0 else 0.5 - 0.5 * math.cos(math.pi * w)
-
-
-@dataclass(frozen=True)
-class _Occluder:
-    """A tissue flap in front of the tool, as a crop of the canvas that grows from an anchor."""
-
-    window: _Window
-    x0: int
-    y0: int
-    alpha: F32 = field(repr=False)
-    inner: F32 = field(repr=False)  # distance from the flap's edge (px), for its curl shading
-    anchor: tuple[float, float]
-    brightness: float
-    bend: F32 = field(repr=False)  # (h, w) shading across the flap: it is not flat
-
-
-@dataclass(frozen=True)
-class _Blur:
-    window: _Window
-    length: float
-    angle: float
-
-
-@dataclass(frozen=True)
-class _Smoke:
-    window: _Window
-    density: float
 
 
 @dataclass(frozen=True)
@@ -121,10 +83,10 @@ class SyntheticSurgery:
         canvas: Canvas,
         texture: TissueTexture,
         tissue_motion: TissueMotion,
-        occluders: tuple[_Occluder, ...],
-        smoke: tuple[_Smoke, ...],
+        occluders: tuple[Occluder, ...],
+        smoke: tuple[Smoke, ...],
         smoke_field: F32,
-        blurs: tuple[_Blur, ...],
+        blurs: tuple[Blur, ...],
         noise: NoiseBank,
         gain_wave: tuple[float, float, float],
     ) -> None:
@@ -207,8 +169,18 @@ class SyntheticSurgery:
             bb = self._true_backbone(j, i)
             sil = rasterize_tubes([Tube.from_backbone(bb)], cam, self.T_cam_robot_true)
             bend_start, tip_start = arm_sections(a.arm, self._true_joint(j, i), self._shape(j, i))
-            layer = shade_tool(cam, self.T_cam_robot_true, bb, sil, a.look, bend_start, tip_start,
-                               float(self._grip[j][i]), env, _ENV_SCALE)
+            layer = shade_tool(
+                cam,
+                self.T_cam_robot_true,
+                bb,
+                sil,
+                a.look,
+                bend_start,
+                tip_start,
+                float(self._grip[j][i]),
+                env,
+                _ENV_SCALE,
+            )
             sils.append(sil)
             layers.append(layer)
         for layer in layers:
@@ -220,13 +192,14 @@ class SyntheticSurgery:
         for occ in self._occluders:
             w = occ.window.weight(t)
             if w > 0.0:
-                self._draw_occluder(image, occluded, occ, w, t)
-        self._draw_smoke(image, t)
+                draw_occluder(image, occluded, occ, w, t, self._texture)
+        draw_smoke(image, self._smoke, self._smoke_field, self._smoke_light, t)
 
         modelled_ids = [j for j, a in enumerate(self._arms) if a.modelled]
         gt = (np.isin(owner, modelled_ids) & (occluded == 0)).astype(np.uint8)
-        distractor = (np.isin(owner, [j for j in range(len(self._arms)) if j not in modelled_ids])
-                      & (occluded == 0)).astype(np.uint8)
+        distractor = (
+            np.isin(owner, [j for j in range(len(self._arms)) if j not in modelled_ids]) & (occluded == 0)
+        ).astype(np.uint8)
         silhouette = np.zeros_like(gt)
         for j in modelled_ids:
             silhouette |= sils[j]
@@ -245,9 +218,12 @@ class SyntheticSurgery:
         gt_raw = self._canvas.mask_to_raw(gt)
         sil_raw = int(np.count_nonzero(self._canvas.mask_to_raw(silhouette)))
         fraction = 0.0 if sil_raw == 0 else max(0.0, 1.0 - np.count_nonzero(gt_raw) / sil_raw)
-        return SyntheticFrame(rgb=rgb, ground_truth=gt_raw,
-                              distractor=self._canvas.mask_to_raw(distractor),
-                              occlusion_fraction=float(fraction))
+        return SyntheticFrame(
+            rgb=rgb,
+            ground_truth=gt_raw,
+            distractor=self._canvas.mask_to_raw(distractor),
+            occlusion_fraction=float(fraction),
+        )
 
     def _true_joint(self, j: int, i: int) -> ArmJoints:
         q = self._true_all[j][i]
@@ -256,8 +232,12 @@ class SyntheticSurgery:
     def _shape(self, j: int, i: int) -> ShapeError:
         e = self._arms[j].motion.error
         bend, plane = self._shaft[j][i]
-        return ShapeError(shaft_bend=float(bend), shaft_plane=float(plane),
-                          curvature_skew=e.curvature_skew, length_scale=e.length_scale)
+        return ShapeError(
+            shaft_bend=float(bend),
+            shaft_plane=float(plane),
+            curvature_skew=e.curvature_skew,
+            length_scale=e.length_scale,
+        )
 
     def _true_backbone(self, j: int, i: int) -> Backbone:
         return true_backbone(self._arms[j].arm, self._true_joint(j, i), self._shape(j, i))
@@ -277,12 +257,17 @@ class SyntheticSurgery:
         size = (image.shape[1], image.shape[0])
         if tex.blood is not None:
             blood = cv2.remap(tex.blood, h1, h2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-            cover = np.clip((np.float32(t) - blood[..., 0]) / np.float32(0.8), 0.0, 0.92)
+            cover = np.clip((np.float32(t) - blood[..., 0]) / np.float32(0.8), 0.0, 1.0) * blood[..., 1]
             if float(cover.max()) > 0.0:
+                # Thin blood at the rim is a translucent bright red, pooled blood nearly black-red.
                 full_cover = cv2.resize(cover, size, interpolation=cv2.INTER_LINEAR)
-                shade = cv2.resize(blood[..., 1], size, interpolation=cv2.INTER_LINEAR)
-                _blend(image, _rgb(shade * _BLOOD_RGB[0], shade * _BLOOD_RGB[1], shade * _BLOOD_RGB[2]),
-                       full_cover)
+                shade = cv2.resize(blood[..., 2], size, interpolation=cv2.INTER_LINEAR)
+                dark = shade * (1.0 - 0.6 * full_cover)
+                blend(
+                    image,
+                    rgb(dark * _BLOOD_RGB[0], dark * _BLOOD_RGB[1], dark * _BLOOD_RGB[2]),
+                    np.minimum(1.3 * full_cover, 0.95),
+                )
                 wet = wet + (1.0 - wet) * cover
         hx, hy, hz = self._view_half
         facing = surf[..., 0] * hx + surf[..., 1] * hy + surf[..., 2] * hz
@@ -293,61 +278,13 @@ class SyntheticSurgery:
         spec = cv2.pow(facing, shininess) * wet
         spec *= np.float32(2.2 * self.spec.tissue_specular * _SPECULAR_GAIN[tissue])
         spec = cv2.resize(spec, size, interpolation=cv2.INTER_LINEAR)
-        cv2.add(image, _rgb(spec, spec * np.float32(0.97), spec * np.float32(0.92)), dst=image)
+        cv2.add(image, rgb(spec, spec * np.float32(0.97), spec * np.float32(0.92)), dst=image)
         return image
-
-    def _draw_occluder(self, image: F32, occluded: U8, occ: _Occluder, w: float, t: float) -> None:
-        h, wd = occ.alpha.shape
-        s = 0.15 + 0.85 * w
-        ax, ay = occ.anchor
-        M = np.array([[s, 0.0, (1 - s) * ax], [0.0, s, (1 - s) * ay]], np.float32)
-        alpha = cv2.warpAffine(occ.alpha, M, (wd, h), flags=cv2.INTER_LINEAR)
-        inner = cv2.warpAffine(occ.inner, M, (wd, h), flags=cv2.INTER_LINEAR)
-        bend = cv2.warpAffine(occ.bend, M, (wd, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        y0, x0 = occ.y0, occ.x0
-        region = image[y0 : y0 + h, x0 : x0 + wd]
-        # Shadow of the flap on what lies behind it, toward the bottom right (lights above-left).
-        shadow = cv2.GaussianBlur(_shifted(alpha, 16, 11), (0, 0), 10.0)
-        _scale(region, 1.0 - 0.6 * shadow)
-        # The flap is the same tissue seen from closer: a mirrored patch of the texture.
-        tex = self._texture
-        th, tw = tex.diffuse.shape[:2]
-        m = tex.margin
-        ys, xs = np.mgrid[y0 : y0 + h, x0 : x0 + wd].astype(np.float32)
-        drift = 0.4 * t
-        flap = cv2.remap(tex.diffuse, (tw - 1 - m - xs + drift).astype(np.float32),
-                         (th - 1 - m - ys).astype(np.float32), cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REFLECT)
-        # Its edge curls away from the light, and the flap bends: lit more on one side.
-        curl = np.clip(inner / np.float32(30.0), 0.0, 1.0)
-        _scale(flap, np.float32(occ.brightness) * (0.3 + 0.7 * np.sqrt(curl)) * bend)
-        _blend(region, flap, alpha)
-        occluded[y0 : y0 + h, x0 : x0 + wd] |= (alpha > 0.5).astype(np.uint8)
-
-    def _draw_smoke(self, image: F32, t: float) -> None:
-        density = max((s.density * s.window.weight(t) for s in self._smoke), default=0.0)
-        if density < 0.01:
-            return
-        h, w = image.shape[:2]
-        fh, fw = self._smoke_field.shape
-        sh, sw = h // _SMOKE_SCALE + 1, w // _SMOKE_SCALE + 1
-        # Smoke rises and swirls: two layers of the same field moving differently.
-        oy = int((fh - sh) * (0.5 + 0.5 * math.sin(0.35 * t)))
-        ox = int((fw - sw) * (0.5 + 0.5 * math.cos(0.21 * t)))
-        oy2 = int((fh - sh) * (0.5 + 0.5 * math.cos(0.27 * t + 1.0)))
-        low = 0.6 * self._smoke_field[oy : oy + sh, ox : ox + sw]
-        low = low + 0.4 * self._smoke_field[oy2 : oy2 + sh, fw - sw - ox : fw - ox]
-        alpha = np.clip(0.45 + 0.45 * low, 0.0, 1.0) * np.float32(density)
-        alpha = cv2.resize(alpha, (w, h), interpolation=cv2.INTER_LINEAR)
-        glow = self._smoke_light
-        _blend(image, _rgb(glow * _SMOKE_RGB[0], glow * _SMOKE_RGB[1], glow * _SMOKE_RGB[2]), alpha)
 
 
 def _per_frame(per_arm: list[Array]) -> tuple[tuple[ArmJoints, ...], ...]:
     n = per_arm[0].shape[0]
-    return tuple(
-        tuple(ArmJoints(float(q[i, 0]), float(q[i, 1]), float(q[i, 2])) for q in per_arm) for i in range(n)
-    )
+    return tuple(tuple(ArmJoints(float(q[i, 0]), float(q[i, 1]), float(q[i, 2])) for q in per_arm) for i in range(n))
 
 
 def _view_directions(cam: Camera) -> tuple[F32, F32, F32]:
@@ -366,37 +303,14 @@ def _environment(image: F32) -> F32:
     return cv2.GaussianBlur(small, (0, 0), 2.5)
 
 
-def _rgb(r: F32, g: F32, b: F32) -> F32:
-    return cv2.merge([r.astype(np.float32), g.astype(np.float32), b.astype(np.float32)])
-
-
-def _blend(dst: F32, src: F32, alpha: F32) -> None:
-    """dst += (src - dst) * alpha, in place (OpenCV: numpy's broadcasting over 3 channels is slow)."""
-    diff = cv2.subtract(src, dst)
-    cv2.multiply(diff, cv2.merge([alpha, alpha, alpha]), dst=diff)
-    cv2.add(dst, diff, dst=dst)
-
-
-def _scale(dst: F32, factor: F32) -> None:
-    f = factor.astype(np.float32)
-    cv2.multiply(dst, cv2.merge([f, f, f]), dst=dst)
-
-
-def _shifted(a: F32, down: int, right: int) -> F32:
-    """`a` moved down and right, zeros coming in (np.roll would wrap the far edge around)."""
-    out = np.zeros_like(a)
-    out[down:, right:] = a[: a.shape[0] - down, : a.shape[1] - right]
-    return out
-
-
 def _cast_shadow(image: F32, layer: ToolLayer) -> None:
     """A soft shadow below and right of the tool (the lights sit above-left of the lens)."""
     h, w = layer.alpha.shape
     region = image[layer.y0 : layer.y0 + h, layer.x0 : layer.x0 + w]
     small = cv2.resize(layer.alpha, ((w + 3) // 4, (h + 3) // 4), interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(_shifted(small, 2, 1), (0, 0), 1.5)
+    small = cv2.GaussianBlur(shifted(small, 2, 1), (0, 0), 1.5)
     shadow = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    _scale(region, 1.0 - 0.35 * shadow)
+    scale(region, 1.0 - 0.35 * shadow)
 
 
 def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None]) -> NDArray[np.int16]:
@@ -404,19 +318,15 @@ def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None])
     h, w = image.shape[:2]
     owner = np.full((h, w), -1, np.int16)
     zbuf = np.full((h, w), np.inf, np.float32)
-    order = sorted(
-        (j for j, layer in enumerate(layers) if layer is not None),
-        key=lambda j: -float(np.median(layers[j].depth)),  # type: ignore[union-attr]
-    )
-    for j in order:
-        layer = layers[j]
-        assert layer is not None
+    drawn = [(j, layer) for j, layer in enumerate(layers) if layer is not None]
+    drawn.sort(key=lambda jl: -float(np.median(jl[1].depth[np.isfinite(jl[1].depth)])))
+    for j, layer in drawn:
         lh, lw = layer.alpha.shape
         ys, xs = slice(layer.y0, layer.y0 + lh), slice(layer.x0, layer.x0 + lw)
         front = layer.depth < zbuf[ys, xs]
         a = layer.alpha * front
         region = image[ys, xs]
-        _blend(region, layer.rgb, a.astype(np.float32))
+        blend(region, layer.rgb, a.astype(np.float32))
         mine = (sils[j][ys, xs] > 0) & front
         zbuf[ys, xs][mine] = layer.depth[mine]
         owner[ys, xs][mine] = j
@@ -430,8 +340,9 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
     """Build a synthetic surgery: poses, trajectories, textures, events (frames come later)."""
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, 2019]).spawn(8)]
     rng_pose, rng_motion, rng_tex, rng_tissue, rng_events, rng_look, rng_noise, rng_guess = streams
-    raw = Camera(width=spec.width, height=spec.height, fx=spec.fx, fy=spec.fy, cx=spec.cx, cy=spec.cy,
-                 distortion=spec.distortion)
+    raw = Camera(
+        width=spec.width, height=spec.height, fx=spec.fx, fy=spec.fy, cx=spec.cx, cy=spec.cy, distortion=spec.distortion
+    )
     canvas = make_canvas(raw)
     T_true = _robot_frame(rng_pose, spec.robot_origin_distance_mm)
     pivot = np.array(spec.pivot_mm, dtype=np.float64)
@@ -447,10 +358,22 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
     for a in spec.arms:
         T_cam_arm = _channel_pose(a.exit_mm, a.tilt_inward_deg, a.tilt_down_deg, a.roll_deg)
         joints = JointNames(f"{a.name}.rotation", f"{a.name}.insertion", f"{a.name}.bending")
-        arm = Arm(name=a.name, T_robot_arm=invert_transform(T_true) @ T_cam_arm, diameter_mm=a.diameter_mm,
-                  bending_length_mm=a.bending_length_mm, tip_length_mm=a.tip_length_mm, joints=joints)
-        arm_cam = Arm(name=a.name, T_robot_arm=T_cam_arm, diameter_mm=a.diameter_mm,
-                      bending_length_mm=a.bending_length_mm, tip_length_mm=a.tip_length_mm, joints=joints)
+        arm = Arm(
+            name=a.name,
+            T_robot_arm=invert_transform(T_true) @ T_cam_arm,
+            diameter_mm=a.diameter_mm,
+            bending_length_mm=a.bending_length_mm,
+            tip_length_mm=a.tip_length_mm,
+            joints=joints,
+        )
+        arm_cam = Arm(
+            name=a.name,
+            T_robot_arm=T_cam_arm,
+            diameter_mm=a.diameter_mm,
+            bending_length_mm=a.bending_length_mm,
+            tip_length_mm=a.tip_length_mm,
+            joints=joints,
+        )
         motion = plan_motion(rng_motion, spec, arm_cam, raw, (float(log_times[0]), float(log_times[-1])))
         look = draw_look(rng_look, spec.tool_albedo, spec.tool_reflection, spec.tool_specular)
         arms.append(_ArmState(arm=arm, motion=motion, look=look, modelled=a.modelled))
@@ -459,8 +382,9 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
     axis /= np.linalg.norm(axis)
     direction = rng_guess.standard_normal(3)
     direction /= np.linalg.norm(direction)
-    correction = camera_correction(axis * math.radians(spec.guess_rotation_deg),
-                                   direction * spec.guess_translation_mm, pivot)
+    correction = camera_correction(
+        axis * math.radians(spec.guess_rotation_deg), direction * spec.guess_translation_mm, pivot
+    )
     surgery = Surgery(
         name=f"synthetic-{spec.preset}-{spec.seed}",
         camera=raw,
@@ -474,22 +398,34 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
     texture = build_texture(rng_tex, spec, (cam.height, cam.width), (cam.cx, cam.cy), margin)
     tissue_motion = TissueMotion(rng_tissue, spec, (cam.height, cam.width), margin)
     arm_states = tuple(arms)
-    occluders = _plan_occluders(rng_events, spec, cam, T_true, arm_states, duration)
-    smoke = _plan_windows(rng_events, spec.smoke_phases, duration, (0.35, 0.85), (1.5, 3.0))
-    smoke_field = fbm(rng_events, (cam.height // _SMOKE_SCALE + 80, cam.width // _SMOKE_SCALE + 80), 4.0, 3)
+    target = next(a for a in arm_states if a.modelled)
+    occluders = plan_occluders(rng_events, spec, cam, T_true, target.arm, target.motion, duration)
+    smoke = plan_windows(rng_events, spec.smoke_phases, duration, (0.35, 0.85), (1.5, 3.0))
+    smoke_field = fbm(rng_events, (cam.height // SMOKE_SCALE + 80, cam.width // SMOKE_SCALE + 80), 4.0, 3)
     blurs = tuple(
-        _Blur(window=w, length=float(rng_events.uniform(6.0, 16.0)), angle=float(rng_events.uniform(0, np.pi)))
-        for w in _plan_windows(rng_events, spec.blur_events, duration, (0.05, 0.95), (0.12, 0.35))
+        Blur(window=w, length=float(rng_events.uniform(6.0, 16.0)), angle=float(rng_events.uniform(0, np.pi)))
+        for w in plan_windows(rng_events, spec.blur_events, duration, (0.05, 0.95), (0.12, 0.35))
     )
     return SyntheticSurgery(
-        spec=spec, surgery=surgery, T_cam_robot_true=T_true, pivot_cam=pivot, arms=arm_states,
-        log_times=log_times, canvas=canvas, texture=texture, tissue_motion=tissue_motion,
+        spec=spec,
+        surgery=surgery,
+        T_cam_robot_true=T_true,
+        pivot_cam=pivot,
+        arms=arm_states,
+        log_times=log_times,
+        canvas=canvas,
+        texture=texture,
+        tissue_motion=tissue_motion,
         occluders=occluders,
-        smoke=tuple(_Smoke(window=w, density=float(rng_events.uniform(0.45, 0.8))) for w in smoke),
-        smoke_field=smoke_field, blurs=blurs,
+        smoke=tuple(Smoke(window=w, density=float(rng_events.uniform(0.45, 0.8))) for w in smoke),
+        smoke_field=smoke_field,
+        blurs=blurs,
         noise=NoiseBank(rng_noise, raw, spec.noise_sigma),
-        gain_wave=(float(rng_events.uniform(0.02, 0.06)), float(rng_events.uniform(0.05, 0.15)),
-                   float(rng_events.uniform(0, 2 * np.pi))),
+        gain_wave=(
+            float(rng_events.uniform(0.02, 0.06)),
+            float(rng_events.uniform(0.05, 0.15)),
+            float(rng_events.uniform(0, 2 * np.pi)),
+        ),
     )
 
 
@@ -500,15 +436,14 @@ def _robot_frame(rng: np.random.Generator, distance_mm: float) -> Array:
     q = rng.standard_normal(4)
     q /= np.linalg.norm(q)
     angle = 2.0 * math.acos(min(1.0, abs(q[0])))
-    axis = q[1:] / max(np.linalg.norm(q[1:]), 1e-12)
+    axis = q[1:] / max(float(np.linalg.norm(q[1:])), 1e-12)
     R = rotation_matrix(axis * angle)
     where = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), -1.0])
     origin_cam = where / np.linalg.norm(where) * distance_mm
     return make_transform(R, origin_cam)
 
 
-def _channel_pose(exit_mm: tuple[float, float, float], inward_deg: float, down_deg: float,
-                  roll_deg: float) -> Array:
+def _channel_pose(exit_mm: tuple[float, float, float], inward_deg: float, down_deg: float, roll_deg: float) -> Array:
     """T_cam_arm of a channel exit: z along the instrument, tilted toward the centre and down."""
     x, y, z = exit_mm
     toward = -math.copysign(1.0, x) if x != 0 else 0.0
@@ -520,77 +455,3 @@ def _channel_pose(exit_mm: tuple[float, float, float], inward_deg: float, down_d
     ex /= np.linalg.norm(ex)
     ey = np.cross(axis, ex)
     return make_transform(np.stack([ex, ey, axis], axis=1), np.array([x, y, z]))
-
-
-def _plan_windows(rng: np.random.Generator, count: int, duration: float, span: tuple[float, float],
-                  length_s: tuple[float, float]) -> list[_Window]:
-    out = []
-    for _ in range(count):
-        length = min(float(rng.uniform(*length_s)), 0.5 * duration)
-        start = float(rng.uniform(*span)) * duration - 0.5 * length
-        out.append(_Window(start=start, end=start + length, ramp=max(0.25 * length, 1e-3)))
-    return out
-
-
-def _plan_occluders(rng: np.random.Generator, spec: SynthSpec, cam: Camera, T_cam_robot: Array,
-                    arms: tuple[_ArmState, ...], duration: float) -> tuple[_Occluder, ...]:
-    """Flaps placed where the first modelled arm will be: partial ones over its distal or
-    proximal part, complete ones over everything of it in view."""
-    target = next(j for j, a in enumerate(arms) if a.modelled)
-    state = arms[target]
-    plans = [False] * spec.occlusions_partial + [True] * spec.occlusions_complete
-    out = []
-    for complete in plans:
-        span = (0.35, 0.9) if complete else (0.1, 0.95)
-        length_s = (0.7, 1.4) if complete else (0.9, 2.0)
-        window = _plan_windows(rng, 1, duration, span, length_s)[0]
-        distal = rng.random() < 0.65
-        times = np.linspace(window.start + window.ramp, window.end - window.ramp, 5)
-        body = np.zeros((cam.height, cam.width), np.uint8)
-        for t in times:
-            q = state.motion.true(np.array([t]))[0]
-            bend, plane = state.motion.shaft_bend(np.array([t]))[0]
-            joints = ArmJoints(float(q[0]), float(q[1]), float(q[2]))
-            e = state.motion.error
-            shape = ShapeError(float(bend), float(plane), e.curvature_skew, e.length_scale)
-            bb = true_backbone(state.arm, joints, shape)
-            p = transform_points(T_cam_robot, bb.points)
-            front = p[:, 2] > 1.0 + state.arm.radius_mm
-            p, s = p[front], bb.s[front]
-            if len(p) < 2:
-                continue
-            bend_start, _ = arm_sections(state.arm, joints, shape)
-            if not complete:
-                keep = s >= bend_start + 4.0 if distal else s <= bend_start + 2.0
-                if keep.sum() < 2:
-                    keep = np.ones(len(p), bool)
-                p = p[keep]
-            uv = np.stack([cam.fx * p[:, 0] / p[:, 2] + cam.cx, cam.fy * p[:, 1] / p[:, 2] + cam.cy], axis=1)
-            uv = np.rint(np.clip(uv, -3000, 3000)).astype(np.int32)
-            radius = np.minimum(cam.fx * state.arm.radius_mm / p[:, 2], 800.0)
-            for k in range(len(p) - 1):
-                thick = int(2 * max(radius[k], radius[k + 1]) + (40 if complete else 14))
-                cv2.line(body, tuple(uv[k]), tuple(uv[k + 1]), 1, max(thick, 3))
-        if not body.any():
-            continue
-        outside = cv2.distanceTransform((body == 0).astype(np.uint8), cv2.DIST_L2, 5)
-        wobble = fbm(rng, body.shape, 6.0, 2)
-        margin = (22.0 if complete else 8.0) * np.maximum(1.0 + 0.5 * wobble, 0.2)
-        full = ((outside < margin) | (body > 0)).astype(np.uint8)
-        x, y, w, h = cv2.boundingRect(full)
-        pad = 30
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(cam.width, x + w + pad), min(cam.height, y + h + pad)
-        crop = full[y0:y1, x0:x1]
-        inner = cv2.distanceTransform(crop, cv2.DIST_L2, 5)
-        alpha = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 0.8)
-        ys, xs = np.nonzero(crop)
-        k = int(rng.integers(len(xs)))
-        gy, gx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
-        angle = rng.uniform(0, 2 * np.pi)
-        ramp = (gx * math.cos(angle) + gy * math.sin(angle)) / np.float32(max(x1 - x0, y1 - y0))
-        bend = (0.7 + 0.6 * (ramp - ramp.min())).astype(np.float32)
-        out.append(_Occluder(window=window, x0=x0, y0=y0, alpha=alpha, inner=inner,
-                             anchor=(float(xs[k]), float(ys[k])), brightness=float(rng.uniform(1.2, 1.6)),
-                             bend=bend))
-    return tuple(out)

@@ -112,8 +112,7 @@ class SynthSpec:
             raise SstsError(f"fps must be positive, got {self.fps}")
         if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
             raise SstsError(
-                f"width and height must be even and at least 16 (H.264 yuv420p), "
-                f"got {self.width}x{self.height}"
+                f"width and height must be even and at least 16 (H.264 yuv420p), got {self.width}x{self.height}"
             )
         if not self.log_rate_hz > 0:
             raise SstsError(f"log_rate_hz must be positive, got {self.log_rate_hz}")
@@ -129,9 +128,7 @@ class SynthSpec:
             raise SstsError(f"pivot_mm must lie in front of the lens (z > 0), got {self.pivot_mm}")
 
 
-def preset(
-    name: PresetName, seed: int = 0, frame_count: int = 300, **overrides: Any
-) -> SynthSpec:
+def preset(name: PresetName, seed: int = 0, frame_count: int = 300, **overrides: Any) -> SynthSpec:
     """The spec of a preset surgery; `overrides` replace any SynthSpec field.
 
     phantom: plastic digestive model, white rim and grey patches as grey as the tool.
@@ -151,58 +148,115 @@ def preset(
 
 def _phantom(seed: int, frame_count: int) -> SynthSpec:
     return SynthSpec(
-        preset="phantom", seed=seed, frame_count=frame_count,
-        fx=558.6, fy=558.9, cx=382.4, cy=280.7,
-        arms=(ArmSpec("left", (-7.1, 4.8, 1.6), tilt_inward_deg=6.5, tilt_down_deg=3.5,
-                      roll_deg=8.0, diameter_mm=3.2),),
+        preset="phantom",
+        seed=seed,
+        frame_count=frame_count,
+        fx=558.6,
+        fy=558.9,
+        cx=382.4,
+        cy=280.7,
+        arms=(
+            ArmSpec("left", (-7.1, 4.8, 1.6), tilt_inward_deg=6.5, tilt_down_deg=3.5, roll_deg=8.0, diameter_mm=3.2),
+        ),
         robot_origin_distance_mm=140.0,
         log_rate_hz=100.0,
-        guess_rotation_deg=8.0, guess_translation_mm=6.0, pivot_mm=(0.0, 3.0, 30.0),
-        tissue="phantom", tool_albedo=0.26, tool_reflection=0.18, tool_specular=0.9,
-        tissue_specular=0.9, exposure=1.0, noise_sigma=1.8, blur_events=1,
-        drift_px=14.0, breathing_px=0.0, pushes=3,
+        guess_rotation_deg=8.0,
+        guess_translation_mm=6.0,
+        pivot_mm=(0.0, 3.0, 30.0),
+        tissue="phantom",
+        tool_albedo=0.26,
+        tool_reflection=0.18,
+        tool_specular=0.9,
+        tissue_specular=0.9,
+        exposure=1.0,
+        noise_sigma=1.8,
+        blur_events=1,
+        drift_px=14.0,
+        breathing_px=0.0,
+        pushes=3,
         contact_episodes=2,
     )
 
 
 def _colon(seed: int, frame_count: int) -> SynthSpec:
     return SynthSpec(
-        preset="colon", seed=seed, frame_count=frame_count,
-        fx=561.3, fy=560.8, cx=384.1, cy=282.2,
+        preset="colon",
+        seed=seed,
+        frame_count=frame_count,
+        fx=561.3,
+        fy=560.8,
+        cx=384.1,
+        cy=282.2,
         distortion=(-0.28, 0.09, 0.0012, -0.0008, 0.0),
         arms=(
-            ArmSpec("left", (-6.8, 5.2, 2.4), tilt_inward_deg=5.0, tilt_down_deg=5.5,
-                    roll_deg=-6.0, diameter_mm=3.0),
-            ArmSpec("right", (7.2, 5.0, 2.1), tilt_inward_deg=7.5, tilt_down_deg=4.5,
-                    roll_deg=5.0, diameter_mm=3.0),
+            ArmSpec("left", (-6.8, 5.2, 2.4), tilt_inward_deg=5.0, tilt_down_deg=5.5, roll_deg=-6.0, diameter_mm=3.0),
+            ArmSpec("right", (7.2, 5.0, 2.1), tilt_inward_deg=7.5, tilt_down_deg=4.5, roll_deg=5.0, diameter_mm=3.0),
         ),
         robot_origin_distance_mm=1000.0,
         log_rate_hz=37.0,
-        guess_rotation_deg=9.0, guess_translation_mm=7.0, pivot_mm=(0.0, 3.5, 32.0),
-        tissue="colon", tool_albedo=0.24, tool_reflection=0.26, tool_specular=1.0,
-        tissue_specular=1.1, exposure=1.05, noise_sigma=2.2, blur_events=3,
-        drift_px=18.0, breathing_px=3.0, pushes=2,
-        occlusions_partial=1, contact_episodes=2,
+        guess_rotation_deg=9.0,
+        guess_translation_mm=7.0,
+        pivot_mm=(0.0, 3.5, 32.0),
+        tissue="colon",
+        tool_albedo=0.24,
+        tool_reflection=0.26,
+        tool_specular=1.0,
+        tissue_specular=1.1,
+        exposure=1.05,
+        noise_sigma=2.2,
+        blur_events=3,
+        drift_px=18.0,
+        breathing_px=3.0,
+        pushes=2,
+        occlusions_partial=1,
+        contact_episodes=2,
     )
 
 
 def _invivo(seed: int, frame_count: int) -> SynthSpec:
     return SynthSpec(
-        preset="invivo", seed=seed, frame_count=frame_count,
-        fx=559.4, fy=559.1, cx=383.6, cy=280.1,
+        preset="invivo",
+        seed=seed,
+        frame_count=frame_count,
+        fx=559.4,
+        fy=559.1,
+        cx=383.6,
+        cy=280.1,
         arms=(
-            ArmSpec("left", (-7.0, 5.5, 2.8), tilt_inward_deg=4.0, tilt_down_deg=6.0,
-                    roll_deg=12.0, diameter_mm=3.4),
-            ArmSpec("right", (6.9, 5.7, 2.6), tilt_inward_deg=5.0, tilt_down_deg=6.5,
-                    roll_deg=-10.0, diameter_mm=3.4, modelled=False),
+            ArmSpec("left", (-7.0, 5.5, 2.8), tilt_inward_deg=4.0, tilt_down_deg=6.0, roll_deg=12.0, diameter_mm=3.4),
+            ArmSpec(
+                "right",
+                (6.9, 5.7, 2.6),
+                tilt_inward_deg=5.0,
+                tilt_down_deg=6.5,
+                roll_deg=-10.0,
+                diameter_mm=3.4,
+                modelled=False,
+            ),
         ),
         robot_origin_distance_mm=950.0,
         log_rate_hz=60.0,
-        guess_rotation_deg=8.5, guess_translation_mm=6.5, pivot_mm=(0.0, 3.0, 30.0),
-        tissue="invivo", tool_albedo=0.22, tool_reflection=0.32, tool_specular=1.2,
-        tissue_specular=1.6, exposure=1.0, noise_sigma=2.6, blur_events=3,
-        drift_px=22.0, breathing_px=7.0, breathing_hz=0.23, pushes=0,
-        smoke_phases=2, blood=True, occlusions_partial=2, occlusions_complete=1,
-        contact_episodes=3, contact_duration_s=(1.5, 3.0),
-        contact_bending_deg=(12.0, 28.0), contact_shaft_bend_deg=(5.0, 14.0),
+        guess_rotation_deg=8.5,
+        guess_translation_mm=6.5,
+        pivot_mm=(0.0, 3.0, 30.0),
+        tissue="invivo",
+        tool_albedo=0.22,
+        tool_reflection=0.32,
+        tool_specular=1.2,
+        tissue_specular=1.6,
+        exposure=1.0,
+        noise_sigma=2.6,
+        blur_events=3,
+        drift_px=22.0,
+        breathing_px=7.0,
+        breathing_hz=0.23,
+        pushes=0,
+        smoke_phases=2,
+        blood=True,
+        occlusions_partial=2,
+        occlusions_complete=1,
+        contact_episodes=3,
+        contact_duration_s=(1.5, 3.0),
+        contact_bending_deg=(12.0, 28.0),
+        contact_shaft_bend_deg=(5.0, 14.0),
     )

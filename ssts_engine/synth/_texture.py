@@ -18,6 +18,8 @@ from ._spec import SynthSpec
 F32 = NDArray[np.float32]
 Array = NDArray[np.float64]
 
+_NEVER = 1e6  # seconds: blood that never comes
+
 
 @dataclass(frozen=True)
 class TissueTexture:
@@ -25,7 +27,8 @@ class TissueTexture:
 
     `diffuse` (h, w, 3): linear RGB already lit (albedo, shading, light fall-off with depth).
     `surface` (h, w, 4): normal x, y, z and wetness (specular weight, broken up by roughness).
-    `blood` (h, w, 2) or None: time (s) at which blood reaches the pixel, and its shading.
+    `blood` (h, w, 3) or None: time (s) at which blood reaches the pixel, its thickness
+    there and its shading.
     """
 
     diffuse: F32
@@ -34,8 +37,7 @@ class TissueTexture:
     margin: int
 
 
-def fbm(rng: np.random.Generator, shape: tuple[int, int], cells: float, octaves: int,
-        persistence: float = 0.5) -> F32:
+def fbm(rng: np.random.Generator, shape: tuple[int, int], cells: float, octaves: int, persistence: float = 0.5) -> F32:
     """Multi-octave value noise, zero mean and unit standard deviation.
 
     `cells` is how many noise cells the largest octave has across the longer side.
@@ -72,8 +74,14 @@ def _mix(a: F32 | np.ndarray, b: F32 | np.ndarray, t: F32) -> F32:
     return (np.asarray(a, np.float32) * (1.0 - t3) + np.asarray(b, np.float32) * t3).astype(np.float32)
 
 
-def _vessels(rng: np.random.Generator, shape: tuple[int, int], count: int,
-             width: tuple[float, float], length: tuple[float, float], depth: int = 2) -> F32:
+def _vessels(
+    rng: np.random.Generator,
+    shape: tuple[int, int],
+    count: int,
+    width: tuple[float, float],
+    length: tuple[float, float],
+    depth: int = 2,
+) -> F32:
     """Random branching curves (0..1 opacity): vessels, or painted vessels on a phantom."""
     img = np.zeros(shape, np.uint8)
     h, w = shape
@@ -88,13 +96,17 @@ def _vessels(rng: np.random.Generator, shape: tuple[int, int], count: int,
             cv2.line(img, (round(p[0]), round(p[1])), (round(q[0]), round(q[1])), 255, t, cv2.LINE_AA)
             p = q
             if level < depth and rng.random() < 0.025:
-                grow(p.copy(), heading + rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.1),
-                     0.6 * thick, steps // 2, level + 1)
+                grow(
+                    p.copy(),
+                    heading + rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.1),
+                    0.6 * thick,
+                    steps // 2,
+                    level + 1,
+                )
 
     for _ in range(count):
         start = np.array([rng.uniform(0, w), rng.uniform(0, h)])
-        grow(start, rng.uniform(0, 2 * np.pi), rng.uniform(*width),
-             int(rng.uniform(*length) / 5.0), 0)
+        grow(start, rng.uniform(0, 2 * np.pi), rng.uniform(*width), int(rng.uniform(*length) / 5.0), 0)
     out = img.astype(np.float32) / 255.0
     return cv2.GaussianBlur(out, (0, 0), 0.6 + 0.25 * width[0])
 
@@ -126,8 +138,9 @@ def _tilt(rng: np.random.Generator, shape: tuple[int, int], degrees: float) -> t
     return (mag * np.cos(angle)).astype(np.float32), (mag * np.sin(angle)).astype(np.float32)
 
 
-def _lit(albedo: F32, normal: tuple[F32, F32, F32], view: tuple[F32, F32, F32], depth_mm: F32,
-         ref_mm: float, crease: F32) -> F32:
+def _lit(
+    albedo: F32, normal: tuple[F32, F32, F32], view: tuple[F32, F32, F32], depth_mm: F32, ref_mm: float, crease: F32
+) -> F32:
     """Lambert under the endoscope's lights (at the lens), 1/z^2 fall-off, crease shadows."""
     lambert = np.clip(normal[0] * view[0] + normal[1] * view[1] + normal[2] * view[2], 0.0, 1.0)
     occlusion = np.clip(1.0 + (crease - cv2.GaussianBlur(crease, (0, 0), 12.0)), 0.6, 1.0)
@@ -136,8 +149,9 @@ def _lit(albedo: F32, normal: tuple[F32, F32, F32], view: tuple[F32, F32, F32], 
     return (albedo * shade[..., None]).astype(np.float32)
 
 
-def build_texture(rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, int],
-                  centre: tuple[float, float], margin: int) -> TissueTexture:
+def build_texture(
+    rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, int], centre: tuple[float, float], margin: int
+) -> TissueTexture:
     """The preset's tissue on a canvas (height, width) whose optical centre is `centre`."""
     shape = (canvas[0] + 2 * margin, canvas[1] + 2 * margin)
     c = (centre[0] + margin, centre[1] + margin)
@@ -179,8 +193,7 @@ def _gloss(rng: np.random.Generator, shape: tuple[int, int], base: float, patchy
     return np.clip(base + patchy * g, 0.0, 1.0).astype(np.float32)
 
 
-def _phantom(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
-             spec: SynthSpec) -> _Layers:
+def _phantom(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec) -> _Layers:
     """Plastic digestive model: pale pink-orange, a white rim, grey patches, a dark opening."""
     h, w = shape
     dx, dy = _grid(shape, c)
@@ -212,14 +225,17 @@ def _phantom(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, f
     height = (25.0 * big + 8.0 * folds + 0.3 * grain + 14.0 * rim).astype(np.float32)
     depth = (46.0 + 8.0 * big + 30.0 * inside).astype(np.float32)
     return _Layers(
-        albedo=albedo, height=height, slope=_tilt(rng, shape, 22.0), depth=depth, ref_mm=52.0,
+        albedo=albedo,
+        height=height,
+        slope=_tilt(rng, shape, 22.0),
+        depth=depth,
+        ref_mm=52.0,
         crease=(3.0 * folds).astype(np.float32),
         wet=np.maximum(_gloss(rng, shape, 0.7, 0.2), rim),
     )
 
 
-def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
-           spec: SynthSpec) -> _Layers:
+def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec) -> _Layers:
     """Silicone colon: pink wall, haustral folds around a dark lumen."""
     h, w = shape
     dx, dy = _grid(shape, c)
@@ -246,8 +262,9 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
         r *= rng.uniform(1.3, 1.5)
     detail = fbm(rng, shape, 14.0, 2)
     height = (18.0 * folds + 0.6 * detail).astype(np.float32)
-    albedo = _mix(np.array([0.86, 0.45, 0.44]), np.array([0.78, 0.34, 0.38]),
-                  _smoothstep(fbm(rng, shape, 4.0, 2), -1.8, 1.8))
+    albedo = _mix(
+        np.array([0.86, 0.45, 0.44]), np.array([0.78, 0.34, 0.38]), _smoothstep(fbm(rng, shape, 4.0, 2), -1.8, 1.8)
+    )
     painted = _vessels(rng, shape, 16, (1.5, 3.0), (60.0, 200.0))
     albedo = _mix(albedo, np.array([0.60, 0.20, 0.26]), 0.35 * painted)
     depth = np.clip(19.0 / (rho + 0.07), 16.0, 400.0).astype(np.float32)
@@ -256,15 +273,18 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
     rx, ry = ux / np.maximum(rho * scale, 1.0), uy / np.maximum(rho * scale, 1.0)
     slope = ((-lean * rx).astype(np.float32), (-lean * ry).astype(np.float32))
     return _Layers(
-        albedo=albedo, height=height, slope=slope, depth=depth, ref_mm=30.0,
-        crease=(10.0 * folds).astype(np.float32), wet=_gloss(rng, shape, 0.8, 0.25),
+        albedo=albedo,
+        height=height,
+        slope=slope,
+        depth=depth,
+        ref_mm=30.0,
+        crease=(10.0 * folds).astype(np.float32),
+        wet=_gloss(rng, shape, 0.8, 0.25),
     )
 
 
-def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float],
-            spec: SynthSpec) -> _Layers:
+def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec) -> _Layers:
     """Porcine stomach: deep red mucosa with rugae, vessels, fat, pale dissected submucosa."""
-    h, w = shape
     dx, dy = _grid(shape, c)
     big = fbm(rng, shape, 2.0, 3)
     mid = fbm(rng, shape, 7.0, 3)
@@ -276,8 +296,9 @@ def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, fl
     albedo = _mix(albedo, np.array([0.74, 0.52, 0.30]), 0.7 * fat)
     # Dissected submucosa: pale, fibrous, nearly grey pink.
     streaks = _stretched_noise(rng, shape, 3.0, rng.uniform(0, np.pi))
-    pale = _smoothstep(fbm(rng, shape, 2.0, 4), 1.0, 1.7)
-    albedo = _mix(albedo, np.array([0.70, 0.52, 0.48]) * (1.0 + 0.12 * streaks[..., None]), 0.85 * pale)
+    pale = _smoothstep(fbm(rng, shape, 2.0, 5), 1.25, 1.45)
+    fibres = np.clip(1.0 + 0.22 * streaks + 0.08 * mid, 0.5, 1.5)[..., None]
+    albedo = _mix(albedo, np.array([0.72, 0.50, 0.47]) * fibres, 0.9 * pale)
     deep = cv2.GaussianBlur(_vessels(rng, shape, 12, (5.0, 9.0), (150.0, 450.0)), (0, 0), 3.5)
     albedo = _mix(albedo, np.array([0.25, 0.03, 0.05]), np.clip(0.7 * deep, 0, 1) * (1.0 - pale))
     small = cv2.GaussianBlur(_vessels(rng, shape, 40, (1.0, 2.5), (40.0, 180.0)), (0, 0), 0.8)
@@ -291,8 +312,13 @@ def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, fl
     if spec.blood:
         blood = _blood(rng, shape, c, spec, dx, dy, mid, height, depth)
     return _Layers(
-        albedo=albedo, height=height, slope=_tilt(rng, shape, 25.0), depth=depth, ref_mm=40.0,
-        crease=(5.0 * rugae + 3.0 * big).astype(np.float32), wet=_gloss(rng, shape, 0.7, 0.4) * (1.0 - 0.5 * pale),
+        albedo=albedo,
+        height=height,
+        slope=_tilt(rng, shape, 25.0),
+        depth=depth,
+        ref_mm=40.0,
+        crease=(5.0 * rugae + 3.0 * big).astype(np.float32),
+        wet=_gloss(rng, shape, 0.7, 0.4) * (1.0 - 0.5 * pale),
         blood=blood,
     )
 
@@ -300,7 +326,7 @@ def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, fl
 def _stretched_noise(rng: np.random.Generator, shape: tuple[int, int], cells: float, angle: float) -> F32:
     """Noise stretched four times along `angle`: folds, fibres."""
     h, w = shape
-    big = int(math.ceil(math.hypot(h, w)))
+    big = math.ceil(math.hypot(h, w))
     n = fbm(rng, (big, big // 4 + 2), cells, 3)
     n = cv2.resize(n, (big, big), interpolation=cv2.INTER_CUBIC)
     M = cv2.getRotationMatrix2D((big / 2, big / 2), math.degrees(angle), 1.0)
@@ -308,24 +334,36 @@ def _stretched_noise(rng: np.random.Generator, shape: tuple[int, int], cells: fl
     return cv2.warpAffine(n, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
-def _blood(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec,
-           dx: F32, dy: F32, mid: F32, height: F32, depth: F32) -> F32:
-    """(h, w, 2): when blood reaches each pixel (s; inf: never) and how it is lit."""
+def _blood(
+    rng: np.random.Generator,
+    shape: tuple[int, int],
+    c: tuple[float, float],
+    spec: SynthSpec,
+    dx: F32,
+    dy: F32,
+    mid: F32,
+    height: F32,
+    depth: F32,
+) -> F32:
+    """(h, w, 3): when blood reaches each pixel (s; _NEVER: never), how thick it gets (0..1),
+    and how it is lit. Pools spread from a few sources and stop, thinning at their rims."""
     h, w = shape
     duration = spec.frame_count / spec.fps
-    t_appear = np.full(shape, np.inf, np.float32)
+    # Finite, so that bilinear sampling never meets 0 * inf.
+    t_appear = np.full(shape, _NEVER, np.float32)
+    thickness = np.zeros(shape, np.float32)
     for _ in range(int(rng.integers(2, 4))):
         sx, sy = rng.uniform(0.2, 0.8) * w, rng.uniform(0.35, 0.85) * h
         t0 = rng.uniform(0.3, 0.8) * duration
         speed = rng.uniform(25.0, 60.0)  # px/s
         dist = np.sqrt((dx + np.float32(c[0] - sx)) ** 2 + (dy + np.float32(c[1] - sy)) ** 2)
-        reach = dist * (1.0 + 0.5 * mid) / np.float32(speed)
+        reach = dist * np.maximum(1.0 + 0.5 * mid, 0.3) / np.float32(speed)
         limit = rng.uniform(0.6, 1.2) * 90.0 / speed  # pools stop spreading
-        t_src = np.where(reach < limit, t0 + reach, np.inf).astype(np.float32)
-        t_appear = np.minimum(t_appear, t_src)
+        t_appear = np.minimum(t_appear, np.where(reach < limit, t0 + reach, _NEVER).astype(np.float32))
+        thickness = np.maximum(thickness, _smoothstep(np.float32(limit) - reach, 0.0, 0.5 * limit))
     shade = np.clip(0.6 + 0.02 * (height - cv2.GaussianBlur(height, (0, 0), 8.0)), 0.3, 1.0)
     shade = shade * np.clip((40.0 / depth) ** 2, 0.0, 2.0)
-    return np.stack([t_appear, shade.astype(np.float32)], axis=2)
+    return np.stack([t_appear, thickness, shade.astype(np.float32)], axis=2)
 
 
 class TissueMotion:
@@ -336,15 +374,16 @@ class TissueMotion:
 
     _CELL = 24
 
-    def __init__(self, rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, int],
-                 margin: int) -> None:
+    def __init__(self, rng: np.random.Generator, spec: SynthSpec, canvas: tuple[int, int], margin: int) -> None:
         h, w = canvas
         self.canvas = canvas
         self.margin = margin
         gh, gw = h // self._CELL + 2, w // self._CELL + 2
         duration = spec.frame_count / spec.fps
-        self._drift = [(spec.drift_px / 3.0 * rng.uniform(0.5, 1.0),
-                        rng.uniform(0.03, 0.15), rng.uniform(0, 2 * np.pi)) for _ in range(6)]
+        self._drift = [
+            (spec.drift_px / 3.0 * rng.uniform(0.5, 1.0), rng.uniform(0.03, 0.15), rng.uniform(0, 2 * np.pi))
+            for _ in range(6)
+        ]
         # Breathing swells the tissue about a point and shifts it a little, not rigidly.
         ys, xs = np.mgrid[0:gh, 0:gw].astype(np.float32)
         cx, cy = rng.uniform(0.3, 0.7) * gw, rng.uniform(0.3, 0.7) * gh
@@ -358,8 +397,9 @@ class TissueMotion:
             field = np.stack([fbm(rng, (gh, gw), 1.5, 2), fbm(rng, (gh, gw), 1.5, 2)], axis=2)
             field /= max(float(np.abs(field).max()), 1e-6)
             centre = rng.uniform(0.1, 0.95) * duration
-            self._pushes.append((field.astype(np.float32) * np.float32(rng.uniform(8.0, 20.0)),
-                                 centre, rng.uniform(0.8, 2.0)))
+            self._pushes.append(
+                (field.astype(np.float32) * np.float32(rng.uniform(8.0, 20.0)), centre, rng.uniform(0.8, 2.0))
+            )
         self._gshape = (gh, gw)
         base_y, base_x = np.mgrid[0:h, 0:w].astype(np.float32)
         self._base = (base_x + np.float32(margin), base_y + np.float32(margin))
@@ -373,7 +413,7 @@ class TissueMotion:
         return math.ceil(spec.drift_px * 1.05 + spec.breathing_px * 2.5 + 20.0 * 1.0 + 12.0)
 
     def breathing_phase(self, t: float) -> float:
-        amp, hz, phase = self._breath
+        _, hz, phase = self._breath
         return math.sin(2 * math.pi * hz * t + phase) + 0.25 * math.sin(4 * math.pi * hz * t + 2 * phase)
 
     def maps(self, t: float) -> tuple[tuple[F32, F32], tuple[F32, F32]]:

@@ -85,8 +85,9 @@ def true_backbone(arm: Arm, joints: ArmJoints, shape: ShapeError) -> Backbone:
     )
 
 
-def _skewed_section(bending: float, plane: float, length: float, skew: float,
-                    samples: int = 16) -> tuple[Array, Array, Array]:
+def _skewed_section(
+    bending: float, plane: float, length: float, skew: float, samples: int = 16
+) -> tuple[Array, Array, Array]:
     """A planar section of total angle `bending` whose curvature falls linearly along it,
     turned into the plane at `plane`; integrated numerically (8 steps per sample)."""
     fine = samples * 8
@@ -116,14 +117,19 @@ class ToolLook:
 
 def draw_look(rng: np.random.Generator, albedo: float, reflection: float, specular: float) -> ToolLook:
     n = int(_S_MAX_MM / _S_STEP_MM) + 1
+
     def smooth(sigma: float, amp: float) -> Array:
         x = rng.standard_normal(n + 64)
         k = np.exp(-0.5 * (np.arange(-32, 33) / sigma) ** 2)
         y = np.convolve(x, k / k.sum(), mode="same")[32 : 32 + n]
         return 1.0 + amp * y / max(float(y.std()), 1e-9)
+
     return ToolLook(
-        albedo=albedo, reflection=reflection, specular=specular,
-        albedo_along=smooth(6.0, 0.06), specular_along=np.clip(smooth(10.0, 0.35), 0.2, 2.0),
+        albedo=albedo,
+        reflection=reflection,
+        specular=specular,
+        albedo_along=smooth(6.0, 0.06),
+        specular_along=np.clip(smooth(10.0, 0.35), 0.2, 2.0),
     )
 
 
@@ -239,8 +245,18 @@ def _directions(uv: Array) -> F32:
     return (d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)).astype(np.float32)
 
 
-def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
-           bend_start_mm: float, tip_start_mm: float, grip_deg: float, env: F32) -> F32:
+def _shade(
+    look: ToolLook,
+    a: F32,
+    a_signed: F32,
+    d: F32,
+    s_px: F32,
+    z_px: F32,
+    bend_start_mm: float,
+    tip_start_mm: float,
+    grip_deg: float,
+    env: F32,
+) -> F32:
     """Colour (n, 3) of tube pixels from where they lie across (a) and along (s) the tube."""
     facing = np.sqrt(np.maximum(1.0 - a * a, 0.0))
     table = np.clip(s_px / _S_STEP_MM, 0, look.albedo_along.size - 1).astype(np.int32)
@@ -268,9 +284,7 @@ def _shade(look: ToolLook, a: F32, a_signed: F32, d: F32, s_px: F32, z_px: F32,
     fresnel = look.reflection * (0.4 + 0.6 * a**4)
     tint = np.array([0.97, 0.99, 1.03], np.float32)
     diffuse = (albedo * (0.2 + 0.8 * facing))[:, None] * tint
-    return ((diffuse + 0.7 * spec[:, None]) * falloff[:, None] + fresnel[:, None] * env * 1.4).astype(
-        np.float32
-    )
+    return ((diffuse + 0.7 * spec[:, None]) * falloff[:, None] + fresnel[:, None] * env * 1.4).astype(np.float32)
 
 
 def _defocus(rgb_half: F32, alpha: F32, depth_half: F32) -> tuple[F32, F32]:
@@ -332,4 +346,3 @@ def arm_sections(arm: Arm, joints: ArmJoints, shape: ShapeError) -> tuple[float,
     """Arc lengths (mm) where the bending section and the rigid tip start."""
     ins = max(0.0, joints.insertion)
     return ins, ins + arm.bending_length_mm * (1.0 if shape.none else shape.length_scale)
-

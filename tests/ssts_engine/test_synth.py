@@ -118,10 +118,18 @@ def test_ground_truth_is_the_rasterised_true_arm(phantom: SyntheticSurgery) -> N
 
 
 _NO_MODEL_ERROR = dict(
-    bending_gain=(1.0, 1.0), bending_offset_deg=(0.0, 0.0), bending_backlash_deg=(0.0, 0.0),
-    insertion_backlash_mm=(0.0, 0.0), insertion_offset_mm=(0.0, 0.0), rotation_offset_deg=(0.0, 0.0),
-    rotation_backlash_deg=(0.0, 0.0), actuation_lag_s=(0.0, 0.0), curvature_skew=(0.0, 0.0),
-    bending_length_error=0.0, shaft_set_deg=(0.0, 0.0), contact_episodes=0,
+    bending_gain=(1.0, 1.0),
+    bending_offset_deg=(0.0, 0.0),
+    bending_backlash_deg=(0.0, 0.0),
+    insertion_backlash_mm=(0.0, 0.0),
+    insertion_offset_mm=(0.0, 0.0),
+    rotation_offset_deg=(0.0, 0.0),
+    rotation_backlash_deg=(0.0, 0.0),
+    actuation_lag_s=(0.0, 0.0),
+    curvature_skew=(0.0, 0.0),
+    bending_length_error=0.0,
+    shaft_set_deg=(0.0, 0.0),
+    contact_episodes=0,
 )
 
 
@@ -132,11 +140,12 @@ def test_without_model_error_the_ground_truth_is_the_model_at_the_true_pose() ->
     for i in range(0, 12, 3):
         joints = []
         for arm in s.surgery.arms:
-            rot, ins, bend = (np.interp(s.frame_times[i], table[:, 0], table[:, header.index(c)])
-                              for c in (arm.joints.rotation, arm.joints.insertion, arm.joints.bending))
+            rot, ins, bend = (
+                np.interp(s.frame_times[i], table[:, 0], table[:, header.index(c)])
+                for c in (arm.joints.rotation, arm.joints.insertion, arm.joints.bending)
+            )
             joints.append(ArmJoints(math.radians(rot), ins, math.radians(bend)))
-        expected = rasterize_tubes(tubes_for_frame(s.surgery.arms, joints), s.surgery.camera,
-                                   s.T_cam_robot_true)
+        expected = rasterize_tubes(tubes_for_frame(s.surgery.arms, joints), s.surgery.camera, s.T_cam_robot_true)
         gt = s.frame(i)[1]
         assert expected.any()
         assert np.count_nonzero(gt != expected) <= 0.002 * np.count_nonzero(expected), f"frame {i}"
@@ -181,8 +190,11 @@ def test_robot_frame_is_far_and_turned_and_arms_exit_beside_the_lens(colon: Synt
 def test_model_error_exists_but_is_moderate(phantom: SyntheticSurgery) -> None:
     ious = []
     for i in range(0, FRAMES, 2):
-        model = rasterize_tubes(tubes_for_frame(phantom.surgery.arms, phantom.commanded_joints[i]),
-                                phantom.surgery.camera, phantom.T_cam_robot_true)
+        model = rasterize_tubes(
+            tubes_for_frame(phantom.surgery.arms, phantom.commanded_joints[i]),
+            phantom.surgery.camera,
+            phantom.T_cam_robot_true,
+        )
         gt = phantom.frame(i)[1]
         if gt.any():
             ious.append(_iou(model > 0, gt > 0))
@@ -196,6 +208,7 @@ def test_contact_comes_later_and_bends_the_arm() -> None:
     assert not s.in_contact[: int(0.25 * n)].any()
     later = np.flatnonzero(s.in_contact)
     assert later.size > 0.1 * n
+
     # In contact the real shaft is bent well beyond its slight permanent set.
     def shaft_bend_deg(i: int) -> float:
         b = s.true_backbones(i)[0]
@@ -225,7 +238,7 @@ def test_poses_vary_early_and_stay_mostly_in_view() -> None:
     assert np.ptp(np.degrees(early[..., 2]), axis=0).min() > 60.0  # bending sweeps
     assert np.ptp(early[..., 1], axis=0).min() > 8.0  # insertion moves
     assert np.ptp(np.degrees(early[..., 0]), axis=0).min() > 40.0  # rotation turns
-    assert 7.5 <= q[..., 1].min() and q[..., 1].max() <= 35.5
+    assert q[..., 1].min() >= 7.5 and q[..., 1].max() <= 35.5
     assert np.abs(np.degrees(q[..., 2])).max() <= 81.0
     in_view = []
     cam = s.surgery.camera
@@ -252,8 +265,7 @@ def test_joint_log_interpolates_to_the_commanded_joints(colon: SyntheticSurgery)
     for a, arm in enumerate(colon.surgery.arms):
         for c, column in enumerate((arm.joints.rotation, arm.joints.insertion, arm.joints.bending)):
             logged = np.interp(colon.frame_times, t, table[:, header.index(column)])
-            values = np.array([getattr(q[a], ("rotation", "insertion", "bending")[c])
-                               for q in colon.commanded_joints])
+            values = np.array([getattr(q[a], ("rotation", "insertion", "bending")[c]) for q in colon.commanded_joints])
             expected = values if c == 1 else np.degrees(values)  # the log is in degrees and mm
             tolerance = 0.05 if c == 1 else 0.5
             assert np.abs(logged - expected).max() < tolerance, column
@@ -281,8 +293,11 @@ def test_invivo_second_arm_is_visible_but_not_ground_truth(invivo: SyntheticSurg
 
 
 def test_invivo_occlusions_hide_the_tool_from_the_ground_truth() -> None:
-    s = generate(preset("invivo", seed=4, frame_count=20, occlusions_partial=0, occlusions_complete=1,
-                        smoke_phases=0, blur_events=0))
+    s = generate(
+        preset(
+            "invivo", seed=4, frame_count=20, occlusions_partial=0, occlusions_complete=1, smoke_phases=0, blur_events=0
+        )
+    )
     fractions = [s.render(i).occlusion_fraction for i in range(0, 20, 2)]
     assert max(fractions) > 0.9
     assert min(fractions) < 0.05
@@ -317,8 +332,7 @@ def test_written_surgery_round_trips(tmp_path: Path) -> None:
     assert truth["preset"] == "colon" and truth["seed"] == 2 and truth["frame_count"] == 12
     assert np.allclose(truth["T_cam_robot"], s.T_cam_robot_true)
     assert truth["guess_error"] == {"rotation_deg": 9.0, "translation_mm": 7.0}
-    rot, trans = pose_error(surgery.T_cam_robot_guess, np.array(truth["T_cam_robot"]),
-                            np.array(truth["pivot_mm"]))
+    rot, trans = pose_error(surgery.T_cam_robot_guess, np.array(truth["T_cam_robot"]), np.array(truth["pivot_mm"]))
     assert (rot, trans) == (pytest.approx(9.0), pytest.approx(7.0))
     first = truth["frames"][0]
     assert set(first) == {"index", "time_s", "joints", "in_contact", "occlusion_fraction"}
