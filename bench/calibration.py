@@ -7,8 +7,8 @@ the Pearson correlation between the search's score and the label IoU along its t
 wall time; the same for the paper's unaccelerated recipe (full-resolution 5-iteration
 GrabCut F'1, plain branch-and-bound), and the success rate from random guesses.
 
-    .venv/bin/python bench/calibration.py                  # everything (long: ~1 h)
-    .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0   # given guesses only
+    .venv/bin/python bench/calibration.py                  # everything (long: ~1.5 h)
+    .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0 --paper-full-iterations 0
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssts_engine import io
-from ssts_engine.calibration import CalibrationConfig, Problem, calibrate
+from ssts_engine.calibration import CalibrationConfig, PaperCostConfig, Problem, calibrate
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import camera_correction, pose_error
 from ssts_engine.surgery import Surgery
@@ -93,8 +93,14 @@ def run(args: argparse.Namespace) -> dict:
         entry = {"generation_s": gen_s, "iou_guess": iou_guess, "iou_true": iou_true, "methods": {}}
         methods = [("robust", CalibrationConfig(seed=args.seed))]
         if args.paper_iterations > 0:
-            methods.append(("paper", CalibrationConfig(method="paper", iterations=args.paper_iterations,
-                                                       refine=False, seed=args.seed)))
+            # The paper's search with the measured GrabCut shortcuts (bench/grabcut_shortcuts.py).
+            methods.append(("paper, shortcuts", CalibrationConfig(
+                method="paper", iterations=args.paper_iterations, refine=False, seed=args.seed,
+                paper_cost=PaperCostConfig(scale=0.5, crop_margin_px=24))))
+        if args.paper_full_iterations > 0:
+            # The paper's cost unaccelerated: full resolution, whole frame, 5 GrabCut iterations.
+            methods.append(("paper, unaccelerated", CalibrationConfig(
+                method="paper", iterations=args.paper_full_iterations, refine=False, seed=args.seed)))
         for label, config in methods:
             result = calibrate(surgery, frames, config)
             rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
@@ -106,12 +112,15 @@ def run(args: argparse.Namespace) -> dict:
                 "wall_s": result.elapsed_s,
                 "evaluations": result.evaluations,
                 "iterations": config.iterations or (300 if config.method == "paper" else config.coarse_iterations),
+                # Seconds 300 iterations would take at this run's cost per evaluation.
+                "wall_s_at_300": result.elapsed_s / result.evaluations * 601 if config.method == "paper" else None,
             }
             entry["methods"][label] = m
             rows.append((name, label, iou_guess, m, iou_true))
             print(f"{name:8s} {label:7s} IoU guess {iou_guess:.3f}  T* {m['iou_tstar']:.3f}  true {iou_true:.3f}  "
                   f"err {rot:5.2f} deg {trans:5.2f} mm  corr {m['correlation']:.2f}  "
-                  f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations)", flush=True)
+                  f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations"
+                  + (f", {m['wall_s_at_300']:.0f} s at 300 iterations)" if m["wall_s_at_300"] else ")"), flush=True)
         successes = []
         for r in range(args.runs):
             guessed = random_guess(surgery, T_true, synth.pivot_cam, rng)
@@ -129,12 +138,14 @@ def run(args: argparse.Namespace) -> dict:
         report["surgeries"][name] = entry
 
     print()
-    print("| surgery | method | IoU at guess | IoU at T* | IoU at true T | rot err (deg) | trans err (mm) "
-          "| corr(score, IoU) | wall (s) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| surgery | method | iterations | IoU at guess | IoU at T* | IoU at true T | rot err (deg) "
+          "| trans err (mm) | corr(score, IoU) | wall (s) | wall at 300 it. (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, label, g, m, t in rows:
-        print(f"| {name} | {label} | {g:.3f} | {m['iou_tstar']:.3f} | {t:.3f} | {m['rotation_error_deg']:.2f} "
-              f"| {m['translation_error_mm']:.2f} | {m['correlation']:.2f} | {m['wall_s']:.1f} |")
+        at300 = f"{m['wall_s_at_300']:.0f}" if m["wall_s_at_300"] else "-"
+        print(f"| {name} | {label} | {m['iterations']} | {g:.3f} | {m['iou_tstar']:.3f} | {t:.3f} "
+              f"| {m['rotation_error_deg']:.2f} | {m['translation_error_mm']:.2f} | {m['correlation']:.2f} "
+              f"| {m['wall_s']:.1f} | {at300} |")
     if args.runs:
         print()
         print("| surgery | success rate (IoU at T* within 0.05 of IoU at true T) |")
@@ -151,7 +162,9 @@ def main() -> None:
     p.add_argument("--frame-count", type=int, default=300)
     p.add_argument("--runs", type=int, default=20, help="random guesses per surgery")
     p.add_argument("--paper-iterations", type=int, default=300,
-                   help="branch-and-bound iterations of the paper's recipe (0 skips it)")
+                   help="branch-and-bound iterations of the paper's search with GrabCut shortcuts (0 skips it)")
+    p.add_argument("--paper-full-iterations", type=int, default=20,
+                   help="iterations of the paper's unaccelerated cost; its time at 300 is extrapolated (0 skips)")
     p.add_argument("--trace-samples", type=int, default=300)
     p.add_argument("--json", type=Path, help="also write the figures as JSON here")
     args = p.parse_args()

@@ -2,11 +2,14 @@
 
 The engine works on undistorted frames (the pinhole model of the paper) and maps every mask
 it returns back onto the raw pixel grid of the uploaded frames, which is what a labelling
-tool shows.
+tool shows. Barrel distortion squeezes a wider field of view into the raw frame, so the
+undistorted grid is padded until every raw pixel lands inside it: nothing at the raw
+frame's border is lost.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -16,6 +19,7 @@ from numpy.typing import NDArray
 from .surgery import Camera
 
 Array = NDArray[np.float64]
+RemapTable = tuple[NDArray[np.float32], NDArray[np.float32]]
 
 
 def project_points(camera: Camera, p_cam: Array) -> Array:
@@ -28,10 +32,18 @@ def project_points(camera: Camera, p_cam: Array) -> Array:
 
 @dataclass(frozen=True)
 class LensMaps:
-    """Remap tables between the raw (distorted) grid and the undistorted grid, same size and K."""
+    """The undistorted (pinhole, padded) grid of a distorted camera and the remap tables
+    between it and the raw grid.
 
-    raw_to_undistorted: tuple[NDArray[np.float32], NDArray[np.float32]]
-    undistorted_to_raw: tuple[NDArray[np.float32], NDArray[np.float32]]
+    `undistorted` is the pinhole camera of the undistorted grid: same focal lengths, the
+    principal point shifted by the padding. `raw_to_undistorted` (undistorted-grid sized)
+    tells each undistorted pixel where to sample the raw frame; `undistorted_to_raw`
+    (raw-grid sized) tells each raw pixel where it lies on the undistorted grid.
+    """
+
+    undistorted: Camera
+    raw_to_undistorted: RemapTable
+    undistorted_to_raw: RemapTable
 
 
 def lens_maps(camera: Camera) -> LensMaps | None:
@@ -40,20 +52,33 @@ def lens_maps(camera: Camera) -> LensMaps | None:
         return None
     K = camera.K
     D = np.array(camera.distortion, dtype=np.float64)
-    size = (camera.width, camera.height)
-    # For each undistorted pixel: where to sample the raw frame.
-    map1, map2 = cv2.initUndistortRectifyMap(K, D, None, K, size, cv2.CV_32FC1)
-    # For each raw pixel: where it lands in the undistorted image (used to sample masks).
     xs, ys = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
     raw = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
     und = cv2.undistortPoints(raw, K, D, P=K).reshape(camera.height, camera.width, 2)
-    inv1 = und[..., 0].astype(np.float32)
-    inv2 = und[..., 1].astype(np.float32)
-    return LensMaps(raw_to_undistorted=(map1, map2), undistorted_to_raw=(inv1, inv2))
+    # Pad (symmetrically about the raw frame) until every raw pixel lands on the grid.
+    pad_x = max(0, math.ceil(max(-und[..., 0].min(), und[..., 0].max() - (camera.width - 1)))) + 2
+    pad_y = max(0, math.ceil(max(-und[..., 1].min(), und[..., 1].max() - (camera.height - 1)))) + 2
+    grid = Camera(
+        width=camera.width + 2 * pad_x,
+        height=camera.height + 2 * pad_y,
+        fx=camera.fx,
+        fy=camera.fy,
+        cx=camera.cx + pad_x,
+        cy=camera.cy + pad_y,
+    )
+    map1, map2 = cv2.initUndistortRectifyMap(K, D, None, grid.K, (grid.width, grid.height), cv2.CV_32FC1)
+    to_raw = ((und[..., 0] + pad_x).astype(np.float32), (und[..., 1] + pad_y).astype(np.float32))
+    return LensMaps(undistorted=grid, raw_to_undistorted=(map1, map2), undistorted_to_raw=to_raw)
+
+
+def working_camera(camera: Camera, maps: LensMaps | None) -> Camera:
+    """The pinhole camera of the grid the engine works on."""
+    return camera if maps is None else maps.undistorted
 
 
 def undistort_frame(frame: NDArray[np.uint8], maps: LensMaps | None) -> NDArray[np.uint8]:
-    """Raw frame -> undistorted frame on the same grid."""
+    """Raw frame -> undistorted frame on the padded pinhole grid (border pixels replicated
+    where the padding sees beyond the raw frame)."""
     if maps is None:
         return frame
     m1, m2 = maps.raw_to_undistorted

@@ -93,6 +93,7 @@ def calibration_document(result: CalibrationResult) -> dict[str, Any]:
     return {
         "T_cam_robot": result.T_cam_robot.tolist(),
         "score": result.score,
+        "f1_prime": result.f1_prime,
         "method": result.method,
         "frames": list(result.frames),
         "pivot_mm": result.pivot_cam.tolist(),

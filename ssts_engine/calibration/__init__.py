@@ -45,9 +45,19 @@ def calibrate(
     else:
         x, score, trace, evaluations = calibrate_robust(problem, config, progress)
     T = problem.transform(x)
+    if config.method == "paper":
+        f1 = score
+    else:
+        # The paper's F'1 of T*, for comparison, with the shortcuts that keep its answer.
+        cost = PaperCost(problem, PaperCostConfig(scale=0.5, crop_margin_px=24), config.workers)
+        try:
+            f1 = cost(x)
+        finally:
+            cost.close()
     return CalibrationResult(
         T_cam_robot=T,
         score=score,
+        f1_prime=f1,
         method=config.method,
         frames=tuple(f.index for f in frames),
         x=x,

@@ -1,7 +1,7 @@
 """Label-free per-frame tool-likelihood maps, and the cheap pose score built on them.
 
-A pose then costs a low-resolution render and a few masked means per frame, instead of a
-GrabCut per frame: orders of magnitude more poses can be tried.
+A pose then costs a few vectorised array operations for all frames together instead of a
+render and a GrabCut per frame: orders of magnitude more poses can be tried.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..render.raster import Tube, rasterize_tubes
+from ..render.raster import Tube
 from ..surgery import Camera
 
 Array = NDArray[np.float64]
@@ -65,39 +65,6 @@ def colour_model(
 def likelihood_from_model(bins: NDArray[np.int32], llr: NDArray[np.float32]) -> Map:
     """Tool probability map in [0, 1] (logistic of the log-likelihood ratio)."""
     return (1.0 / (1.0 + np.exp(-llr[bins]))).astype(np.float32)
-
-
-class MapScore:
-    """Score of a pose: mean over frames of (mean map inside the projection - mean map in a
-    ring around it). A frame whose projection is empty or outside the image scores 0."""
-
-    def __init__(self, maps: Sequence[Map], camera: Camera, tubes: Sequence[Sequence[Tube]], ring_px: int):
-        self.maps = list(maps)
-        self.camera = camera
-        self.tubes = [list(t) for t in tubes]
-        k = 2 * max(1, ring_px) + 1
-        self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-        self.buffer = np.zeros((camera.height, camera.width), np.uint8)
-
-    def frame_scores(self, T_cam_robot: Array) -> list[float]:
-        out = []
-        for m, tubes in zip(self.maps, self.tubes, strict=True):
-            self.buffer.fill(0)
-            silhouette = rasterize_tubes(tubes, self.camera, T_cam_robot, out=self.buffer)
-            inside = cv2.countNonZero(silhouette)
-            if inside == 0:
-                out.append(0.0)
-                continue
-            ring = cv2.dilate(silhouette, self.kernel)
-            ring -= silhouette
-            if cv2.countNonZero(ring) == 0:
-                out.append(0.0)
-                continue
-            out.append(cv2.mean(m, mask=silhouette)[0] - cv2.mean(m, mask=ring)[0])
-        return out
-
-    def __call__(self, T_cam_robot: Array) -> float:
-        return float(np.mean(self.frame_scores(T_cam_robot)))
 
 
 def _resample(tube: Tube, spacing_mm: float) -> tuple[Array, Array]:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import LensMaps, lens_maps, mask_to_raw, undistort_frame
+from ..camera import LensMaps, lens_maps, mask_to_raw, undistort_frame, working_camera
 from ..errors import SstsError
 from ..geometry import camera_correction, transform_points
 from ..kinematics import ArmJoints, backbone
@@ -54,9 +54,10 @@ class Problem:
                     f"frame {f.index}: expected joint values for {len(surgery.arms)} arm(s), got {len(f.joints)}"
                 )
         self.surgery = surgery
-        self.camera = cam
         self.frames = list(frames)
         self.lens: LensMaps | None = lens_maps(cam)
+        # The pinhole camera of the (padded) undistorted grid everything is computed on.
+        self.camera = working_camera(cam, self.lens)
         self.images = [undistort_frame(f.image, self.lens) for f in frames]
         self.tubes = [self._tubes(f.joints, bending_samples) for f in frames]
         self.T_guess = surgery.T_cam_robot_guess

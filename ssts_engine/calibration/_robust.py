@@ -1,19 +1,26 @@
 """The default calibration: a staged search that is robust where the paper's recipe is not.
 
-1. Coarse: label-free greyness maps at low resolution make a pose cost a render and a few
-   means, so a stochastic branch-and-bound (several restarts, one per core) tries thousands
-   of poses over the whole box.
-2. Candidates: the best distinct poses of the coarse traces.
+Each pose is scored on per-frame tool-likelihood maps computed once, by probes across and
+just beyond the projected tubes (see `_maps.SampledMapScore`), so thousands of poses cost
+seconds. Per round:
+
+1. Global: stochastic branch-and-bound over the whole box, several restarts (one per core),
+   half on the broad region contrast of blurred maps (wide basins), half on the sharp edge
+   contrast (a projection thinner or wider than the tool gains nothing).
+2. Local: Nelder-Mead on the edge contrast from each restart's best distinct poses.
 3. Fine: each candidate fits its own colour model, pooled over all frames (tool pixels
-   inside its projections against a ring around them), and is refined by Nelder-Mead on
-   the contrast of that model's likelihood at a higher resolution, refitting once. A wrong
+   inside its projections against a ring around them), and is refined on the edge
+   contrast of that model's likelihood at a higher resolution, refitting once. A wrong
    candidate's "tool" colours are the tissue's own, so its contrast stays low: the best
    self-consistent candidate wins.
+
+The first round's maps are label-free greyness (instruments are grey metal, tissue is
+saturated); the next round searches the likelihood of the best colour model found so far,
+which no longer mistakes a grey patch of tissue or a highlight for the tool.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -116,8 +123,9 @@ class _FineStage:
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         self.config = config
 
-    def model_at(self, x: Array) -> list[NDArray[np.float32]]:
-        """Tool-likelihood maps from the colour model that pose x implies."""
+    def colour_model_at(self, x: Array) -> NDArray[np.float32]:
+        """The colour log-likelihood ratios that pose x implies: its projections' pixels
+        (eroded) against a ring around them, pooled over all frames."""
         T = self.problem.transform(x)
         fg, bg = [], []
         for i in range(len(self.bins)):
@@ -126,20 +134,27 @@ class _FineStage:
             ring = cv2.dilate(s, self.kernel) - s
             fg.append(inner.astype(bool))
             bg.append(ring.astype(bool))
-        llr = colour_model(self.bins, fg, bg)
-        return [likelihood_from_model(b, llr) for b in self.bins]
+        return colour_model(self.bins, fg, bg)
 
-    def score(self, maps: Sequence[NDArray[np.float32]]) -> SampledMapScore:
+    def score(self, llr: NDArray[np.float32]) -> SampledMapScore:
+        maps = [likelihood_from_model(b, llr) for b in self.bins]
         edge = self.config.edge_px * self.config.fine_scale
         return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge)
 
-    def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float]:
+    def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float, NDArray[np.float32]]:
+        """Nelder-Mead on the edge contrast of the pose's own colour model, refitted once."""
         p = self.problem
-        x = x0
-        value = -np.inf
+        x, value = x0, -np.inf
+        llr = self.colour_model_at(x)
         step = 0.04 * (p.upper - p.lower)
-        for round_ in range(2):
-            score = self.score(self.model_at(x))
+        for round_ in range(2 if self.config.refine else 1):
+            if round_ > 0:
+                llr = self.colour_model_at(x)
+            score = self.score(llr)
+            if not self.config.refine:
+                value = score(p.transform(x))
+                trace.append(TraceEntry(label, 0, tuple(x), value, value))
+                break
 
             def cost(v: Array, score: SampledMapScore = score, round_: int = round_) -> float:
                 s = score(p.transform(v))
@@ -151,19 +166,19 @@ class _FineStage:
             )
             x, value = found.x, found.value
             step = step / 2
-        return x, value
+        return x, value, llr
 
 
-def calibrate_robust(
-    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
-) -> tuple[Array, float, list[TraceEntry], int]:
+def _coarse_round(
+    problem: Problem, config: CalibrationConfig, maps: list[NDArray[np.float32]], round_: int,
+    trace: list[TraceEntry],
+) -> tuple[list[Array], int]:
+    """One global round on the given coarse maps: candidates (best first) and evaluations."""
     iterations = config.coarse_iterations if config.iterations is None else config.iterations
-    coarse_cam = problem.camera.scaled(config.coarse_scale)
-    maps = [greyness_map(resize_image(im, coarse_cam)) for im in problem.images]
     jobs = [
         _CoarseJob(
             maps=maps,
-            camera=coarse_cam,
+            camera=problem.camera.scaled(config.coarse_scale),
             tubes=problem.tubes,
             ring_px=_RING_FULL_RES_PX * config.coarse_scale,
             edge_px=config.edge_px * config.coarse_scale,
@@ -172,7 +187,7 @@ def calibrate_robust(
             lower=problem.lower,
             upper=problem.upper,
             iterations=iterations,
-            seed=config.seed * 1000 + r,
+            seed=(config.seed * 100 + round_) * 100 + r,
             local_starts=config.local_starts,
             local_evaluations=config.local_evaluations,
             global_on_edges=r % 2 == 1,
@@ -180,36 +195,49 @@ def calibrate_robust(
         )
         for r in range(max(1, config.restarts))
     ]
-    if progress is not None:
-        progress(CalibrationProgress("coarse search", 0, 1, 0.0))
     coarse = run_jobs(_run_coarse, jobs, config.workers)
-    trace: list[TraceEntry] = []
     for r, c in enumerate(coarse):
+        stage = f"round{round_}-global-{r}"
         best = -np.inf
         for x, s, it in zip(c.x, c.score, c.iteration, strict=True):
             best = max(best, float(s))
-            trace.append(TraceEntry(f"coarse-{r}", int(it), tuple(x), float(s), best))
+            trace.append(TraceEntry(stage, int(it), tuple(x), float(s), best))
         for k, (x, s) in enumerate(zip(c.local_x, c.local_score, strict=True)):
-            trace.append(TraceEntry(f"local-{r}", k, tuple(x), s, max(c.local_score)))
+            trace.append(TraceEntry(f"round{round_}-local-{r}", k, tuple(x), s, max(c.local_score)))
     local_x = np.array([x for c in coarse for x in c.local_x])
     local_s = np.array([s for c in coarse for s in c.local_score])
-    candidates = _distinct_best(local_x, local_s, config.candidates, problem.lower, problem.upper)
-    if progress is not None:
-        progress(CalibrationProgress("coarse search", 1, 1, float(local_s.max())))
-
-    fine = _FineStage(problem, config)
-    best_x, best_value = candidates[0], -np.inf
-    for k, cand in enumerate(candidates):
-        if config.refine:
-            x, value = fine.refine(cand, trace, f"fine-{k}")
-        else:
-            x = cand
-            value = fine.score(fine.model_at(cand))(problem.transform(cand))
-            trace.append(TraceEntry(f"fine-{k}", 0, tuple(cand), value, value))
-        if value > best_value:
-            best_x, best_value = x, value
-        if progress is not None:
-            progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
     evaluations = sum(len(c.score) for c in coarse) + len(jobs) * config.local_starts * config.local_evaluations
-    evaluations += sum(1 for t in trace if t.stage.startswith("fine"))
+    return _distinct_best(local_x, local_s, config.candidates, problem.lower, problem.upper), evaluations
+
+
+def calibrate_robust(
+    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
+) -> tuple[Array, float, list[TraceEntry], int]:
+    coarse_cam = problem.camera.scaled(config.coarse_scale)
+    coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
+    coarse_bins = [colour_bins(im) for im in coarse_images]
+    maps = [greyness_map(im) for im in coarse_images]
+    fine = _FineStage(problem, config)
+    trace: list[TraceEntry] = []
+    evaluations = 0
+    best_x, best_value = np.zeros(6), -np.inf
+    rounds = max(1, config.rounds)
+    for round_ in range(rounds):
+        if progress is not None:
+            progress(CalibrationProgress("coarse search", round_, rounds, max(best_value, 0.0)))
+        candidates, n = _coarse_round(problem, config, maps, round_, trace)
+        evaluations += n
+        best_llr = None
+        for k, cand in enumerate(candidates):
+            x, value, llr = fine.refine(cand, trace, f"round{round_}-fine-{k}")
+            if value > best_value:
+                best_x, best_value, best_llr = x, value, llr
+            if progress is not None:
+                progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
+        # The next round searches the likelihood of the best colour model so far: once a
+        # candidate overlaps the tool, its colours make a far cleaner map than greyness.
+        if best_llr is None:
+            best_llr = fine.colour_model_at(best_x)
+        maps = [likelihood_from_model(b, best_llr) for b in coarse_bins]
+    evaluations += sum(1 for t in trace if "-fine-" in t.stage)
     return best_x, float(best_value), trace, evaluations

@@ -43,6 +43,7 @@ class CalibrationConfig:
     candidates: int = 8
     refine_evaluations: int = 250
     edge_px: float = 6.0
+    rounds: int = 2
     coarse_blur_px: float = 8.0
     local_starts: int = 8
     local_evaluations: int = 150
@@ -73,11 +74,14 @@ ProgressCallback = Callable[[CalibrationProgress], None]
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """T* and what it was found from. `labels` are 0/1 masks on the raw frame grid, keyed by
-    0-based frame index; `x` is T*'s correction of the guess about `pivot_cam`."""
+    """T* and what it was found from. `score` is the method's own (robust: the fine-stage edge
+    contrast; paper: mean F'1); `f1_prime` is the paper's mean F'1 of T* in either case.
+    `labels` are 0/1 masks on the raw frame grid, keyed by 0-based frame index; `x` is T*'s
+    correction of the guess about `pivot_cam`."""
 
     T_cam_robot: Array
     score: float
+    f1_prime: float
     method: Method
     frames: tuple[int, ...]
     x: Array

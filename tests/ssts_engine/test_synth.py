@@ -156,23 +156,24 @@ def test_ground_truth_follows_the_lens_distortion(colon: SyntheticSurgery) -> No
     assert cam.has_distortion
     maps = lens_maps(cam)
     assert maps is not None
-    # Where the raw grid lands inside the same-size pinhole grid the engine's own
-    # mask_to_raw must give the same mask (beyond it the generator's padded canvas sees more).
-    ux, uy = maps.undistorted_to_raw
-    covered = (ux >= 0.5) & (ux <= cam.width - 1.5) & (uy >= 0.5) & (uy <= cam.height - 1.5)
-    assert 0.5 < covered.mean() < 0.95  # strong barrel distortion
+    # The engine's padded undistorted grid covers every raw pixel; its mask_to_raw must give
+    # the generator's ground truth.
+    grid = maps.undistorted
+    assert grid.width > cam.width + 60 and grid.height > cam.height + 40  # strong barrel distortion
+    covered = np.ones((cam.height, cam.width), bool)
     for i in (0, 5, 10, 15):
         f = colon.render(i)
         if f.occlusion_fraction > 0.0:
             continue
         tubes = [Tube.from_backbone(b) for b in colon.true_backbones(i)]
-        pinhole = rasterize_tubes(tubes, cam, colon.T_cam_robot_true)
+        pinhole = rasterize_tubes(tubes, grid, colon.T_cam_robot_true)
         expected = mask_to_raw(pinhole, maps)
         gt = f.ground_truth
         differ = np.count_nonzero((gt != expected) & covered)
         assert differ <= 0.004 * max(np.count_nonzero(gt & covered), 1) + 20, f"frame {i}: {differ} px"
         # Without the lens model the silhouette would be noticeably off.
-        assert _iou(gt & covered, pinhole & covered) < 0.97 or not pinhole.any()
+        same_size = rasterize_tubes(tubes, cam, colon.T_cam_robot_true)
+        assert _iou(gt, same_size) < 0.97 or not same_size.any()
 
 
 def test_robot_frame_is_far_and_turned_and_arms_exit_beside_the_lens(colon: SyntheticSurgery) -> None:
