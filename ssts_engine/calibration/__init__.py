@@ -45,15 +45,8 @@ def calibrate(
     else:
         x, score, trace, evaluations = calibrate_robust(problem, config, progress)
     T = problem.transform(x)
-    if config.method == "paper":
-        f1 = score
-    else:
-        # The paper's F'1 of T*, for comparison, with the shortcuts that keep its answer.
-        cost = PaperCost(problem, PaperCostConfig(scale=0.5, crop_margin_px=24), config.workers)
-        try:
-            f1 = cost(x)
-        finally:
-            cost.close()
+    # Both methods' scores are the paper's F'1 (the robust one with shortcuts that keep its answer).
+    f1 = score
     return CalibrationResult(
         T_cam_robot=T,
         score=score,

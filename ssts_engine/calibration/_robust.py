@@ -8,15 +8,15 @@ seconds. Per round:
    half on the broad region contrast of blurred maps (wide basins), half on the sharp edge
    contrast (a projection thinner or wider than the tool gains nothing).
 2. Local: Nelder-Mead on the edge contrast from each restart's best distinct poses.
-3. Fine: each candidate fits its own colour model, pooled over all frames (tool pixels
-   inside its projections against a ring around them), and is refined on the edge
-   contrast of that model's likelihood at a higher resolution, refitting once. A wrong
-   candidate's "tool" colours are the tissue's own, so its contrast stays low: the best
-   self-consistent candidate wins.
+3. Fine: the best distinct local poses are refined on the edge contrast at a higher
+   resolution; the paper's GrabCut F'1 (with shortcuts that keep its answer) then judges
+   between them. F'1 is a poor guide over the whole box, but among candidates that all
+   lie on or beside the tool it separates near-ties that the maps cannot.
 
 The first round's maps are label-free greyness (instruments are grey metal, tissue is
-saturated); the next round searches the likelihood of the best colour model found so far,
-which no longer mistakes a grey patch of tissue or a highlight for the tool.
+saturated); the next round searches the likelihood of the colour model that the best pose
+so far implies (pixels inside its projections against a ring around them, pooled over all
+frames), which no longer mistakes a grey patch of tissue or a highlight for the tool.
 """
 
 from __future__ import annotations
@@ -33,8 +33,9 @@ from ..render.raster import Tube
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
 from ..surgery import Camera
 from ._maps import SampledMapScore, colour_bins, colour_model, greyness_map, likelihood_from_model
+from ._paper import PaperCost
 from ._problem import Array, Problem, resize_image
-from ._types import CalibrationConfig, CalibrationProgress, ProgressCallback, TraceEntry
+from ._types import CalibrationConfig, CalibrationProgress, PaperCostConfig, ProgressCallback, TraceEntry
 
 _RING_FULL_RES_PX = 16
 
@@ -111,13 +112,13 @@ def _distinct_best(x: Array, score: Array, count: int, lower: Array, upper: Arra
 
 
 class _FineStage:
-    """Colour models and refinement at the fine resolution."""
+    """Refinement at the fine resolution, and the colour model a pose implies."""
 
     def __init__(self, problem: Problem, config: CalibrationConfig):
         self.problem = problem
         self.camera = problem.camera.scaled(config.fine_scale)
-        images = [resize_image(im, self.camera) for im in problem.images]
-        self.bins = [colour_bins(im) for im in images]
+        self.images = [resize_image(im, self.camera) for im in problem.images]
+        self.bins = [colour_bins(im) for im in self.images]
         self.ring_px = max(1, round(_RING_FULL_RES_PX * config.fine_scale))
         k = 2 * self.ring_px + 1
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
@@ -136,37 +137,23 @@ class _FineStage:
             bg.append(ring.astype(bool))
         return colour_model(self.bins, fg, bg)
 
-    def score(self, llr: NDArray[np.float32]) -> SampledMapScore:
-        maps = [likelihood_from_model(b, llr) for b in self.bins]
+    def score(self, maps: list[NDArray[np.float32]]) -> SampledMapScore:
         edge = self.config.edge_px * self.config.fine_scale
         return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge)
 
-    def refine(self, x0: Array, trace: list[TraceEntry], label: str) -> tuple[Array, float, NDArray[np.float32]]:
-        """Nelder-Mead on the edge contrast of the pose's own colour model, refitted once."""
+    def refine(self, x0: Array, score: SampledMapScore, trace: list[TraceEntry], label: str) -> Array:
+        """Nelder-Mead on the edge contrast of the round's fine maps."""
         p = self.problem
-        x, value = x0, -np.inf
-        llr = self.colour_model_at(x)
+
+        def cost(v: Array) -> float:
+            s = score(p.transform(v))
+            trace.append(TraceEntry(label, 0, tuple(v), s, s))
+            return s
+
         step = 0.04 * (p.upper - p.lower)
-        for round_ in range(2 if self.config.refine else 1):
-            if round_ > 0:
-                llr = self.colour_model_at(x)
-            score = self.score(llr)
-            if not self.config.refine:
-                value = score(p.transform(x))
-                trace.append(TraceEntry(label, 0, tuple(x), value, value))
-                break
-
-            def cost(v: Array, score: SampledMapScore = score, round_: int = round_) -> float:
-                s = score(p.transform(v))
-                trace.append(TraceEntry(label, round_, tuple(v), s, s))
-                return s
-
-            found = nelder_mead_refine(
-                cost, x, step, p.lower, p.upper, max_evaluations=self.config.refine_evaluations // 2
-            )
-            x, value = found.x, found.value
-            step = step / 2
-        return x, value, llr
+        return nelder_mead_refine(
+            cost, x0, step, p.lower, p.upper, max_evaluations=self.config.refine_evaluations
+        ).x
 
 
 def _coarse_round(
@@ -216,28 +203,37 @@ def calibrate_robust(
     coarse_cam = problem.camera.scaled(config.coarse_scale)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
     coarse_bins = [colour_bins(im) for im in coarse_images]
-    maps = [greyness_map(im) for im in coarse_images]
     fine = _FineStage(problem, config)
+    coarse_maps = [greyness_map(im) for im in coarse_images]
+    fine_maps = [greyness_map(im) for im in fine.images]
+    # The paper's F'1 is a poor guide over the whole box but separates near-ties among
+    # candidates that all lie on or beside the tool: it makes the final choice.
+    judge = PaperCost(problem, PaperCostConfig(scale=config.fine_scale, crop_margin_px=24), config.workers)
     trace: list[TraceEntry] = []
     evaluations = 0
     best_x, best_value = np.zeros(6), -np.inf
     rounds = max(1, config.rounds)
-    for round_ in range(rounds):
-        if progress is not None:
-            progress(CalibrationProgress("coarse search", round_, rounds, max(best_value, 0.0)))
-        candidates, n = _coarse_round(problem, config, maps, round_, trace)
-        evaluations += n
-        best_llr = None
-        for k, cand in enumerate(candidates):
-            x, value, llr = fine.refine(cand, trace, f"round{round_}-fine-{k}")
-            if value > best_value:
-                best_x, best_value, best_llr = x, value, llr
+    try:
+        for round_ in range(rounds):
             if progress is not None:
-                progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
-        # The next round searches the likelihood of the best colour model so far: once a
-        # candidate overlaps the tool, its colours make a far cleaner map than greyness.
-        if best_llr is None:
-            best_llr = fine.colour_model_at(best_x)
-        maps = [likelihood_from_model(b, best_llr) for b in coarse_bins]
-    evaluations += sum(1 for t in trace if "-fine-" in t.stage)
+                progress(CalibrationProgress("coarse search", round_, rounds, max(best_value, 0.0)))
+            candidates, n = _coarse_round(problem, config, coarse_maps, round_, trace)
+            evaluations += n
+            score = fine.score(fine_maps)
+            for k, cand in enumerate(candidates):
+                x = fine.refine(cand, score, trace, f"round{round_}-fine-{k}") if config.refine else cand
+                value = judge(x)
+                trace.append(TraceEntry(f"round{round_}-judge", k, tuple(x), value, max(value, best_value)))
+                if value > best_value:
+                    best_x, best_value = x, value
+                if progress is not None:
+                    progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
+            # The next round searches the likelihood of the colour model of the best pose so
+            # far: once a pose overlaps the tool, its colours make a cleaner map than greyness.
+            llr = fine.colour_model_at(best_x)
+            coarse_maps = [likelihood_from_model(b, llr) for b in coarse_bins]
+            fine_maps = [likelihood_from_model(b, llr) for b in fine.bins]
+    finally:
+        judge.close()
+    evaluations += sum(1 for t in trace if "-fine-" in t.stage) + judge.evaluations
     return best_x, float(best_value), trace, evaluations
