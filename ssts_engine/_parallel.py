@@ -20,44 +20,46 @@ R = TypeVar("R")
 
 
 def run_jobs(function: Callable[[T], R], jobs: Sequence[T], workers: int) -> list[R]:
-    """`[function(job) for job in jobs]`, at most `workers` at a time in child processes."""
+    """`[function(job) for job in jobs]` on `workers` child processes (one per core).
+
+    The jobs are dealt round-robin, so each child starts once and runs its share in turn.
+    """
     if workers <= 1 or len(jobs) <= 1:
         return [function(job) for job in jobs]
     target = (function.__module__, function.__qualname__)
+    shares = [list(range(k, len(jobs), workers)) for k in range(min(workers, len(jobs)))]
+    children = []
+    for share in shares:
+        child = subprocess.Popen(
+            [sys.executable, "-m", "ssts_engine._parallel"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        )
+        assert child.stdin is not None
+        child.stdin.write(pickle.dumps((target, [jobs[i] for i in share]), protocol=pickle.HIGHEST_PROTOCOL))
+        child.stdin.close()
+        children.append(child)
     results: list[Any] = [None] * len(jobs)
-    pending = list(enumerate(jobs))
-    while pending:
-        batch, pending = pending[:workers], pending[workers:]
-        running = []
-        for index, job in batch:
-            child = subprocess.Popen(
-                [sys.executable, "-m", "ssts_engine._parallel"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            )
-            assert child.stdin is not None
-            child.stdin.write(pickle.dumps((target, job), protocol=pickle.HIGHEST_PROTOCOL))
-            child.stdin.close()
-            running.append((index, child))
-        for index, child in running:
-            assert child.stdout is not None and child.stderr is not None
-            payload = child.stdout.read()
-            error = child.stderr.read().decode(errors="replace")
-            if child.wait() != 0:
-                raise RuntimeError(f"a worker process failed: {error.strip().splitlines()[-1:]}")
-            ok, value = pickle.loads(payload)
-            if not ok:
-                raise value
-            results[index] = value
+    for share, child in zip(shares, children, strict=True):
+        assert child.stdout is not None and child.stderr is not None
+        payload = child.stdout.read()
+        error = child.stderr.read().decode(errors="replace")
+        if child.wait() != 0:
+            raise RuntimeError(f"a worker process failed: {error.strip().splitlines()[-1:]}")
+        ok, value = pickle.loads(payload)
+        if not ok:
+            raise value
+        for i, result in zip(share, value, strict=True):
+            results[i] = result
     return results
 
 
 def _child() -> None:
-    (module, name), job = pickle.loads(sys.stdin.buffer.read())
+    (module, name), share = pickle.loads(sys.stdin.buffer.read())
     function: Any = importlib.import_module(module)
     for part in name.split("."):
         function = getattr(function, part)
     try:
-        answer = (True, function(job))
+        answer: tuple[bool, Any] = (True, [function(job) for job in share])
     except Exception as exc:  # sent back to the parent, which raises it
         answer = (False, exc)
     sys.stdout.buffer.write(pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL))
