@@ -113,6 +113,9 @@ class SampledMapScore:
         self.tangents = np.concatenate(tans)
         self.radius = np.concatenate(radius)
         self.frame = np.concatenate(frame).astype(np.int64)
+        self.flat_maps = self.maps.reshape(-1)
+        self.frame_base = self.frame * (camera.width * camera.height)
+        self._frame_of_probe: dict[int, NDArray[np.int64]] = {}
         per_point = len(self._INSIDE) if self.edge is None else 2 * len(self.edge)
         self.probes_per_frame = np.bincount(self.frame, minlength=self.frame_count) * per_point
 
@@ -155,11 +158,21 @@ class SampledMapScore:
 
     def _gather(self, u: Array, v: Array, nx: Array, ny: Array, offsets: Array,
                 front: NDArray[np.bool_]) -> tuple[Array, Array]:
-        x = np.rint(u[:, None] + offsets * nx[:, None]).astype(np.int64)
-        y = np.rint(v[:, None] + offsets * ny[:, None]).astype(np.int64)
-        ok = front[:, None] & (x >= 0) & (x < self.camera.width) & (y >= 0) & (y < self.camera.height)
-        frame = np.broadcast_to(self.frame[:, None], x.shape)[ok]
-        values = self.maps[frame, y[ok], x[ok]]
+        w, h = self.camera.width, self.camera.height
+        # +0.5 then truncation rounds to the nearest pixel for everything that can be in view.
+        x = (u[:, None] + offsets * nx[:, None] + 0.5).astype(np.int32)
+        y = (v[:, None] + offsets * ny[:, None] + 0.5).astype(np.int32)
+        ok = (x >= 0) & (x < w) & (y >= 0) & (y < h) & front[:, None]
+        flat = (self.frame_base[:, None] + y * w + x)[ok]
+        values = self.flat_maps[flat]
+        frame = self.frame_of_probe(offsets.shape[1])[ok]
         sums = np.bincount(frame, weights=values, minlength=self.frame_count)
         counts = np.bincount(frame, minlength=self.frame_count).astype(np.float64)
         return sums.astype(np.float64), counts
+
+    def frame_of_probe(self, per_point: int) -> NDArray[np.int64]:
+        cached = self._frame_of_probe.get(per_point)
+        if cached is None:
+            cached = np.repeat(self.frame[:, None], per_point, axis=1)
+            self._frame_of_probe[per_point] = cached
+        return cached

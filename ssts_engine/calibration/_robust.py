@@ -208,7 +208,9 @@ def calibrate_robust(
     fine_maps = [greyness_map(im) for im in fine.images]
     # The paper's F'1 is a poor guide over the whole box but separates near-ties among
     # candidates that all lie on or beside the tool: it makes the final choice.
-    judge = PaperCost(problem, PaperCostConfig(scale=config.fine_scale, crop_margin_px=24), config.workers)
+    judge = PaperCost(
+        problem, PaperCostConfig(scale=config.fine_scale, crop_margin_px=24, grabcut_iterations=3), config.workers
+    )
     trace: list[TraceEntry] = []
     evaluations = 0
     best_x, best_value = np.zeros(6), -np.inf
@@ -220,14 +222,18 @@ def calibrate_robust(
             candidates, n = _coarse_round(problem, config, coarse_maps, round_, trace)
             evaluations += n
             score = fine.score(fine_maps)
+            refined = []
             for k, cand in enumerate(candidates):
                 x = fine.refine(cand, score, trace, f"round{round_}-fine-{k}") if config.refine else cand
+                refined.append((score(problem.transform(x)), k, x))
+                if progress is not None:
+                    progress(CalibrationProgress("fine search", k + 1, len(candidates), max(best_value, 0.0)))
+            # GrabCut is costly: it judges only the best few by the maps' own score.
+            for _, k, x in sorted(refined, key=lambda r: -r[0])[: config.judged]:
                 value = judge(x)
                 trace.append(TraceEntry(f"round{round_}-judge", k, tuple(x), value, max(value, best_value)))
                 if value > best_value:
                     best_x, best_value = x, value
-                if progress is not None:
-                    progress(CalibrationProgress("fine search", k + 1, len(candidates), best_value))
             # The next round searches the likelihood of the colour model of the best pose so
             # far: once a pose overlaps the tool, its colours make a cleaner map than greyness.
             llr = fine.colour_model_at(best_x)

@@ -44,6 +44,7 @@ class CalibrationConfig:
     refine_evaluations: int = 250
     edge_px: float = 6.0
     rounds: int = 2
+    judged: int = 3
     coarse_blur_px: float = 8.0
     local_starts: int = 8
     local_evaluations: int = 150

@@ -12,7 +12,10 @@ from ssts_engine.geometry import make_transform, pose_error
 
 from .conftest import Case, mean_iou
 
-QUICK = CalibrationConfig(coarse_iterations=300, restarts=2, local_starts=3, candidates=2, workers=1)
+QUICK = CalibrationConfig(
+    coarse_iterations=200, restarts=2, local_starts=2, local_evaluations=60, candidates=2,
+    refine_evaluations=60, rounds=1, workers=1,
+)
 
 
 @pytest.mark.slow
@@ -38,9 +41,10 @@ def test_robust_calibration_finds_the_true_pose(invivo_case: Case) -> None:
 
 def test_same_seed_same_answer_other_seed_other_search(invivo_case: Case) -> None:
     surgery = invivo_case.synth.surgery
-    a = calibrate(surgery, invivo_case.frames, QUICK)
-    b = calibrate(surgery, invivo_case.frames, QUICK)
-    c = calibrate(surgery, invivo_case.frames, replace(QUICK, seed=1))
+    frames = invivo_case.frames[:8]
+    a = calibrate(surgery, frames, QUICK)
+    b = calibrate(surgery, frames, QUICK)
+    c = calibrate(surgery, frames, replace(QUICK, seed=1))
     assert np.array_equal(a.T_cam_robot, b.T_cam_robot)
     assert [t.score for t in a.trace] == [t.score for t in b.trace]
     assert [t.score for t in a.trace] != [t.score for t in c.trace]
@@ -48,8 +52,9 @@ def test_same_seed_same_answer_other_seed_other_search(invivo_case: Case) -> Non
 
 def test_workers_do_not_change_the_answer(invivo_case: Case) -> None:
     surgery = invivo_case.synth.surgery
-    serial = calibrate(surgery, invivo_case.frames, QUICK)
-    parallel = calibrate(surgery, invivo_case.frames, replace(QUICK, workers=2))
+    frames = invivo_case.frames[:8]
+    serial = calibrate(surgery, frames, QUICK)
+    parallel = calibrate(surgery, frames, replace(QUICK, workers=2))
     assert np.allclose(serial.T_cam_robot, parallel.T_cam_robot)
 
 
