@@ -27,7 +27,8 @@ class CalibrationConfig:
     """How to calibrate. `method="paper"` is the published recipe (GrabCut F'1 maximised by a
     stochastic branch-and-bound); `"robust"` (the default) is the staged search described in
     docs/calibration.md. `iterations` is the branch-and-bound's: None takes the method's
-    default (paper: 300; robust: `coarse_iterations`)."""
+    default (paper: 300; robust: `coarse_iterations` per restart). Lengths in `*_px` are
+    full-resolution pixels."""
 
     method: Method = "robust"
     iterations: int | None = None
@@ -75,8 +76,8 @@ ProgressCallback = Callable[[CalibrationProgress], None]
 
 @dataclass(frozen=True)
 class CalibrationResult:
-    """T* and what it was found from. `score` is the method's own (robust: the fine-stage edge
-    contrast; paper: mean F'1); `f1_prime` is the paper's mean F'1 of T* in either case.
+    """T* and what it was found from. `score` is the mean F'1 of T* under the cost that chose
+    it (robust: the judge's GrabCut shortcuts; paper: the configured cost); `f1_prime` the same.
     `labels` are 0/1 masks on the raw frame grid, keyed by 0-based frame index; `x` is T*'s
     correction of the guess about `pivot_cam`."""
 

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..camera import lens_maps
 from ..surgery import Camera
 
 F32 = NDArray[np.float32]
@@ -47,27 +48,14 @@ class Canvas:
 
 
 def make_canvas(raw: Camera) -> Canvas:
-    if not raw.has_distortion:
+    """The engine's own padded undistorted grid (camera.lens_maps), so that the generator
+    and the engine agree to the pixel on where the raw frame lies."""
+    maps = lens_maps(raw)
+    if maps is None:
         return Canvas(camera=raw, raw=raw, raw_to_canvas=None)
-    K = raw.K
-    D = np.array(raw.distortion, dtype=np.float64)
-    xs, ys = np.meshgrid(np.arange(raw.width, dtype=np.float64), np.arange(raw.height, dtype=np.float64))
-    pts = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
-    und = cv2.undistortPoints(pts, K, D, P=K).reshape(raw.height, raw.width, 2)
-    pad_x = max(0, math.ceil(max(-und[..., 0].min(), und[..., 0].max() - (raw.width - 1)))) + 2
-    pad_y = max(0, math.ceil(max(-und[..., 1].min(), und[..., 1].max() - (raw.height - 1)))) + 2
-    canvas = Camera(
-        width=raw.width + 2 * pad_x,
-        height=raw.height + 2 * pad_y,
-        fx=raw.fx,
-        fy=raw.fy,
-        cx=raw.cx + pad_x,
-        cy=raw.cy + pad_y,
-    )
-    mx = (und[..., 0] + pad_x).astype(np.float32)
-    my = (und[..., 1] + pad_y).astype(np.float32)
+    mx, my = maps.undistorted_to_raw
     m1, m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
-    return Canvas(camera=canvas, raw=raw, raw_to_canvas=(mx, my), fixed_maps=(m1, m2))
+    return Canvas(camera=maps.undistorted, raw=raw, raw_to_canvas=(mx, my), fixed_maps=(m1, m2))
 
 
 def vignetting(raw: Camera, strength: float) -> F32:
