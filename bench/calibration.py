@@ -47,8 +47,14 @@ def mean_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> flo
 
 
 def trace_correlation(problem: Problem, trace, truth, samples: int, rng: np.random.Generator) -> float:
-    """Pearson correlation between score and label IoU over a random sample of the trace."""
+    """Pearson correlation between score and label IoU over a random sample of the trace.
+
+    The robust trace mixes stages with scores on different scales: only its first global
+    search on the edge contrast is taken, one score along one branch-and-bound, as for the paper.
+    """
     entries = [t for t in trace if np.isfinite(t.score)]
+    if any(t.stage == "round0-global-1" for t in entries):
+        entries = [t for t in entries if t.stage == "round0-global-1"]
     if len(entries) > samples:
         entries = [entries[i] for i in rng.choice(len(entries), samples, replace=False)]
     scores = np.array([t.score for t in entries])

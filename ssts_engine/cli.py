@@ -150,9 +150,12 @@ def synth_command(
     if preset not in ("phantom", "colon", "invivo"):
         raise SstsError(f"--preset must be phantom, colon or invivo, got '{preset}'")
     started = time.perf_counter()
-    files = write_synthetic_surgery(generate(make_preset(preset, seed=seed, frame_count=frame_count)), out)  # type: ignore[arg-type]
-    console.print(f"wrote a {frame_count}-frame {preset} surgery to {out} in {time.perf_counter() - started:.1f} s")
-    del files
+    spec = make_preset(preset, seed=seed, frame_count=frame_count)  # type: ignore[arg-type]
+    write_synthetic_surgery(generate(spec), out)
+    console.print(
+        f"wrote a {frame_count}-frame {preset} surgery to {out} in {time.perf_counter() - started:.1f} s: "
+        "video.mp4, joints.csv, surgery.json, ground_truth/, truth.json"
+    )
 
 
 @app.command("demo")
