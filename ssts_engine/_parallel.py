@@ -2,13 +2,12 @@
 
 multiprocessing's spawn and forkserver re-import the caller's main module in every child,
 which breaks any script without an `if __name__ == "__main__"` guard; fork is unsafe once
-OpenCV's or torch's thread pools exist. A child started as `python -m ssts_engine._parallel`
-imports only the engine, takes its job on stdin and answers on stdout.
+OpenCV's or torch's thread pools exist. A child started as `python -m ssts_engine._worker`
+imports only the engine, takes its jobs on stdin and answers on stdout.
 """
 
 from __future__ import annotations
 
-import importlib
 import pickle
 import subprocess
 import sys
@@ -31,7 +30,7 @@ def run_jobs(function: Callable[[T], R], jobs: Sequence[T], workers: int) -> lis
     children = []
     for share in shares:
         child = subprocess.Popen(
-            [sys.executable, "-m", "ssts_engine._parallel"],
+            [sys.executable, "-m", "ssts_engine._worker"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )
         assert child.stdin is not None
@@ -51,19 +50,3 @@ def run_jobs(function: Callable[[T], R], jobs: Sequence[T], workers: int) -> lis
         for i, result in zip(share, value, strict=True):
             results[i] = result
     return results
-
-
-def _child() -> None:
-    (module, name), share = pickle.loads(sys.stdin.buffer.read())
-    function: Any = importlib.import_module(module)
-    for part in name.split("."):
-        function = getattr(function, part)
-    try:
-        answer: tuple[bool, Any] = (True, [function(job) for job in share])
-    except Exception as exc:  # sent back to the parent, which raises it
-        answer = (False, exc)
-    sys.stdout.buffer.write(pickle.dumps(answer, protocol=pickle.HIGHEST_PROTOCOL))
-
-
-if __name__ == "__main__":
-    _child()
