@@ -25,7 +25,9 @@ def draw_overlay(
             out[m] = (out[m] * (1 - fill_alpha) + tint * fill_alpha).astype(np.uint8)
             contours, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             cv2.drawContours(out, contours, -1, colour, 2, lineType=cv2.LINE_AA)
-        y = 22 + 22 * k
-        cv2.putText(out, caption, (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+        # Captions on a dark band, so they stay legible on bright tissue.
+        (w, h), base = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+        y = 22 + 24 * k
+        cv2.rectangle(out, (6, y - h - 5), (14 + w, y + base + 2), (0, 0, 0), thickness=-1)
         cv2.putText(out, caption, (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 1, cv2.LINE_AA)
     return out
