@@ -26,3 +26,15 @@ class VideoError(SstsError):
 
 class RenderBackendUnavailable(SstsError):
     """The requested silhouette renderer cannot run on this machine."""
+
+
+class PretrainedWeightsError(SstsError):
+    """The pretrained encoder weights cannot be used (unreadable, missing a key, wrong shape)."""
+
+
+class TrainingDataError(SstsError):
+    """The frames or masks given for training the segmentation network cannot be used."""
+
+
+class CheckpointError(SstsError):
+    """The segmentation checkpoint cannot be written or read back."""

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import av
 import av.error
@@ -24,9 +24,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import JointLogError, SstsError, SurgeryFormatError, VideoError
+from .errors import CheckpointError, JointLogError, PretrainedWeightsError, SstsError, SurgeryFormatError, VideoError
 from .joints import JointLog, compact_ranges, parse_joint_log
 from .surgery import Surgery, parse_surgery
+
+if TYPE_CHECKING:
+    from .segmentation.checkpoint import Checkpoint
 
 PathLike = str | os.PathLike[str]
 Image = NDArray[np.uint8]
@@ -278,6 +281,41 @@ def read_mask_png(path: PathLike) -> Image:
     return (image >= threshold).astype(np.uint8)
 
 
+def read_mask_folder(path: PathLike) -> dict[int, Image]:
+    """The masks of a labels folder (`NNNNN.png`, named by 0-based frame index) as 0/1 uint8, by index.
+
+    Raises:
+        SstsError: the folder is missing, holds no mask, or a PNG whose name is not a frame index.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise SstsError(f"{folder}: no such folder; give the labels folder that `ssts calibrate` wrote (OUT/labels)")
+    masks: dict[int, Image] = {}
+    for file in sorted(folder.glob("*.png")):
+        if not file.stem.isdigit():
+            raise SstsError(f"{file}: mask files are named by their 0-based frame index, e.g. 00042.png")
+        masks[int(file.stem)] = read_mask_png(file)
+    if not masks:
+        raise SstsError(f"{folder}: holds no NNNNN.png mask")
+    return masks
+
+
+def write_image(path: PathLike, image_rgb: Image) -> None:
+    """Write an RGB uint8 (H, W, 3) picture as PNG or JPEG (by the suffix), atomically."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        raise ValueError(f"{path}: pictures are written as .png or .jpg, not {suffix or 'no suffix'}")
+    ok, data = cv2.imencode(suffix, cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise SstsError(f"{path}: {suffix} encoding failed")
+    _write_atomic(path, data.tobytes())
+
+
+def write_text(path: PathLike, text: str) -> None:
+    """Write UTF-8 text atomically."""
+    _write_atomic(path, text.encode("utf-8"))
+
+
 def write_json(path: PathLike, obj: Any) -> None:
     """Write `obj` as JSON (indent 2, numpy arrays and scalars as lists and numbers), atomically.
 
@@ -287,6 +325,52 @@ def write_json(path: PathLike, obj: Any) -> None:
     """
     text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
     _write_atomic(path, text.encode("utf-8"))
+
+
+def read_state_dict(path: PathLike) -> dict[str, Any]:
+    """A torch state dict file (e.g. torchvision's resnet18 .pth) as {key: tensor} on the CPU.
+
+    Loaded with `weights_only=True`: tensors and plain containers only, no pickled code.
+
+    Raises:
+        PretrainedWeightsError: the file is missing, not a torch file, or not a dict of tensors.
+    """
+    import torch  # here, not at the top: the rest of io does not need torch's import time
+
+    if not Path(path).is_file():
+        raise PretrainedWeightsError(f"{path}: no such file")
+    try:
+        state = torch.load(str(path), weights_only=True, map_location="cpu")
+    except Exception as exc:  # torch raises pickle, zip, EOF and runtime errors alike
+        raise PretrainedWeightsError(
+            f"{path}: not a readable torch state dict ({type(exc).__name__}: {exc}); expected a file saved "
+            "with torch.save(model.state_dict(), path), such as torchvision's resnet18 weights"
+        ) from exc
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise PretrainedWeightsError(
+            f"{path}: holds a {type(state).__name__}, not a state dict of tensors; save model.state_dict()"
+        )
+    return {str(k): v for k, v in state.items()}
+
+
+def write_checkpoint(path: PathLike, data: bytes) -> None:
+    """Write segmentation checkpoint bytes (`checkpoint_to_bytes`) atomically."""
+    _write_atomic(path, data)
+
+
+def read_checkpoint(path: PathLike) -> Checkpoint:
+    """Read a segmentation checkpoint; errors name the file.
+
+    Raises:
+        CheckpointError: the file is missing, unreadable or not an SSTS checkpoint.
+    """
+    from .segmentation.checkpoint import checkpoint_from_bytes
+
+    data = _read_bytes(path, CheckpointError)
+    try:
+        return checkpoint_from_bytes(data)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{path}: {exc}") from exc
 
 
 def mask_filename(frame_index: int) -> str:

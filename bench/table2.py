@@ -1,0 +1,224 @@
+"""The paper's Table II on generated surgeries (issue 3, point 6).
+
+For each surgery (phantom-like, colon-like, in-vivo-like) it writes the video and joint log,
+reads them back as a user's would be, calibrates on 19 frames of the first 20% (robust
+method, from the surgery's own guess), and tests on 30 frames of the last 70% (contact
+included). It prints Accuracy, IoU, Recall, Precision and ROC AUC, pooled over the test
+frames' pixels, for:
+
+- the projection at the guess and at T* (the kinematic labels themselves);
+- GrabCut on each frame seeded by the projection at T* (the paper's "Grabcut");
+- SSTS: the network trained (fast profile) on the labels at T*, with and without the CRF;
+- FSL: the same network trained on the ground-truth masks of the same 19 frames;
+
+plus training and segmentation times and frames per second (the whole video, streamed).
+`--paper-epochs N` adds SSTS trained with the paper's profile for N epochs (its 1000 take
+hours on a CPU). ROC curves and a grid of overlays are saved as PNG under `--out`.
+
+    .venv/bin/python bench/table2.py                       # all three (~30 min on 2 cores)
+    .venv/bin/python bench/table2.py --surgeries invivo --paper-epochs 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ssts_engine import io
+from ssts_engine.calibration import CalibrationConfig, Problem, calibrate
+from ssts_engine.cli import load_calibration_frames
+from ssts_engine.overlay import draw_overlay
+from ssts_engine.report import picture_grid
+from ssts_engine.segmentation import (
+    CrfConfig,
+    MetricsAccumulator,
+    SegmentationMetrics,
+    Segmenter,
+    checkpoint_from_bytes,
+    checkpoint_to_bytes,
+    dense_crf,
+    grabcut_baseline,
+    profile,
+    train,
+)
+from ssts_engine.synth import generate, preset, write_synthetic_surgery
+
+PRESETS = ("phantom", "colon", "invivo")
+CRF_HALF = CrfConfig(scale=0.5)  # what `ssts segment --crf` uses
+CRF_FULL = CrfConfig()
+
+
+def test_frames(frame_count: int, count: int = 30) -> list[int]:
+    """`count` frames spread over the last 70% of the video."""
+    return np.linspace(round(0.3 * frame_count), frame_count - 1, count).round().astype(int).tolist()
+
+
+def trained_segmenter(images: list[np.ndarray], masks: list[np.ndarray], config: Any) -> tuple[Segmenter, float]:
+    started = time.perf_counter()
+    trained = train(images, masks, config)
+    elapsed = time.perf_counter() - started
+    # Through the checkpoint bytes, as `ssts segment` would load it.
+    return Segmenter(checkpoint_from_bytes(checkpoint_to_bytes(trained)), batch_size=8), elapsed
+
+
+def whole_video_fps(segmenter: Segmenter, video: Path) -> float:
+    """Frames per second over the whole streamed video: decoding, network and resizing back."""
+    started = time.perf_counter()
+    count = sum(1 for _ in segmenter.segment(io.iter_frames(video)))
+    return count / (time.perf_counter() - started)
+
+
+def row(metrics: SegmentationMetrics) -> dict[str, float | None]:
+    return {"accuracy": metrics.accuracy, "iou": metrics.iou, "mean_iou": metrics.mean_iou,
+            "recall": metrics.recall, "precision": metrics.precision, "roc_auc": metrics.roc_auc}
+
+
+def save_roc(path: Path, title: str, curves: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for name, roc in curves.items():
+        if roc is not None:
+            ax.plot(roc.fpr, roc.tpr, label=f"{name} (AUC {roc.auc:.3f})")
+    ax.plot([0, 1], [0, 1], color="grey", linewidth=0.5)
+    ax.set(xlabel="false positive rate", ylabel="true positive rate", title=title, xlim=(0, 1), ylim=(0, 1))
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        synth = generate(preset(name, seed=args.seed, frame_count=args.frame_count))  # type: ignore[arg-type]
+        write_synthetic_surgery(synth, folder)
+        surgery = io.load_surgery(folder / "surgery.json")
+        video = folder / "video.mp4"
+        calib_frames = load_calibration_frames(video, folder / "joints.csv", surgery, None)
+        tests = load_calibration_frames(video, folder / "joints.csv", surgery,
+                                        ",".join(map(str, test_frames(args.frame_count))))
+
+        def truth(i: int) -> np.ndarray:
+            return io.read_mask_png(folder / "ground_truth" / io.mask_filename(i))
+
+        calibration = calibrate(surgery, calib_frames, CalibrationConfig(seed=args.seed))
+        test_problem = Problem(surgery, tests)
+        at_guess = test_problem.labels(surgery.T_cam_robot_guess)
+        at_tstar = test_problem.labels(calibration.T_cam_robot)
+
+        calib_images = [f.image for f in calib_frames]
+        fast = dataclasses.replace(profile("fast"), seed=args.seed)
+        if args.epochs is not None:
+            fast = dataclasses.replace(fast, epochs=args.epochs)
+        ssts, ssts_train_s = trained_segmenter(calib_images, [calibration.labels[f.index] for f in calib_frames], fast)
+        fsl, fsl_train_s = trained_segmenter(calib_images, [truth(f.index) for f in calib_frames], fast)
+        variants = {"SSTS": ssts, "FSL": fsl}
+        train_s = {"SSTS": ssts_train_s, "FSL": fsl_train_s}
+        if args.paper_epochs:
+            paper = dataclasses.replace(profile("paper"), seed=args.seed, epochs=args.paper_epochs)
+            variants[f"SSTS, paper profile ({args.paper_epochs} epochs)"], train_s["SSTS, paper profile"] = (
+                trained_segmenter(calib_images, [calibration.labels[f.index] for f in calib_frames], paper))
+        fps = whole_video_fps(ssts, video)
+
+        methods = ["projection at guess", "projection at T*", "GrabCut", "SSTS", "SSTS + CRF",
+                   "SSTS + CRF (full res.)", "FSL", *[k for k in variants if k.startswith("SSTS, paper")]]
+        acc = {m: MetricsAccumulator() for m in methods}
+        seconds = {"GrabCut": 0.0, "SSTS + CRF": 0.0, "SSTS + CRF (full res.)": 0.0}
+        pictures = []
+        outputs = {k: {r.index: r for r in seg.segment((f.index, f.image) for f in tests)}
+                   for k, seg in variants.items()}
+        for k, f in enumerate(tests):
+            gt = truth(f.index)
+            acc["projection at guess"].add(gt, at_guess[f.index])
+            acc["projection at T*"].add(gt, at_tstar[f.index])
+            started = time.perf_counter()
+            grabcut = grabcut_baseline(f.image, at_tstar[f.index])
+            seconds["GrabCut"] += time.perf_counter() - started
+            acc["GrabCut"].add(gt, grabcut)
+            prob = outputs["SSTS"][f.index].probability
+            acc["SSTS"].add(gt, prob)
+            for label, crf in (("SSTS + CRF", CRF_HALF), ("SSTS + CRF (full res.)", CRF_FULL)):
+                started = time.perf_counter()
+                refined = dense_crf(f.image, prob, crf)
+                seconds[label] += time.perf_counter() - started
+                acc[label].add(gt, refined)
+                if crf is CRF_HALF:
+                    crf_mask = refined
+            for label, out in outputs.items():
+                if label != "SSTS":
+                    acc[label].add(gt, out[f.index].probability)
+            if k % 6 == 0:
+                pictures.append(draw_overlay(f.image, [
+                    (gt, (255, 255, 255), f"frame {f.index}: ground truth"),
+                    (grabcut, (255, 80, 80), "GrabCut"),
+                    (crf_mask, (80, 160, 255), "SSTS + CRF"),
+                ]))
+    results = {m: acc[m].result() for m in methods}
+    args.out.mkdir(parents=True, exist_ok=True)
+    save_roc(args.out / f"roc_{name}.png", f"{name}-like surgery, {len(tests)} test frames",
+             {m: r.roc for m, r in results.items() if m in ("GrabCut", "SSTS", "SSTS + CRF", "FSL")})
+    io.write_image(args.out / f"overlays_{name}.png", picture_grid(pictures, columns=5, width=380))
+    return {
+        "calibration": {"elapsed_s": calibration.elapsed_s, "frames": list(calibration.frames)},
+        "test_frames": [f.index for f in tests],
+        "methods": {m: row(r) for m, r in results.items()},
+        "train_s": train_s,
+        "segment_fps_whole_video": fps,
+        "network_fps": ssts.stats.frames_per_second,
+        "input_size": fast.input_size,
+        "per_frame_s": {k: v / len(tests) for k, v in seconds.items()},
+        "fast_profile": {"epochs": fast.epochs, "input_size": fast.input_size},
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--surgeries", nargs="+", default=list(PRESETS), choices=PRESETS)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frame-count", type=int, default=300)
+    p.add_argument("--epochs", type=int, help="override the fast profile's epochs (for a quick look only)")
+    p.add_argument("--paper-epochs", type=int, default=0, help="also train the paper profile for this many epochs")
+    p.add_argument("--out", type=Path, default=Path("out/bench/table2"), help="folder for the PNGs and JSON")
+    args = p.parse_args()
+    report: dict[str, Any] = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+                              "surgeries": {}}
+    for name in args.surgeries:
+        entry = run_surgery(name, args)
+        report["surgeries"][name] = entry
+        print(f"\n{name}-like surgery: calibration {entry['calibration']['elapsed_s']:.1f} s; training "
+              + ", ".join(f"{k} {v:.0f} s" for k, v in entry["train_s"].items())
+              + f"; segmentation {entry['segment_fps_whole_video']:.1f} frames/s over the whole video "
+              f"({entry['network_fps']:.1f} network only, {entry['input_size']} px input); per frame "
+              + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in entry["per_frame_s"].items()), flush=True)
+        print("| method | Accuracy | IoU | mean frame IoU | Recall | Precision | ROC AUC |")
+        print("|---|---|---|---|---|---|---|")
+        for m, r in entry["methods"].items():
+            auc = f"{r['roc_auc']:.3f}" if r["roc_auc"] is not None else "-"
+            print(f"| {m} | {r['accuracy']:.3f} | {r['iou']:.3f} | {r['mean_iou']:.3f} | {r['recall']:.3f} "
+                  f"| {r['precision']:.3f} | {auc} |", flush=True)
+        m = entry["methods"]
+        print(f"SSTS IoU / FSL IoU = {m['SSTS']['iou'] / m['FSL']['iou']:.3f} (target >= 0.95); "
+              f"SSTS + CRF / FSL = {m['SSTS + CRF']['iou'] / m['FSL']['iou']:.3f}; "
+              f"SSTS - GrabCut = {m['SSTS']['iou'] - m['GrabCut']['iou']:+.3f} IoU", flush=True)
+    (args.out / "table2.json").write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""`ssts calibrate`: find T* without labels and write the calibration and its label masks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from .. import io
+from ..calibration import CalibrationConfig, CalibrationFrame, CalibrationProgress, CalibrationResult, calibrate
+from ..errors import SstsError
+from ..surgery import Surgery
+from ._app import app, console
+from ._inputs import load_calibration_frames
+
+
+def run_calibration(
+    surgery: Surgery, frames: list[CalibrationFrame], config: CalibrationConfig, quiet: bool = False
+) -> CalibrationResult:
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[best]}"),
+        TimeElapsedColumn(), console=console, disable=quiet,
+    ) as bar:
+        task = bar.add_task("calibrating", total=1.0, best="")
+
+        def report(p: CalibrationProgress) -> None:
+            bar.update(task, description=p.stage, completed=p.iteration / max(1, p.total),
+                       best=f"best {p.best_score:.3f}")
+
+        return calibrate(surgery, frames, config, report)
+
+
+def write_calibration(out: Path, result: CalibrationResult) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    io.write_json(out / "calibration.json", calibration_document(result))
+    for index, mask in result.labels.items():
+        io.write_mask_png(out / "labels" / io.mask_filename(index), mask)
+
+
+def calibration_document(result: CalibrationResult) -> dict[str, Any]:
+    return {
+        "T_cam_robot": result.T_cam_robot.tolist(),
+        "score": result.score,
+        "f1_prime": result.f1_prime,
+        "method": result.method,
+        "frames": list(result.frames),
+        "pivot_mm": result.pivot_cam.tolist(),
+        "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
+        "elapsed_s": round(result.elapsed_s, 3),
+        "evaluations": result.evaluations,
+        "trace": [
+            {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
+            for t in result.trace
+        ],
+    }
+
+
+@app.command("calibrate")
+def calibrate_command(
+    video: Annotated[Path, typer.Option(help="Endoscope video (any format FFmpeg reads)")],
+    joints: Annotated[Path, typer.Option(help="Joint log CSV (time_s or frame column)")],
+    surgery: Annotated[Path, typer.Option(help="Surgery description JSON")],
+    out: Annotated[Path, typer.Option(help="Output folder")],
+    frames: Annotated[str | None, typer.Option(help="0-based frames, e.g. 0,7,14 or 0-59")] = None,
+    iterations: Annotated[int | None, typer.Option(help="Branch-and-bound iterations")] = None,
+    seed: Annotated[int, typer.Option()] = 0,
+    method: Annotated[str, typer.Option(help="robust (default) or paper")] = "robust",
+    refine: Annotated[bool, typer.Option(help="Local refinement after the global search")] = True,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Find T* (robot -> camera) without labels; write calibration.json and labels/NNNNN.png."""
+    if method not in ("robust", "paper"):
+        raise SstsError(f"--method must be 'robust' or 'paper', got '{method}'")
+    if iterations is not None and iterations < 1:
+        raise SstsError(f"--iterations must be at least 1, got {iterations}")
+    desc = io.load_surgery(surgery)
+    chosen = load_calibration_frames(video, joints, desc, frames)
+    config = CalibrationConfig(method=method, iterations=iterations, seed=seed, refine=refine)  # type: ignore[arg-type]
+    result = run_calibration(desc, chosen, config, quiet)
+    write_calibration(out, result)
+    console.print(
+        f"T* found in {result.elapsed_s:.1f} s (score {result.score:.3f}, {len(result.frames)} frames); "
+        f"wrote {out / 'calibration.json'} and {len(result.labels)} labels in {out / 'labels'}"
+    )
+
+

@@ -1,0 +1,179 @@
+"""`ssts train` and `ssts segment`: the surgery's network from its labels, and masks for its video."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from numpy.typing import NDArray
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from .. import io
+from ..errors import SstsError
+from ..frames import parse_frame_selection
+from ..segmentation import (
+    PROFILES,
+    CrfConfig,
+    Segmenter,
+    TrainedModel,
+    TrainingConfig,
+    TrainingProgress,
+    checkpoint_to_bytes,
+    dense_crf,
+    profile,
+    train,
+)
+from ._app import app, console
+
+# The CRF runs at half resolution: it keeps its effect at a quarter of the cost (docs/benchmarks.md).
+CLI_CRF = CrfConfig(scale=0.5)
+
+
+def training_config(profile_name: str, epochs: int | None, seed: int, device: str) -> TrainingConfig:
+    """The named profile with the command line's overrides."""
+    if profile_name not in PROFILES:
+        raise SstsError(f"--profile must be one of {', '.join(PROFILES)}, got '{profile_name}'")
+    if epochs is not None and epochs < 1:
+        raise SstsError(f"--epochs must be at least 1, got {epochs}")
+    base = profile(profile_name)
+    changes: dict[str, Any] = {"seed": seed, "device": device}
+    if epochs is not None:
+        changes["epochs"] = epochs
+    return dataclasses.replace(base, **changes)
+
+
+def run_training(
+    images: list[NDArray[np.uint8]], masks: list[NDArray[np.uint8]], config: TrainingConfig,
+    pretrained: Path | None = None, quiet: bool = False,
+) -> TrainedModel:
+    """Train with a progress bar (epoch, loss); prints the training's notices."""
+    weights = io.read_state_dict(pretrained) if pretrained is not None else None
+    with Progress(
+        TextColumn("training"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[loss]}"),
+        TimeElapsedColumn(), console=console, disable=quiet,
+    ) as bar:
+        task = bar.add_task("training", total=config.epochs, loss="")
+
+        def report(p: TrainingProgress) -> None:
+            held = f", held-out IoU {p.heldout_iou:.3f}" if p.heldout_iou is not None else ""
+            bar.update(task, completed=p.epoch, loss=f"loss {p.train_loss:.4f}{held}")
+
+        trained = train(images, masks, config, report, pretrained=weights)
+    for notice in trained.notices:
+        console.print(f"note: {notice}", highlight=False)
+    return trained
+
+
+def calibration_facts(labels: Path) -> dict[str, Any]:
+    """What the checkpoint records of the calibration behind the labels: the calibration.json
+    beside the labels folder when there is one."""
+    document = labels.parent / "calibration.json"
+    if not document.is_file():
+        return {"labels": str(labels)}
+    doc = json.loads(io.read_text(document))
+    keep = ("T_cam_robot", "score", "f1_prime", "method", "frames")
+    return {"labels": str(labels), **{k: doc[k] for k in keep if k in doc}}
+
+
+def load_training_data(video: Path, labels: Path) -> tuple[list[NDArray[np.uint8]], list[NDArray[np.uint8]]]:
+    """The labelled frames of the video and their masks, checked to lie on the same grid."""
+    masks = io.read_mask_folder(labels)
+    info = io.probe_video(video)
+    outside = [i for i in masks if i >= info.frame_count]
+    if outside:
+        raise SstsError(
+            f"{labels}: masks for frames {outside[:5]} but {video} has {info.frame_count} frames; "
+            "give the video the labels were made from"
+        )
+    frames = io.read_frames(video, sorted(masks))
+    for i, mask in masks.items():
+        if mask.shape != frames[i].shape[:2]:
+            raise SstsError(
+                f"{labels / io.mask_filename(i)}: mask is {mask.shape[1]}x{mask.shape[0]} but frame {i} is "
+                f"{frames[i].shape[1]}x{frames[i].shape[0]}; labels must lie on the video's raw pixel grid"
+            )
+    order = sorted(masks)
+    return [frames[i] for i in order], [masks[i] for i in order]
+
+
+@app.command("train")
+def train_command(
+    video: Annotated[Path, typer.Option(help="Endoscope video the labels were made from")],
+    labels: Annotated[Path, typer.Option(help="Labels folder (NNNNN.png) written by `ssts calibrate`")],
+    out: Annotated[Path, typer.Option(help="Checkpoint to write (.ckpt, safetensors)")],
+    profile_name: Annotated[str, typer.Option("--profile", help="fast (CPU default) or paper")] = "fast",
+    pretrained: Annotated[
+        Path | None, typer.Option(help="torchvision-format resnet18 state dict for the encoder")
+    ] = None,
+    epochs: Annotated[int | None, typer.Option(help="Override the profile's epoch count")] = None,
+    seed: Annotated[int, typer.Option()] = 0,
+    device: Annotated[str, typer.Option(help="auto (CUDA, then MPS, then CPU), cpu, cuda or mps")] = "auto",
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Fine-tune the segmentation network on the calibration's labels; write a checkpoint."""
+    config = training_config(profile_name, epochs, seed, device)
+    images, masks = load_training_data(video, labels)
+    trained = run_training(images, masks, config, pretrained, quiet)
+    io.write_checkpoint(out, checkpoint_to_bytes(trained, calibration_facts(labels)))
+    h = trained.history
+    console.print(
+        f"trained on {len(trained.train_frames)} frames ({len(trained.heldout_frames)} held out) in "
+        f"{h.elapsed_s:.0f} s on {trained.device}; kept epoch {h.best_epoch} of {len(h.train_loss)}"
+        + (f", held-out IoU {h.heldout_iou[h.best_epoch - 1]:.3f}" if h.heldout_iou else "")
+        + f"; wrote {out}"
+    )
+
+
+def selected_frames(video: Path, selection: str | None) -> tuple[Iterator[tuple[int, NDArray[np.uint8]]], int]:
+    """Stream the selected frames of the video (all without a selection) and their count."""
+    info = io.probe_video(video)
+    if selection is None:
+        return io.iter_frames(video), info.frame_count
+    wanted = parse_frame_selection(selection, info.frame_count)
+    chosen = set(wanted)
+    stream = (f for f in io.iter_frames(video, wanted[0], wanted[-1] + 1) if f[0] in chosen)
+    return stream, len(wanted)
+
+
+@app.command("segment")
+def segment_command(
+    video: Annotated[Path, typer.Option(help="Endoscope video to segment")],
+    model: Annotated[Path, typer.Option(help="Checkpoint written by `ssts train`")],
+    out: Annotated[Path, typer.Option(help="Output folder for NNNNN.png masks (0/255)")],
+    frames: Annotated[str | None, typer.Option(help="0-based frames, e.g. 0-299 or 0,10,20 (default: all)")] = None,
+    crf: Annotated[bool, typer.Option(help="Dense-CRF post-processing with the frame as appearance term")] = False,
+    batch_size: Annotated[int, typer.Option(help="Frames per forward pass")] = 8,
+    device: Annotated[str, typer.Option(help="auto (CUDA, then MPS, then CPU), cpu, cuda or mps")] = "auto",
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Segment the video with a trained network; write one 0/255 mask PNG per frame."""
+    segmenter = Segmenter(io.read_checkpoint(model), device=device, batch_size=batch_size)
+    stream, total = selected_frames(video, frames)
+    images: dict[int, NDArray[np.uint8]] = {}
+
+    def remembered(source: Iterator[tuple[int, NDArray[np.uint8]]]) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        # The CRF needs each frame's image again; only the current batch is held.
+        for index, image in source:
+            images[index] = image
+            yield index, image
+
+    written = 0
+    with Progress(
+        TextColumn("segmenting"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=console, disable=quiet,
+    ) as bar:
+        task = bar.add_task("segmenting", total=total)
+        for result in segmenter.segment(remembered(stream) if crf else stream):
+            mask = dense_crf(images.pop(result.index), result.probability, CLI_CRF) if crf else result.mask
+            io.write_mask_png(out / io.mask_filename(result.index), mask)
+            written += 1
+            bar.update(task, completed=written)
+    console.print(
+        f"segmented {written} frames at {segmenter.stats.frames_per_second:.1f} frames/s (network only) "
+        f"on {segmenter.device}{' with CRF' if crf else ''}; wrote {out}"
+    )

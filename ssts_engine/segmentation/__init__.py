@@ -1,0 +1,49 @@
+"""Tool segmentation: the paper's FCN, its training on calibration labels, checkpoints and streaming inference,
+CRF post-processing, metrics and the GrabCut baseline."""
+
+from ._augment import AugmentConfig
+from .baselines import grabcut_baseline
+from .checkpoint import Checkpoint, checkpoint_from_bytes, checkpoint_to_bytes
+from .crf import CrfConfig, dense_crf, refine_probability
+from .inference import InferenceStats, SegmentedFrame, Segmenter
+from .metrics import ConfusionCounts, MetricsAccumulator, RocCurve, SegmentationMetrics, confusion_counts, evaluate
+from .network import SstsFcn, load_resnet18_weights, parameter_count
+from .training import (
+    PROFILES,
+    TrainedModel,
+    TrainingConfig,
+    TrainingHistory,
+    TrainingProgress,
+    profile,
+    train,
+)
+
+__all__ = [
+    "PROFILES",
+    "AugmentConfig",
+    "Checkpoint",
+    "ConfusionCounts",
+    "CrfConfig",
+    "InferenceStats",
+    "MetricsAccumulator",
+    "RocCurve",
+    "SegmentationMetrics",
+    "SegmentedFrame",
+    "Segmenter",
+    "SstsFcn",
+    "TrainedModel",
+    "TrainingConfig",
+    "TrainingHistory",
+    "TrainingProgress",
+    "checkpoint_from_bytes",
+    "checkpoint_to_bytes",
+    "confusion_counts",
+    "dense_crf",
+    "evaluate",
+    "grabcut_baseline",
+    "load_resnet18_weights",
+    "parameter_count",
+    "profile",
+    "refine_probability",
+    "train",
+]

@@ -1,0 +1,23 @@
+"""`ssts demo`, the README's main job: generate, calibrate, train, segment, report."""
+
+from pathlib import Path
+
+import pytest
+
+from .conftest import run
+
+
+@pytest.mark.slow
+def test_demo_runs_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    done = run("demo", "--out", str(out), "--epochs", "2")
+    assert done.returncode == 0, done.stderr
+    assert (out / "calibration" / "calibration.json").is_file()
+    assert len(list((out / "calibration" / "labels").glob("*.png"))) == 19
+    assert (out / "model.ckpt").is_file()
+    assert len(list((out / "segmentation").glob("*.png"))) == 300
+    assert len(list((out / "overlays").glob("*.png"))) == 6
+    report = (out / "report.html").read_text()
+    assert "SSTS IoU vs truth" in report and 'src="overlays/' in report
+    assert (out / "report.png").is_file()
+    assert "label IoU" in done.stderr

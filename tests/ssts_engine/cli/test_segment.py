@@ -1,0 +1,86 @@
+"""`ssts train` and `ssts segment` as a user runs them: real processes, real video, real checkpoint."""
+
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ssts_engine import io
+
+from .conftest import one_line_error, run
+
+
+@pytest.fixture(scope="module")
+def labels(surgery_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A labels folder as `ssts calibrate` writes it (here: ground truth of six frames)."""
+    folder = tmp_path_factory.mktemp("calib") / "labels"
+    folder.mkdir()
+    for i in (0, 6, 12, 18, 24, 30):
+        shutil.copy(surgery_dir / "ground_truth" / io.mask_filename(i), folder / io.mask_filename(i))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def checkpoint(surgery_dir: Path, labels: Path) -> Path:
+    out = labels.parent / "model.ckpt"
+    done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(labels), "--out", str(out),
+               "--epochs", "2", "--quiet")
+    assert done.returncode == 0, done.stderr
+    assert "random weights" in done.stderr, "training without --pretrained says so"
+    return out
+
+
+def test_train_writes_a_checkpoint_that_records_its_training(checkpoint: Path) -> None:
+    ckpt = io.read_checkpoint(checkpoint)
+    assert ckpt.input_size == 240 and ckpt.training_config.epochs == 2
+    assert ckpt.metadata["train_frames"] and ckpt.metadata["heldout_frames"]
+    assert ckpt.calibration["labels"].endswith("labels")
+
+
+def test_segment_writes_raw_grid_masks_for_the_selected_frames(
+    surgery_dir: Path, checkpoint: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "masks"
+    done = run("segment", "--video", str(surgery_dir / "video.mp4"), "--model", str(checkpoint),
+               "--frames", "3-7,20", "--out", str(out), "--quiet")
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in out.glob("*.png")) == [io.mask_filename(i) for i in (3, 4, 5, 6, 7, 20)]
+    raw = cv2.imread(str(out / io.mask_filename(20)), cv2.IMREAD_UNCHANGED)
+    assert raw.shape == (570, 760) and set(np.unique(raw)) <= {0, 255}
+    assert "frames/s" in done.stderr
+
+
+def test_segment_with_crf_writes_binary_masks(surgery_dir: Path, checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "crf"
+    done = run("segment", "--video", str(surgery_dir / "video.mp4"), "--model", str(checkpoint),
+               "--frames", "10", "--crf", "--out", str(out), "--quiet")
+    assert done.returncode == 0, done.stderr
+    mask = io.read_mask_png(out / io.mask_filename(10))
+    assert mask.shape == (570, 760) and set(np.unique(mask)) <= {0, 1}
+
+
+def test_bad_inputs_are_one_line(surgery_dir: Path, labels: Path, checkpoint: Path, tmp_path: Path) -> None:
+    video = str(surgery_dir / "video.mp4")
+    done = run("train", "--video", video, "--labels", str(tmp_path / "nope"), "--out", str(tmp_path / "m.ckpt"))
+    assert "nope" in one_line_error(done)
+    done = run("train", "--video", video, "--labels", str(labels), "--profile", "slow", "--out", str(tmp_path / "m"))
+    assert "--profile" in one_line_error(done)
+    not_a_model = tmp_path / "model.ckpt"
+    not_a_model.write_bytes(b"definitely not safetensors")
+    done = run("segment", "--video", video, "--model", str(not_a_model), "--out", str(tmp_path / "o"))
+    assert "model.ckpt" in one_line_error(done)
+    done = run("segment", "--video", video, "--model", str(checkpoint), "--frames", "35-99",
+               "--out", str(tmp_path / "o"))
+    assert "outside the video" in one_line_error(done)
+    assert not (tmp_path / "o").exists() and not (tmp_path / "m.ckpt").exists(), "failed runs leave nothing behind"
+
+
+def test_labels_off_the_video_grid_are_refused(surgery_dir: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "labels"
+    io.write_mask_png(folder / io.mask_filename(0), np.zeros((100, 100), np.uint8))
+    io.write_mask_png(folder / io.mask_filename(5), np.zeros((100, 100), np.uint8))
+    done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(folder),
+               "--out", str(tmp_path / "m.ckpt"))
+    assert "raw pixel grid" in one_line_error(done)

@@ -1,0 +1,105 @@
+import cv2
+import numpy as np
+import pytest
+
+from ssts_engine.errors import SstsError
+from ssts_engine.grabcut_cost import GrabCutSettings
+from ssts_engine.segmentation import grabcut_baseline
+
+SHAPE = (120, 160)
+
+
+def _bar(rows=(50, 70), cols=(20, 160)) -> np.ndarray:
+    m = np.zeros(SHAPE, np.uint8)
+    m[rows[0] : rows[1], cols[0] : cols[1]] = 1
+    return m
+
+
+def _image(rng: np.random.Generator) -> np.ndarray:
+    """A grey tool on textured reddish tissue, RGB."""
+    image = np.empty((*SHAPE, 3), np.float64)
+    image[:] = (170, 50, 45)
+    image[_bar().astype(bool)] = (150, 150, 150)
+    return np.clip(image + rng.normal(0, 8, image.shape), 0, 255).astype(np.uint8)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a.astype(bool), b.astype(bool)
+    return np.count_nonzero(a & b) / np.count_nonzero(a | b)
+
+
+@pytest.mark.parametrize(
+    "seed",
+    [_bar(rows=(56, 76)), _bar(rows=(55, 65), cols=(30, 150))],
+    ids=["shifted", "too-thin"],
+)
+def test_grabcut_recovers_the_tool_from_an_imperfect_projection(seed):
+    image = _image(np.random.default_rng(0))
+    mask = grabcut_baseline(image, seed)
+    assert mask.shape == SHAPE and mask.dtype == np.uint8 and set(np.unique(mask)) <= {0, 1}
+    assert _iou(seed, _bar()) < 0.7
+    assert _iou(mask, _bar()) > 0.8
+    assert _iou(mask, _bar()) > _iou(seed, _bar()) + 0.2
+
+
+def test_projection_off_the_tool_gives_no_tool():
+    # The paper's failure case: with the projection beside the tool GrabCut cannot find it.
+    image = _image(np.random.default_rng(1))
+    mask = grabcut_baseline(image, _bar(rows=(90, 110)))
+    assert _iou(mask, _bar()) < 0.1
+
+
+def test_matches_opencv_grabcut_seeded_by_hand():
+    # Second implementation: the paper's four classes built by hand, OpenCV's GrabCut, 5 iterations.
+    image = _image(np.random.default_rng(2))
+    seed = _bar(rows=(56, 76))
+    gc_mask = np.full(SHAPE, cv2.GC_BGD, np.uint8)
+    gc_mask[cv2.dilate(seed, np.ones((24, 24), np.uint8)).astype(bool)] = cv2.GC_PR_BGD
+    gc_mask[seed.astype(bool)] = cv2.GC_PR_FGD
+    gc_mask[cv2.erode(seed, np.ones((7, 7), np.uint8), borderValue=0).astype(bool)] = cv2.GC_FGD
+    models = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.grabCut(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), gc_mask, None, *models, 5, cv2.GC_INIT_WITH_MASK)
+    expected = np.isin(gc_mask, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.uint8)
+    assert np.array_equal(grabcut_baseline(image, seed), expected)
+
+
+def test_reduced_resolution_and_crop_keep_the_answer():
+    image = _image(np.random.default_rng(3))
+    seed = _bar(rows=(56, 76))
+    half = grabcut_baseline(image, seed, scale=0.5)
+    cropped = grabcut_baseline(image, seed, GrabCutSettings(crop_margin_px=24))
+    assert half.shape == SHAPE
+    assert _iou(half, _bar()) > 0.8 and _iou(cropped, _bar()) > 0.8
+
+
+def test_empty_and_full_projections_do_not_crash():
+    image = _image(np.random.default_rng(4))
+    empty = grabcut_baseline(image, np.zeros(SHAPE, np.uint8))
+    assert empty.shape == SHAPE and not empty.any()
+    assert not grabcut_baseline(image, np.zeros(SHAPE, np.uint8), scale=0.5).any()
+    assert grabcut_baseline(image, np.ones(SHAPE, np.uint8)).all()
+
+
+def test_grabcut_baseline_is_deterministic():
+    image = _image(np.random.default_rng(5))
+    seed = _bar(rows=(55, 65), cols=(30, 150))
+    assert np.array_equal(grabcut_baseline(image, seed), grabcut_baseline(image, seed))
+
+
+@pytest.mark.parametrize(
+    ("image", "projection", "match"),
+    [
+        (np.zeros(SHAPE, np.uint8), np.zeros(SHAPE, np.uint8), "RGB uint8"),
+        (np.zeros((*SHAPE, 3), np.uint8), np.zeros((60, 80), np.uint8), r"expected shape \(120, 160\)"),
+        (np.zeros((*SHAPE, 3), np.uint8), np.full(SHAPE, 255, np.uint8), "mask > 0"),
+        (np.zeros((*SHAPE, 3), np.uint8), np.zeros(SHAPE, np.float32), "bool or integer"),
+    ],
+)
+def test_bad_inputs_say_what_is_wrong(image, projection, match):
+    with pytest.raises(SstsError, match=match):
+        grabcut_baseline(image, projection)
+
+
+def test_bad_scale_is_refused():
+    with pytest.raises(SstsError, match="scale"):
+        grabcut_baseline(np.zeros((*SHAPE, 3), np.uint8), _bar(), scale=0.0)
