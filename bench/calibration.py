@@ -52,7 +52,8 @@ def trace_correlation(problem: Problem, trace, truth, samples: int, rng: np.rand
     The robust trace mixes stages with scores on different scales: only its first global
     search on the edge contrast is taken, one score along one branch-and-bound, as for the paper.
     """
-    entries = [t for t in trace if np.isfinite(t.score)]
+    # Poses rejected by a constraint (a channel exit in view) score exactly -1: a wall, not a cost.
+    entries = [t for t in trace if np.isfinite(t.score) and t.score != -1.0]
     if any(t.stage == "round0-global-1" for t in entries):
         entries = [t for t in entries if t.stage == "round0-global-1"]
     if len(entries) > samples:
@@ -128,8 +129,10 @@ def run(args: argparse.Namespace) -> dict:
                   f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations"
                   + (f", {m['wall_s_at_300']:.0f} s at 300 iterations)" if m["wall_s_at_300"] else ")"), flush=True)
         successes = []
+        # Its own generator, so the guesses do not depend on which other rows were run.
+        guess_rng = np.random.default_rng([args.seed, PRESETS.index(name)])
         for r in range(args.runs):
-            guessed = random_guess(surgery, T_true, synth.pivot_cam, rng)
+            guessed = random_guess(surgery, T_true, synth.pivot_cam, guess_rng)
             g_problem = Problem(guessed, frames)
             result = calibrate(guessed, frames, CalibrationConfig(seed=args.seed + r + 1))
             iou = mean_iou(result.labels, truth)

@@ -42,11 +42,11 @@ def calibrate(
     problem = Problem(surgery, frames)
     if config.method == "paper":
         x, score, trace, evaluations = calibrate_paper(problem, config, progress)
+        f1 = score
     else:
-        x, score, trace, evaluations = calibrate_robust(problem, config, progress)
+        # The robust judge's score is F'1 (with shortcuts that keep its answer) plus the motion contrast.
+        x, score, f1, trace, evaluations = calibrate_robust(problem, config, progress)
     T = problem.transform(x)
-    # Both methods' scores are the paper's F'1 (the robust one with shortcuts that keep its answer).
-    f1 = score
     return CalibrationResult(
         T_cam_robot=T,
         score=score,

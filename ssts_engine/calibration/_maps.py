@@ -40,6 +40,23 @@ def greyness_map(image_rgb: Image) -> Map:
     return (weight * grey + (1.0 - weight) * 0.5).astype(np.float32)
 
 
+def motion_maps(images_rgb: Sequence[Image]) -> list[Map]:
+    """Per-frame change against the frames' per-pixel median, in [0, 1].
+
+    The arms move between calibration frames while tissue, a phantom's rim or its grey
+    patches stay nearly put, so the median over frames is the scene without the arms and
+    the change is where they were. It is normalised over all frames together, so that
+    frames without motion stay dark instead of amplifying noise. With fewer than three
+    frames there is no median to speak of and the maps are zero.
+    """
+    if len(images_rgb) < 3:
+        return [np.zeros(im.shape[:2], np.float32) for im in images_rgb]
+    stack = np.stack([cv2.GaussianBlur(im.astype(np.float32), (0, 0), 1.0) for im in images_rgb])
+    change = np.abs(stack - np.median(stack, axis=0)).mean(axis=3)
+    scale = max(float(np.percentile(change, 99)), 1.0)
+    return list(np.clip(change / scale, 0.0, 1.0).astype(np.float32))
+
+
 def colour_bins(image_rgb: Image) -> NDArray[np.int32]:
     """Index of each pixel's cell in a _BINS^3 RGB histogram."""
     q = (image_rgb.astype(np.int32) * _BINS) // 256
@@ -79,6 +96,18 @@ def _resample(tube: Tube, spacing_mm: float) -> tuple[Array, Array]:
     return points, tangents
 
 
+def shows_any(T_cam_robot: Array, points_robot: Array, camera: Camera, near_mm: float = 1.0) -> bool:
+    """Whether any of the points (n, 3), robot frame, projects into the image in front of the lens."""
+    p = points_robot @ T_cam_robot[:3, :3].T + T_cam_robot[:3, 3]
+    front = p[:, 2] > near_mm
+    if not front.any():
+        return False
+    z = p[front, 2]
+    u = camera.fx * p[front, 0] / z + camera.cx
+    v = camera.fy * p[front, 1] / z + camera.cy
+    return bool(np.any((u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)))
+
+
 class SampledMapScore:
     """The map score computed on probe points instead of rasterised silhouettes.
 
@@ -93,7 +122,11 @@ class SampledMapScore:
     _INSIDE = np.array([-0.7, -0.35, 0.0, 0.35, 0.7])
 
     def __init__(self, maps: Sequence[Map], camera: Camera, tubes: Sequence[Sequence[Tube]],
-                 ring_px: float, spacing_mm: float = 1.5, edge_px: float | None = None):
+                 ring_px: float, spacing_mm: float = 1.5, edge_px: float | None = None,
+                 hidden_points_robot: Array | None = None):
+        # Points that cannot be in view (the instrument channel exits): a pose that shows one
+        # scores the minimum, -1.
+        self.hidden = hidden_points_robot
         self.maps = np.stack(maps).astype(np.float32)
         self.camera = camera
         self.frame_count = len(maps)
@@ -120,6 +153,8 @@ class SampledMapScore:
         self.probes_per_frame = np.bincount(self.frame, minlength=self.frame_count) * per_point
 
     def __call__(self, T_cam_robot: Array) -> float:
+        if self.hidden is not None and shows_any(T_cam_robot, self.hidden, self.camera):
+            return -1.0
         return float(np.mean(self.frame_scores(T_cam_robot)))
 
     def frame_scores(self, T_cam_robot: Array) -> NDArray[np.float64]:

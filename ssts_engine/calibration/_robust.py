@@ -32,7 +32,15 @@ from ..geometry import camera_correction
 from ..render.raster import Tube
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
 from ..surgery import Camera
-from ._maps import SampledMapScore, colour_bins, colour_model, greyness_map, likelihood_from_model
+from ._maps import (
+    SampledMapScore,
+    colour_bins,
+    colour_model,
+    greyness_map,
+    likelihood_from_model,
+    motion_maps,
+    shows_any,
+)
 from ._paper import PaperCost
 from ._problem import Array, Problem, resize_image
 from ._types import CalibrationConfig, CalibrationProgress, PaperCostConfig, ProgressCallback, TraceEntry
@@ -57,6 +65,7 @@ class _CoarseJob:
     local_evaluations: int
     global_on_edges: bool
     blur_px: float
+    hidden: Array | None
 
 
 @dataclass(frozen=True)
@@ -72,8 +81,9 @@ def _run_coarse(job: _CoarseJob) -> _CoarseResult:
     """Global search on the broad region score, then local searches on the sharper edge score
     from its best distinct poses. Runs in a worker process."""
     blurred = [cv2.GaussianBlur(m, (0, 0), job.blur_px) for m in job.maps] if job.blur_px > 0 else job.maps
-    region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px)
-    edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px)
+    region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px, hidden_points_robot=job.hidden)
+    edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px,
+                           hidden_points_robot=job.hidden)
 
     def pose(x: Array) -> Array:
         return camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess
@@ -111,6 +121,13 @@ def _distinct_best(x: Array, score: Array, count: int, lower: Array, upper: Arra
     return chosen
 
 
+def hidden_points(problem: Problem, config: CalibrationConfig) -> Array | None:
+    """The arms' channel exits (robot frame) when they sit beside the lens, out of view."""
+    if not config.channels_beside_lens:
+        return None
+    return np.array([arm.T_robot_arm[:3, 3] for arm in problem.surgery.arms])
+
+
 class _FineStage:
     """Refinement at the fine resolution, and the colour model a pose implies."""
 
@@ -139,7 +156,8 @@ class _FineStage:
 
     def score(self, maps: list[NDArray[np.float32]]) -> SampledMapScore:
         edge = self.config.edge_px * self.config.fine_scale
-        return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge)
+        return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge,
+                               hidden_points_robot=hidden_points(self.problem, self.config))
 
     def refine(self, x0: Array, score: SampledMapScore, trace: list[TraceEntry], label: str) -> Array:
         """Nelder-Mead on the edge contrast of the round's fine maps."""
@@ -179,6 +197,7 @@ def _coarse_round(
             local_evaluations=config.local_evaluations,
             global_on_edges=r % 2 == 1,
             blur_px=config.coarse_blur_px * config.coarse_scale,
+            hidden=hidden_points(problem, config),
         )
         for r in range(max(1, config.restarts))
     ]
@@ -199,21 +218,47 @@ def _coarse_round(
 
 def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
-) -> tuple[Array, float, list[TraceEntry], int]:
+) -> tuple[Array, float, float, list[TraceEntry], int]:
     coarse_cam = problem.camera.scaled(config.coarse_scale)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
     coarse_bins = [colour_bins(im) for im in coarse_images]
     fine = _FineStage(problem, config)
-    coarse_maps = [greyness_map(im) for im in coarse_images]
-    fine_maps = [greyness_map(im) for im in fine.images]
+    # Every map is averaged with the motion map: tool-like and moving.
+    coarse_motion = motion_maps(coarse_images)
+    fine_motion = motion_maps(fine.images)
+
+    def with_motion(maps: list[NDArray[np.float32]], moving: list[NDArray[np.float32]]) -> list[NDArray[np.float32]]:
+        w = config.motion_weight
+        return [((m + w * c) / (1.0 + w)).astype(np.float32) for m, c in zip(maps, moving, strict=True)]
+
+    coarse_maps = with_motion([greyness_map(im) for im in coarse_images], coarse_motion)
+    fine_maps = with_motion([greyness_map(im) for im in fine.images], fine_motion)
     # The paper's F'1 is a poor guide over the whole box but separates near-ties among
     # candidates that all lie on or beside the tool: it makes the final choice.
-    judge = PaperCost(
+    f1_judge = PaperCost(
         problem, PaperCostConfig(scale=config.fine_scale, crop_margin_px=24, grabcut_iterations=3), config.workers
     )
+    # F'1 alone can prefer a static grey structure that the projection happens to follow;
+    # what the arms do that no structure does is move, so the judge adds the region
+    # contrast on the motion maps (near zero for every candidate when nothing moves).
+    motion = SampledMapScore(
+        [cv2.GaussianBlur(m, (0, 0), config.coarse_blur_px * config.fine_scale) for m in fine_motion],
+        fine.camera, problem.tubes, fine.ring_px,
+    )
+
+    hidden = hidden_points(problem, config)
+
+    def judge(x: Array) -> tuple[float, float]:
+        f1 = f1_judge(x)
+        value = f1 + config.motion_weight * motion(problem.transform(x))
+        if hidden is not None and shows_any(problem.transform(x), hidden, problem.camera):
+            value -= 10.0  # rejected, but still ordered should every candidate be
+        return value, f1
+
     trace: list[TraceEntry] = []
     evaluations = 0
-    best_x, best_value = np.zeros(6), -np.inf
+    best_x, best_value, best_f1 = np.zeros(6), -np.inf, 0.0
+    carried: list[Array] = []  # the previous round's best judged poses
     rounds = max(1, config.rounds)
     try:
         for round_ in range(rounds):
@@ -223,23 +268,29 @@ def calibrate_robust(
             evaluations += n
             score = fine.score(fine_maps)
             refined = []
-            for k, cand in enumerate(candidates):
+            for k, cand in enumerate(candidates + carried):
                 x = fine.refine(cand, score, trace, f"round{round_}-fine-{k}") if config.refine else cand
                 refined.append((score(problem.transform(x)), k, x))
                 if progress is not None:
                     progress(CalibrationProgress("fine search", k + 1, len(candidates), max(best_value, 0.0)))
-            # GrabCut is costly: it judges only the best few by the maps' own score.
-            for _, k, x in sorted(refined, key=lambda r: -r[0])[: config.judged]:
-                value = judge(x)
+            # GrabCut is costly: it judges only the best few by the maps' own score, and the
+            # previous round's best poses refined on this round's sharper maps: a pose that
+            # only partly covers the tool gets there once the colour model is known.
+            new_poses = sorted(refined[: len(candidates)], key=lambda r: -r[0])[: config.judged]
+            judged = []
+            for _, k, x in new_poses + refined[len(candidates):]:
+                value, f1 = judge(x)
+                judged.append((value, x))
                 trace.append(TraceEntry(f"round{round_}-judge", k, tuple(x), value, max(value, best_value)))
                 if value > best_value:
-                    best_x, best_value = x, value
+                    best_x, best_value, best_f1 = x, value, f1
+            carried = [x for _, x in sorted(judged, key=lambda j: -j[0])[: config.carried]]
             # The next round searches the likelihood of the colour model of the best pose so
             # far: once a pose overlaps the tool, its colours make a cleaner map than greyness.
             llr = fine.colour_model_at(best_x)
-            coarse_maps = [likelihood_from_model(b, llr) for b in coarse_bins]
-            fine_maps = [likelihood_from_model(b, llr) for b in fine.bins]
+            coarse_maps = with_motion([likelihood_from_model(b, llr) for b in coarse_bins], coarse_motion)
+            fine_maps = with_motion([likelihood_from_model(b, llr) for b in fine.bins], fine_motion)
     finally:
-        judge.close()
-    evaluations += sum(1 for t in trace if "-fine-" in t.stage) + judge.evaluations
-    return best_x, float(best_value), trace, evaluations
+        f1_judge.close()
+    evaluations += sum(1 for t in trace if "-fine-" in t.stage) + f1_judge.evaluations
+    return best_x, float(best_value), float(best_f1), trace, evaluations

@@ -28,7 +28,9 @@ class CalibrationConfig:
     stochastic branch-and-bound); `"robust"` (the default) is the staged search described in
     docs/calibration.md. `iterations` is the branch-and-bound's: None takes the method's
     default (paper: 300; robust: `coarse_iterations` per restart). Lengths in `*_px` are
-    full-resolution pixels."""
+    full-resolution pixels. `channels_beside_lens` (robust): the arms' bases (`base_pose`,
+    the instrument channel exits) sit beside the lens, out of view, so poses that show
+    one are rejected; switch it off for robots whose tool entry can be in the image."""
 
     method: Method = "robust"
     iterations: int | None = None
@@ -46,6 +48,9 @@ class CalibrationConfig:
     edge_px: float = 6.0
     rounds: int = 2
     judged: int = 3
+    carried: int = 2
+    motion_weight: float = 1.0
+    channels_beside_lens: bool = True
     coarse_blur_px: float = 8.0
     local_starts: int = 8
     local_evaluations: int = 150

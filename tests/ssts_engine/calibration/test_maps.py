@@ -9,6 +9,8 @@ from ssts_engine.calibration._maps import (
     colour_model,
     greyness_map,
     likelihood_from_model,
+    motion_maps,
+    shows_any,
 )
 from ssts_engine.geometry import camera_correction, make_transform, rotation_matrix
 from ssts_engine.kinematics import ArmJoints
@@ -103,3 +105,42 @@ def test_score_is_deterministic_and_bounded(edge_px):
         T = camera_correction(rng.normal(0, 0.1, 3), rng.normal(0, 5, 3), np.array([0, 0, 30.0]))
         v = score(T)
         assert -1.0 <= v <= 1.0 and v == score(T)
+
+
+def test_motion_maps_light_up_what_moves_and_leave_the_static_scene_dark():
+    rng = np.random.default_rng(0)
+    background = rng.integers(60, 200, (60, 80, 3)).astype(np.uint8)  # textured, static
+    frames = []
+    for k in range(5):
+        f = background.copy()
+        f[20:30, 10 + 12 * k: 20 + 12 * k] = (128, 128, 128)  # a grey block moving right
+        frames.append(f)
+    maps = motion_maps(frames)
+    assert len(maps) == 5 and all(m.shape == (60, 80) and m.dtype == np.float32 for m in maps)
+    block = maps[2][21:29, 35:43]
+    assert block.mean() > 0.5
+    assert maps[2][40:, :].mean() < 0.05, "the static background stays dark"
+
+
+def test_motion_maps_of_too_few_frames_are_zero():
+    frames = [np.full((8, 8, 3), v, np.uint8) for v in (10, 200)]
+    assert all(not m.any() for m in motion_maps(frames))
+
+
+def test_channel_exits_beside_the_lens_are_out_of_view():
+    beside = np.array([[-7.1, 4.8, 1.6]])  # as on a STRAS-like endoscope: 7 mm off axis, 1.6 mm ahead
+    ahead = np.array([[0.0, 0.0, 30.0]])
+    behind = np.array([[0.0, 0.0, -30.0]])
+    assert not shows_any(np.eye(4), beside, CAMERA)
+    assert shows_any(np.eye(4), ahead, CAMERA)
+    assert not shows_any(np.eye(4), behind, CAMERA)
+    assert shows_any(np.eye(4), np.concatenate([beside, ahead]), CAMERA)
+
+
+def test_a_pose_that_shows_a_hidden_point_scores_the_minimum():
+    tubes, maps = _scene(JOINTS)
+    base = ARM.T_robot_arm[:3, 3][None, :]  # 25 mm ahead of the lens, in view
+    free = SampledMapScore(maps, CAMERA, tubes, ring_px=4.0)
+    constrained = SampledMapScore(maps, CAMERA, tubes, ring_px=4.0, hidden_points_robot=base)
+    assert free(T_TRUE) > 0.5
+    assert constrained(T_TRUE) == -1.0
