@@ -338,3 +338,37 @@ def test_text_inputs_load_and_their_errors_name_the_file(tmp_path: Path) -> None
         io.load_joint_log(bad, surgery)
     with pytest.raises(JointLogError, match=r"nowhere\.csv"):
         io.load_joint_log(tmp_path / "nowhere.csv", surgery)
+
+
+def test_a_labels_folder_reads_back_by_frame_index(tmp_path: Path) -> None:
+    folder = tmp_path / "labels"
+    for i in (3, 12):
+        mask = np.zeros((6, 8), np.uint8)
+        mask[i % 6, :] = 1
+        io.write_mask_png(folder / io.mask_filename(i), mask)
+    masks = io.read_mask_folder(folder)
+    assert sorted(masks) == [3, 12]
+    assert masks[3][3].all() and masks[3].sum() == 8 and masks[12][0].all()
+
+
+def test_bad_labels_folders_are_named(tmp_path: Path) -> None:
+    with pytest.raises(SstsError, match="no such folder"):
+        io.read_mask_folder(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SstsError, match=r"no NNNNN\.png"):
+        io.read_mask_folder(tmp_path / "empty")
+    io.write_mask_png(tmp_path / "odd" / "frame_a.png", np.zeros((4, 4), np.uint8))
+    with pytest.raises(SstsError, match=r"frame_a\.png"):
+        io.read_mask_folder(tmp_path / "odd")
+
+
+def test_pictures_are_written_as_rgb(tmp_path: Path) -> None:
+    picture = np.zeros((4, 5, 3), np.uint8)
+    picture[..., 0] = 200  # red
+    io.write_image(tmp_path / "p.png", picture)
+    back = cv2.imread(str(tmp_path / "p.png"))
+    assert back.shape == (4, 5, 3) and (back[..., 2] == 200).all() and (back[..., 0] == 0).all()
+    with pytest.raises(ValueError, match=r"\.gif"):
+        io.write_image(tmp_path / "p.gif", picture)
+    io.write_text(tmp_path / "r.html", "<p>é</p>")
+    assert (tmp_path / "r.html").read_text(encoding="utf-8") == "<p>é</p>"
