@@ -26,6 +26,7 @@ from torch import Tensor
 
 from ..errors import SstsError, TrainingDataError
 from ._augment import AugmentConfig, augment
+from ._checks import check_binary_mask
 from ._device import resolve_device
 from ._preprocess import check_frame, images_to_tensor, masks_to_tensor
 from .network import SstsFcn, load_resnet18_weights
@@ -379,10 +380,7 @@ def _check_data(images: Sequence[NDArray[np.uint8]], masks: Sequence[NDArray[Any
                 f"masks[{i}] has shape {mask.shape} but images[{i}] is {image.shape[:2]}; "
                 "a mask must be on its frame's pixel grid"
             )
-        if mask.dtype != np.bool_ and not np.issubdtype(mask.dtype, np.integer):
-            raise TrainingDataError(f"masks[{i}] has dtype {mask.dtype}; expected uint8 (or bool) 0/1")
-        if mask.size and (mask.min() < 0 or mask.max() > 1):
-            raise TrainingDataError(
-                f"masks[{i}] holds values in [{mask.min()}, {mask.max()}]; expected 0/1 "
-                "(for a 0/255 mask pass mask > 0)"
-            )
+        try:
+            check_binary_mask(mask, f"masks[{i}]")
+        except SstsError as exc:
+            raise TrainingDataError(str(exc)) from exc

@@ -6,21 +6,10 @@ from ssts_engine.errors import SstsError
 from ssts_engine.grabcut_cost import GrabCutSettings
 from ssts_engine.segmentation import grabcut_baseline
 
-SHAPE = (120, 160)
+from .scenes import SHAPE, bar, tool_image
 
-
-def _bar(rows=(50, 70), cols=(20, 160)) -> np.ndarray:
-    m = np.zeros(SHAPE, np.uint8)
-    m[rows[0] : rows[1], cols[0] : cols[1]] = 1
-    return m
-
-
-def _image(rng: np.random.Generator) -> np.ndarray:
-    """A grey tool on textured reddish tissue, RGB."""
-    image = np.empty((*SHAPE, 3), np.float64)
-    image[:] = (170, 50, 45)
-    image[_bar().astype(bool)] = (150, 150, 150)
-    return np.clip(image + rng.normal(0, 8, image.shape), 0, 255).astype(np.uint8)
+_bar = bar
+_image = tool_image
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:

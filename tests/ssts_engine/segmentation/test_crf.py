@@ -4,21 +4,15 @@ import pytest
 from ssts_engine.errors import SstsError
 from ssts_engine.segmentation import CrfConfig, dense_crf, refine_probability
 
-SHAPE = (120, 160)
+from .scenes import SHAPE, bar, tool_image
 
 
-def _bar(rows=(50, 70), cols=(25, 160)) -> np.ndarray:
-    m = np.zeros(SHAPE, np.uint8)
-    m[rows[0] : rows[1], cols[0] : cols[1]] = 1
-    return m
+def _bar(rows: tuple[int, int] = (50, 70), cols: tuple[int, int] = (25, 160)) -> np.ndarray:
+    return bar(rows, cols)
 
 
 def _image(rng: np.random.Generator) -> np.ndarray:
-    """A grey tool on textured reddish tissue, RGB."""
-    image = np.empty((*SHAPE, 3), np.float64)
-    image[:] = (170, 55, 45)
-    image[_bar().astype(bool)] = (150, 150, 155)
-    return np.clip(image + rng.normal(0, 8, image.shape), 0, 255).astype(np.uint8)
+    return tool_image(rng, _bar())
 
 
 def _noisy_probability(rng: np.random.Generator) -> np.ndarray:

@@ -199,7 +199,7 @@ def test_bad_training_inputs_are_refused() -> None:
         train(images[:1], masks[:1], TINY)
     with pytest.raises(TrainingDataError, match=r"masks\[1\] has shape \(40, 50\)"):
         train(images, [masks[0], masks[1][:, :50], masks[2]], TINY)
-    with pytest.raises(TrainingDataError, match=r"masks\[2\].*0/1.*mask > 0"):
+    with pytest.raises(TrainingDataError, match=r"masks\[2\].*0 and 1.*mask > 0"):
         train(images, [masks[0], masks[1], masks[2] * 255], TINY)
     with pytest.raises(TrainingDataError, match=r"images\[0\].*RGB uint8"):
         train([images[0].astype(np.float32), *images[1:]], masks, TINY)
