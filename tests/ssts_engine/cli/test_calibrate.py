@@ -81,3 +81,7 @@ def test_bad_option_values_are_one_line(surgery_dir: Path, tmp_path: Path) -> No
     assert "outside the video" in one_line_error(done)
     done = run("synth", "--preset", "mars", "--out", str(tmp_path / "s"))
     assert "--preset" in one_line_error(done)
+
+
+def test_a_missing_option_is_one_line(tmp_path: Path) -> None:
+    assert "--video" in one_line_error(run("calibrate", "--out", str(tmp_path / "o")))

@@ -1,0 +1,161 @@
+"""The full `ssts` command: the engine's commands plus `token`, `db` and `serve`.
+
+The engine's Typer app (`ssts_engine.cli.app`) gets this module's groups added to it, so
+`ssts calibrate ...` and `ssts token create ...` are one program, and errors print as
+one `error: ...` line with exit status 2 (the engine's `main`). `token` and `db` talk to
+the database directly (settings from `SSTS_*`), so the first token exists before the
+server first runs.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.table import Table
+
+from ssts_engine import SstsError
+from ssts_engine.cli import app
+from ssts_engine.cli import main as engine_main
+
+from .auth import service as auth_service
+from .config import Settings
+from .db import migrate
+from .db.engine import transaction
+from .errors import ProblemError
+from .runtime import Runtime
+
+token_app = typer.Typer(no_args_is_help=True, help="Create, list and revoke API tokens (in the database directly).")
+db_app = typer.Typer(no_args_is_help=True, help="The service's database.")
+app.add_typer(token_app, name="token")
+app.add_typer(db_app, name="db")
+
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+class CliError(SstsError):
+    """A command that cannot be carried out; the engine's `main` prints it as one line."""
+
+
+def main() -> None:
+    engine_main()
+
+
+def _runtime() -> Runtime:
+    try:
+        settings = Settings()
+    except ValidationError as exc:
+        raise CliError(f"bad SSTS_* setting: {exc}") from exc
+    runtime = Runtime.from_settings(settings)
+    try:
+        runtime.migrate()
+    except Exception as exc:
+        runtime.close()
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CliError(f"cannot open the database {_safe_url(runtime.settings.database_url)}: {reason}") from exc
+    return runtime
+
+
+@token_app.command("create")
+def token_create(
+    org: Annotated[str, typer.Option("--org", help="Organisation the token acts for; created if new.")],
+    name: Annotated[str, typer.Option("--name", help="A label to tell tokens apart.")] = "",
+) -> None:
+    """Make a token. It is shown once, alone on the last line: store it now."""
+    if not org.strip():
+        raise CliError("--org must not be empty")
+    runtime = _runtime()
+    try:
+        with transaction(runtime.sessions) as session:
+            made = auth_service.create_token(session, org, name)
+            token_id, org_name = made.token.id, made.token.organisation.name
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
+    finally:
+        runtime.close()
+    if made.organisation_created:
+        err.print(f"created organisation {org_name!r}")
+    err.print(f"token {token_id} for organisation {org_name!r}" + (f" ({name})" if name else "") + ":")
+    print(made.secret)
+
+
+@token_app.command("list")
+def token_list(
+    org: Annotated[str | None, typer.Option("--org", help="Only this organisation's tokens.")] = None,
+) -> None:
+    """List tokens (never their secrets)."""
+    runtime = _runtime()
+    try:
+        with transaction(runtime.sessions) as session:
+            tokens = auth_service.list_tokens(session, org)
+            rows = [
+                (
+                    str(t.id),
+                    t.organisation.name,
+                    t.name,
+                    t.prefix + "...",
+                    f"{t.created_at:%Y-%m-%d %H:%M}",
+                    f"{t.revoked_at:%Y-%m-%d %H:%M}" if t.revoked_at else "",
+                )
+                for t in tokens
+            ]
+    except ProblemError as exc:
+        raise CliError(exc.detail) from exc
+    finally:
+        runtime.close()
+    table = Table("id", "organisation", "name", "token", "created (UTC)", "revoked (UTC)")
+    for row in rows:
+        table.add_row(*row)
+    Console().print(table)
+
+
+@token_app.command("revoke")
+def token_revoke(token_id: Annotated[int, typer.Argument(help="The token's id, from `ssts token list`.")]) -> None:
+    """Revoke a token: requests with it get 401 from now on."""
+    runtime = _runtime()
+    try:
+        with transaction(runtime.sessions) as session:
+            token = auth_service.revoke_token(session, token_id)
+            org_name = token.organisation.name
+    except ProblemError as exc:
+        raise CliError(exc.detail) from exc
+    finally:
+        runtime.close()
+    err.print(f"revoked token {token_id} of organisation {org_name!r}")
+
+
+@db_app.command("upgrade")
+def db_upgrade() -> None:
+    """Apply the database migrations (alembic upgrade head); the server also does this on start-up."""
+    runtime = _runtime()
+    try:
+        revision = migrate.current_revision(runtime.engine)
+    finally:
+        runtime.close()
+    err.print(f"database {_safe_url(runtime.settings.database_url)} is at revision {revision}")
+
+
+@app.command("serve")
+def serve(
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port to listen on.")] = 8000,
+) -> None:
+    """Run the API server (settings from SSTS_* variables; migrations applied on start-up)."""
+    import uvicorn
+
+    from .app import create_app
+
+    # The jobs slice adds the in-process worker to the app's lifespan, and `ssts worker` beside this.
+    uvicorn.run(create_app(Settings()), host=host, port=port, log_level="info")
+
+
+def _safe_url(url: str) -> str:
+    """The URL without a password."""
+    from sqlalchemy.engine import make_url
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:
+        return url.split("@")[-1]

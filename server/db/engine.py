@@ -1,0 +1,79 @@
+"""Engines and sessions: one engine per program, one session per request or task."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+SessionFactory = sessionmaker[Session]
+
+log = logging.getLogger("ssts.server")
+
+
+def make_engine(url: str, **kwargs: Any) -> Engine:
+    """An engine for `url`; SQLite gets foreign keys on, a busy timeout and WAL journaling."""
+    if url.startswith("sqlite"):
+        connect_args = {"check_same_thread": False, "timeout": 30}
+        engine = create_engine(url, connect_args=connect_args, **kwargs)
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+            cursor = dbapi_connection.cursor()
+            # SQLite ignores ON DELETE CASCADE unless asked, per connection.
+            cursor.execute("PRAGMA foreign_keys=ON")
+            # Readers do not block the writer (health checks while an upload commits).
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.close()
+
+        return engine
+    connect_args = {"connect_timeout": 5} if url.startswith("postgresql") else {}
+    return create_engine(url, pool_pre_ping=True, connect_args=connect_args, **kwargs)
+
+
+def make_session_factory(engine: Engine) -> SessionFactory:
+    # Objects stay readable after commit: responses are built from them after the transaction.
+    return sessionmaker(engine, expire_on_commit=False)
+
+
+def on_commit(session: Session, action: Callable[[], None]) -> None:
+    """Run `action` once the session's transaction has committed (e.g. delete files it released)."""
+    session.info.setdefault("on_commit", []).append(action)
+
+
+def on_rollback(session: Session, action: Callable[[], None]) -> None:
+    """Run `action` if the session's transaction rolls back (e.g. delete files it had just stored)."""
+    session.info.setdefault("on_rollback", []).append(action)
+
+
+@contextmanager
+def transaction(factory: SessionFactory) -> Iterator[Session]:
+    """A session whose work is committed at the end of the block, or rolled back on an error.
+
+    Services only flush; this is where requests (through `SessionDep`), commands and tasks
+    commit. Actions registered with `on_commit` / `on_rollback` run afterwards.
+    """
+    with factory() as session:
+        try:
+            yield session
+            session.commit()
+        except BaseException:
+            session.rollback()
+            session.info.pop("on_commit", None)
+            _run(session.info.pop("on_rollback", []))
+            raise
+        session.info.pop("on_rollback", None)
+        _run(session.info.pop("on_commit", []))
+
+
+def _run(actions: list[Callable[[], None]]) -> None:
+    # The transaction is settled: a failed clean-up must not turn the request into an error.
+    for action in actions:
+        try:
+            action()
+        except Exception:
+            log.exception("after-transaction action %r failed", action)

@@ -1,0 +1,43 @@
+"""FastAPI dependencies shared by every resource: the runtime, a session per request, storage."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from .config import Settings
+from .db.engine import transaction
+from .runtime import Runtime
+from .storage import Storage
+
+
+def get_runtime(request: Request) -> Runtime:
+    runtime: Runtime = request.app.state.runtime
+    return runtime
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+
+
+def get_settings(runtime: RuntimeDep) -> Settings:
+    return runtime.settings
+
+
+def get_storage(runtime: RuntimeDep) -> Storage:
+    return runtime.storage
+
+
+def get_session(runtime: RuntimeDep) -> Iterator[Session]:
+    """A session committed when the route returns, rolled back when it raises."""
+    with transaction(runtime.sessions) as session:
+        yield session
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StorageDep = Annotated[Storage, Depends(get_storage)]
+# scope="function": the commit happens before the response is sent, so a client that got
+# 201 reads its surgery back on the next request, and a failed commit is a 500, not a lie.
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]

@@ -1,0 +1,260 @@
+"""Upload bodies, streamed into storage: the raw request body or a multipart `file` field.
+
+The body is read in the pieces the ASGI server delivers, regrouped into `chunk_bytes`
+pieces, and written to a storage staging file off the event loop; it is never held whole
+in memory. Multipart bodies are parsed as they stream (python-multipart's parser, without
+Starlette's spooled temporary files), so a file is written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from python_multipart.exceptions import MultipartParseError
+from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+
+from .errors import BadRequest, PayloadTooLarge, UnprocessableContent
+from .storage import StagedObject, Storage
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
+
+FILE_FIELD = "file"
+# Other multipart fields are skipped, but their headers are parsed: bound them.
+_MAX_PART_HEADERS = 16
+_MAX_HEADER_BYTES = 8 * 1024
+# What a multipart body may hold besides the file: boundaries, part headers, small fields.
+_MULTIPART_SLACK = 64 * 1024
+
+
+class UploadTooLarge(PayloadTooLarge):
+    """The body is larger than the server's limit for this kind of upload."""
+
+    slug = "upload-too-large"
+    title = "Upload too large"
+
+
+class UploadEmpty(UnprocessableContent):
+    """The body (or its multipart `file` field) holds no bytes."""
+
+    slug = "upload-empty"
+    title = "Empty upload"
+
+
+class MultipartInvalid(BadRequest):
+    """A multipart/form-data body that cannot be parsed, or without exactly one `file` field."""
+
+    slug = "multipart-invalid"
+    title = "Invalid multipart body"
+
+
+@dataclass
+class UploadMeta:
+    """What the client said about the file (informational only: never used as a path)."""
+
+    filename: str | None = None
+    content_type: str | None = None
+
+
+class UploadBody:
+    """The file of an upload request, as chunks; `meta` is filled in as the body is read."""
+
+    def __init__(self, request: Request, *, limit: int, chunk_bytes: int, what: str) -> None:
+        self.request = request
+        self.limit = limit
+        self.chunk_bytes = chunk_bytes
+        self.what = what
+        self.meta = UploadMeta()
+        content_type, options = parse_options_header(request.headers.get("content-type"))
+        self.multipart = content_type == b"multipart/form-data"
+        self._boundary = options.get(b"boundary")
+        if not self.multipart:
+            self.meta.content_type = request.headers.get("content-type")
+
+    def check_declared_length(self) -> None:
+        """Refuse at once a body whose Content-Length is over the limit, before reading it."""
+        declared = self.request.headers.get("content-length")
+        if declared is None or not declared.isdigit():
+            return
+        if int(declared) > self.limit + (_MULTIPART_SLACK if self.multipart else 0):
+            raise self._too_large(int(declared))
+
+    async def chunks(self) -> AsyncIterator[bytes]:
+        """The file's bytes in pieces of about `chunk_bytes`.
+
+        Raises:
+            UploadTooLarge: more than `limit` bytes.
+            UploadEmpty: no bytes.
+            MultipartInvalid: a broken multipart body, or none or several `file` fields.
+        """
+        source = self._multipart_file() if self.multipart else self._raw()
+        buffer = bytearray()
+        total = 0
+        async for piece in source:
+            total += len(piece)
+            if total > self.limit:
+                raise self._too_large(None)
+            buffer += piece
+            if len(buffer) >= self.chunk_bytes:
+                yield bytes(buffer)
+                buffer.clear()
+        if total == 0:
+            where = f"the multipart field '{FILE_FIELD}'" if self.multipart else "the request body"
+            raise UploadEmpty(f"{where} is empty: send the {self.what} file's bytes")
+        if buffer:
+            yield bytes(buffer)
+
+    async def _raw(self) -> AsyncIterator[bytes]:
+        async for piece in self.request.stream():
+            if piece:
+                yield piece
+
+    async def _multipart_file(self) -> AsyncIterator[bytes]:
+        if not self._boundary:
+            raise MultipartInvalid("the multipart/form-data Content-Type has no boundary parameter")
+        state = _MultipartState()
+        parser = MultipartParser(
+            self._boundary,
+            state.callbacks(),
+            max_header_count=_MAX_PART_HEADERS,
+            max_header_size=_MAX_HEADER_BYTES,
+        )
+        received = 0
+        try:
+            async for piece in self.request.stream():
+                received += len(piece)
+                if received > self.limit + _MULTIPART_SLACK:
+                    raise self._too_large(None)
+                parser.write(piece)
+                if state.error:
+                    raise MultipartInvalid(state.error)
+                for data in state.take():
+                    yield data
+            parser.finalize()
+        except MultipartParseError as exc:
+            raise MultipartInvalid(f"the multipart/form-data body cannot be parsed ({exc})") from exc
+        if state.error:
+            raise MultipartInvalid(state.error)
+        for data in state.take():
+            yield data
+        if not state.ended:
+            raise MultipartInvalid("the multipart/form-data body ends before its closing boundary (cut short?)")
+        if state.files == 0:
+            raise MultipartInvalid(
+                f"the multipart/form-data body has no '{FILE_FIELD}' field; send the {self.what} as the "
+                f"'{FILE_FIELD}' field, or as the raw request body"
+            )
+        self.meta.filename, self.meta.content_type = state.filename, state.content_type
+
+    def _too_large(self, declared: int | None) -> UploadTooLarge:
+        size = f" ({declared} bytes declared)" if declared is not None else ""
+        return UploadTooLarge(
+            f"the {self.what} is larger than this server's limit of {self.limit} bytes{size}; "
+            "send a smaller file, or ask the operator to raise the limit",
+            limit_bytes=self.limit,
+        )
+
+
+class _MultipartState:
+    """Callbacks of python-multipart's parser that keep only the `file` field's bytes."""
+
+    def __init__(self) -> None:
+        self.pending: list[bytes] = []
+        self.in_file = False
+        self.files = 0
+        self.ended = False
+        self.error: str | None = None
+        self.filename: str | None = None
+        self.content_type: str | None = None
+        self._headers: dict[bytes, bytes] = {}
+        self._field = b""
+        self._value = b""
+
+    def callbacks(self) -> MultipartCallbacks:
+        return {
+            "on_part_begin": self._part_begin,
+            "on_header_field": self._header_field,
+            "on_header_value": self._header_value,
+            "on_header_end": self._header_end,
+            "on_headers_finished": self._headers_finished,
+            "on_part_data": self._part_data,
+            "on_part_end": self._part_end,
+            "on_end": self._end,
+        }
+
+    def take(self) -> list[bytes]:
+        out, self.pending = self.pending, []
+        return out
+
+    def _part_begin(self) -> None:
+        self._headers = {}
+        self.in_file = False
+
+    def _header_field(self, data: bytes, start: int, end: int) -> None:
+        self._field += data[start:end]
+
+    def _header_value(self, data: bytes, start: int, end: int) -> None:
+        self._value += data[start:end]
+
+    def _header_end(self) -> None:
+        self._headers[self._field.lower()] = self._value
+        self._field, self._value = b"", b""
+
+    def _headers_finished(self) -> None:
+        _, options = parse_options_header(self._headers.get(b"content-disposition"))
+        if options.get(b"name") != FILE_FIELD.encode():
+            return
+        self.files += 1
+        if self.files > 1:
+            self.error = f"the multipart/form-data body has {self.files} '{FILE_FIELD}' fields; send exactly one"
+            return
+        self.in_file = True
+        raw_name = options.get(b"filename")
+        if raw_name:
+            # Informational: the last path component, printable, bounded.
+            name = raw_name.decode("utf-8", "replace").replace("\\", "/").rsplit("/", 1)[-1]
+            self.filename = "".join(c for c in name if c.isprintable())[:255] or None
+        content_type = self._headers.get(b"content-type")
+        if content_type:
+            self.content_type = content_type.decode("latin-1")[:200]
+
+    def _part_data(self, data: bytes, start: int, end: int) -> None:
+        if self.in_file and self.error is None:
+            self.pending.append(data[start:end])
+
+    def _part_end(self) -> None:
+        self.in_file = False
+
+    def _end(self) -> None:
+        self.ended = True
+
+
+async def read_small_body(request: Request, limit: int, what: str) -> bytes:
+    """A body that is parsed in memory (a JSON document), refused past `limit` bytes."""
+    declared = request.headers.get("content-length")
+    too_large = PayloadTooLarge(f"the {what} is larger than {limit} bytes; send a smaller one", limit_bytes=limit)
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise too_large
+    body = bytearray()
+    async for piece in request.stream():
+        body += piece
+        if len(body) > limit:
+            raise too_large
+    return bytes(body)
+
+
+async def stage(storage: Storage, body: UploadBody) -> StagedObject:
+    """Write the upload's bytes to a staging file of `storage` (discarded if anything fails)."""
+    body.check_declared_length()
+    staged = await run_in_threadpool(storage.stage)
+    try:
+        async for chunk in body.chunks():
+            await run_in_threadpool(staged.write, chunk)
+    except BaseException:
+        staged.discard()
+        raise
+    return staged

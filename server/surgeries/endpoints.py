@@ -1,0 +1,219 @@
+"""`/v1/surgeries`: create, read, list and delete surgeries; upload their video and joint log."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, Response, status
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
+
+from ..auth.deps import CurrentOrg
+from ..auth.errors import TokenInvalid, TokenMissing
+from ..auth.models import Organisation
+from ..deps import RuntimeDep, SessionDep, StorageDep
+from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, problem_responses
+from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, read_small_body, stage
+from . import service
+from .errors import (
+    JointLogDoesNotCoverVideo,
+    JointLogInvalid,
+    SurgeryDescriptionInvalid,
+    SurgeryNotFound,
+    UploadNotFound,
+    VideoDoesNotMatchCamera,
+    VideoNotCoveredByJointLog,
+    VideoUnreadable,
+)
+from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, VideoUpload
+
+router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
+
+# A description is a few kB; the limit keeps a runaway body out of memory.
+DESCRIPTION_MAX_BYTES = 1024 * 1024
+
+_DESCRIPTION_EXAMPLE: dict[str, Any] = {
+    "name": "porcine-07",
+    "camera": {"width": 760, "height": 570, "fx": 560.0, "fy": 560.0, "cx": 383.0, "cy": 281.0},
+    "robot": {
+        "arms": [
+            {
+                "name": "left",
+                "base_pose": [[1, 0, 0, -7.0], [0, 1, 0, 4.0], [0, 0, 1, 2.0], [0, 0, 0, 1]],
+                "diameter_mm": 3.2,
+                "bending_length_mm": 16.0,
+                "tip_length_mm": 6.0,
+                "joints": {"rotation": "left.rotation", "insertion": "left.translation", "bending": "left.bending"},
+            }
+        ]
+    },
+    "hand_eye_guess": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1.5], [0, 0, 0, 1]],
+}
+
+
+def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
+    return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, *errors)
+
+
+def _upload_body(what: str) -> dict[str, Any]:
+    """OpenAPI for a body read as a stream: raw bytes, or a multipart `file` field."""
+    binary = {"type": "string", "format": "binary"}
+    return {
+        "requestBody": {
+            "required": True,
+            "description": f"The {what}: the raw request body, or the `file` field of a multipart/form-data body.",
+            "content": {
+                "application/octet-stream": {"schema": binary},
+                "multipart/form-data": {
+                    "schema": {"type": "object", "properties": {"file": binary}, "required": ["file"]}
+                },
+            },
+        }
+    }
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    summary="Create a surgery from its description",
+    description="The body is the surgery description JSON of docs/surgery-format.md, checked by the engine's parser.",
+    responses=_errors(SurgeryDescriptionInvalid, PayloadTooLarge),
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {
+                    "schema": {"type": "object", "description": "A surgery description (docs/surgery-format.md)."},
+                    "examples": {"one arm": {"value": _DESCRIPTION_EXAMPLE}},
+                }
+            },
+        }
+    },
+)
+async def create_surgery(request: Request, org: CurrentOrg, session: SessionDep) -> SurgeryCreated:
+    # Read here, not by FastAPI: the engine's parser is the one judge of the document.
+    text = await read_small_body(request, DESCRIPTION_MAX_BYTES, "surgery description")
+    surgery = await run_in_threadpool(service.create_surgery, session, org, text)
+    return SurgeryCreated(id=surgery.id, name=surgery.name, created_at=surgery.created_at)
+
+
+@router.get("", summary="List the organisation's surgeries, newest first", responses=_errors())
+def list_surgeries(
+    org: CurrentOrg,
+    session: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=100, description="Surgeries per page.")] = 20,
+    offset: Annotated[int, Query(ge=0, description="Surgeries to skip.")] = 0,
+) -> SurgeryPage:
+    items, total = service.list_surgeries(session, org, limit, offset)
+    return SurgeryPage(items=[SurgeryOut.of(s) for s in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{surgery_id}", summary="A surgery with its uploads", responses=_errors(SurgeryNotFound))
+def get_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> SurgeryOut:
+    return SurgeryOut.of(service.get_surgery(session, org, surgery_id))
+
+
+@router.delete(
+    "/{surgery_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    summary="Delete a surgery, its uploads, jobs, results and files",
+    responses=_errors(SurgeryNotFound),
+)
+def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+    service.delete_surgery(session, storage, org, surgery_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.put(
+    "/{surgery_id}/video",
+    summary="Upload (or replace) the surgery's video",
+    description=(
+        "Streamed to storage, then decoded whole: its frame size must be the camera's, and a stored joint "
+        "log must span its frames. A refused upload leaves nothing stored."
+    ),
+    responses=_errors(
+        SurgeryNotFound,
+        UploadTooLarge,
+        UploadEmpty,
+        MultipartInvalid,
+        VideoUnreadable,
+        VideoDoesNotMatchCamera,
+        VideoNotCoveredByJointLog,
+    ),
+    openapi_extra=_upload_body("video (MP4, MKV, ...)"),
+)
+async def put_video(
+    surgery_id: uuid.UUID, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
+) -> VideoUpload:
+    await _before_streaming(session, org, surgery_id)
+    settings = runtime.settings
+    body = UploadBody(request, limit=settings.max_upload_bytes, chunk_bytes=settings.upload_chunk_bytes, what="video")
+    staged = await stage(runtime.storage, body)
+    try:
+        upload = await run_in_threadpool(
+            service.attach_video, session, runtime.storage, org, surgery_id, staged, body.meta
+        )
+    finally:
+        # After a commit the staging file has become the stored file, and this does nothing.
+        staged.discard()
+    return VideoUpload.of(upload)
+
+
+@router.put(
+    "/{surgery_id}/joints",
+    summary="Upload (or replace) the surgery's joint log CSV",
+    description=(
+        "Parsed against the surgery's robot description (docs/surgery-format.md, 'The joint log'); with a "
+        "video, it must span every frame. A refused upload leaves nothing stored."
+    ),
+    responses=_errors(
+        SurgeryNotFound, UploadTooLarge, UploadEmpty, MultipartInvalid, JointLogInvalid, JointLogDoesNotCoverVideo
+    ),
+    openapi_extra=_upload_body("joint log CSV"),
+)
+async def put_joints(
+    surgery_id: uuid.UUID, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
+) -> JointLogUpload:
+    await _before_streaming(session, org, surgery_id)
+    settings = runtime.settings
+    body = UploadBody(
+        request, limit=settings.max_joint_log_bytes, chunk_bytes=settings.upload_chunk_bytes, what="joint log"
+    )
+    staged = await stage(runtime.storage, body)
+    try:
+        upload = await run_in_threadpool(
+            service.attach_joints, session, runtime.storage, org, surgery_id, staged, body.meta
+        )
+    finally:
+        staged.discard()
+    return JointLogUpload.of(upload)
+
+
+@router.delete(
+    "/{surgery_id}/video",
+    status_code=status.HTTP_204_NO_CONTENT,
+    summary="Remove the surgery's video",
+    responses=_errors(SurgeryNotFound, UploadNotFound),
+)
+def delete_video(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+    service.delete_upload(session, storage, org, surgery_id, "video")
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.delete(
+    "/{surgery_id}/joints",
+    status_code=status.HTTP_204_NO_CONTENT,
+    summary="Remove the surgery's joint log",
+    responses=_errors(SurgeryNotFound, UploadNotFound),
+)
+def delete_joints(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+    service.delete_upload(session, storage, org, surgery_id, "joints")
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+async def _before_streaming(session: Session, org: Organisation, surgery_id: uuid.UUID) -> None:
+    """Refuse an unknown surgery before reading a byte of the body, then end the read transaction:
+    no connection should sit idle in a transaction while a large body streams in."""
+    await run_in_threadpool(service.get_surgery, session, org, surgery_id)
+    await run_in_threadpool(session.rollback)  # nothing was written

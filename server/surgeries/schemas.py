@@ -1,0 +1,100 @@
+"""The API shapes of surgeries and uploads (separate from the ORM models)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import uuid
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from .models import Surgery, Upload
+
+
+class VideoInfo(BaseModel):
+    frame_count: int = Field(description="Decoded frames; frames are numbered 0 to frame_count - 1.")
+    fps: float = Field(description="The container's average frame rate (display only: frames have timestamps).")
+    width: int
+    height: int
+    first_time_s: float = Field(description="Timestamp of frame 0, seconds from the stream's start.")
+    last_time_s: float = Field(description="Timestamp of the last frame.")
+
+
+class JointLogInfo(BaseModel):
+    clock: Literal["time_s", "frame"] = Field(description="The log's clock column.")
+    rows: int
+    first: float = Field(description="First clock value (seconds, or 0-based frame index).")
+    last: float = Field(description="Last clock value.")
+    columns: list[str] = Field(description="The joint columns the surgery's arms read.")
+
+
+class _UploadBase(BaseModel):
+    id: uuid.UUID
+    size_bytes: int
+    sha256: str = Field(description="SHA-256 of the uploaded bytes, hex.")
+    filename: str | None = Field(description="The file name the client sent, if any (informational).")
+    content_type: str | None
+    created_at: dt.datetime
+
+
+class VideoUpload(_UploadBase):
+    kind: Literal["video"] = "video"
+    info: VideoInfo
+
+    @classmethod
+    def of(cls, upload: Upload) -> VideoUpload:
+        return cls.model_validate({**_upload_fields(upload), "info": VideoInfo.model_validate(upload.info)})
+
+
+class JointLogUpload(_UploadBase):
+    kind: Literal["joints"] = "joints"
+    info: JointLogInfo
+
+    @classmethod
+    def of(cls, upload: Upload) -> JointLogUpload:
+        return cls.model_validate({**_upload_fields(upload), "info": JointLogInfo.model_validate(upload.info)})
+
+
+class SurgeryCreated(BaseModel):
+    id: uuid.UUID
+    name: str
+    created_at: dt.datetime
+
+
+class SurgeryOut(BaseModel):
+    id: uuid.UUID
+    name: str = Field(description="The description's `name`.")
+    description: dict[str, Any] = Field(description="The surgery description as posted (docs/surgery-format.md).")
+    created_at: dt.datetime
+    video: VideoUpload | None = Field(description="The uploaded video, or null.")
+    joints: JointLogUpload | None = Field(description="The uploaded joint log, or null.")
+
+    @classmethod
+    def of(cls, surgery: Surgery) -> SurgeryOut:
+        video, joints = surgery.upload("video"), surgery.upload("joints")
+        return cls(
+            id=surgery.id,
+            name=surgery.name,
+            description=surgery.description,
+            created_at=surgery.created_at,
+            video=VideoUpload.of(video) if video else None,
+            joints=JointLogUpload.of(joints) if joints else None,
+        )
+
+
+class SurgeryPage(BaseModel):
+    items: list[SurgeryOut] = Field(description="Newest first.")
+    total: int = Field(description="Surgeries of the organisation in all pages.")
+    limit: int
+    offset: int
+
+
+def _upload_fields(upload: Upload) -> dict[str, Any]:
+    return {
+        "id": upload.id,
+        "size_bytes": upload.size_bytes,
+        "sha256": upload.sha256,
+        "filename": upload.filename,
+        "content_type": upload.content_type,
+        "created_at": upload.created_at,
+    }

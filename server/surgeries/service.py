@@ -1,0 +1,285 @@
+"""The rules of surgeries and their uploads: what is accepted, what is checked against what.
+
+A surgery's description is checked by the engine's parser; a video by decoding it whole
+(`ssts_engine.io.probe_video`) and comparing its frame size with the camera; a joint log
+by the engine's parser against the robot description and, with a video, by checking that
+it spans every frame. A refused upload leaves nothing behind: its staging file is
+discarded by the caller, and a file stored during a transaction that rolls back is deleted.
+"""
+
+from __future__ import annotations
+
+import json
+import uuid
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from ssts_engine import JointLog, JointLogError, Surgery, SurgeryFormatError, VideoError, joints_at_frames
+from ssts_engine.io import VideoInfo, probe_video
+from ssts_engine.joints import parse_joint_log
+from ssts_engine.surgery import parse_surgery, surgery_from_dict
+
+from ..auth.models import Organisation
+from ..db import references
+from ..db.engine import on_rollback
+from ..storage import StagedObject, Storage, StoredObject
+from ..streaming import UploadMeta
+from . import models
+from .errors import (
+    JointLogDoesNotCoverVideo,
+    JointLogInvalid,
+    SurgeryDescriptionInvalid,
+    SurgeryNotFound,
+    UploadNotFound,
+    VideoDoesNotMatchCamera,
+    VideoNotCoveredByJointLog,
+    VideoUnreadable,
+)
+from .repository import SurgeryRepository
+
+NAME_MAX_CHARS = 200  # the surgeries.name column
+# Timestamps are stored as a file of little-endian float64 seconds, one per frame.
+TIMESTAMP_DTYPE = np.dtype("<f8")
+
+
+def create_surgery(session: Session, organisation: Organisation, text: bytes) -> models.Surgery:
+    """A surgery from its description's JSON text, checked by the engine's parser.
+
+    Raises:
+        SurgeryDescriptionInvalid: naming the field at fault (`$` for the document itself).
+    """
+    try:
+        parsed = parse_surgery(text)
+    except SurgeryFormatError as exc:
+        raise _description_error(exc) from exc
+    if len(parsed.name) > NAME_MAX_CHARS:
+        raise SurgeryDescriptionInvalid(
+            f"name: at most {NAME_MAX_CHARS} characters, got {len(parsed.name)}", field="name"
+        )
+    description = json.loads(text)  # valid JSON, an object: the parser checked both
+    return SurgeryRepository(session).add(
+        models.Surgery(organisation_id=organisation.id, name=parsed.name, description=description)
+    )
+
+
+def get_surgery(
+    session: Session, organisation: Organisation, surgery_id: uuid.UUID, *, lock: bool = False
+) -> models.Surgery:
+    """The surgery, if it belongs to `organisation` (another organisation's is not found, not forbidden).
+
+    `lock`: for a change of its uploads, so that two at once queue rather than collide.
+    """
+    surgery = SurgeryRepository(session).get(organisation.id, surgery_id, lock=lock)
+    if surgery is None:
+        raise SurgeryNotFound(f"no surgery {surgery_id} in organisation {organisation.name!r}")
+    return surgery
+
+
+def list_surgeries(
+    session: Session, organisation: Organisation, limit: int, offset: int
+) -> tuple[Sequence[models.Surgery], int]:
+    repo = SurgeryRepository(session)
+    return repo.page(organisation.id, limit, offset), repo.count(organisation.id)
+
+
+def delete_surgery(session: Session, storage: Storage, organisation: Organisation, surgery_id: uuid.UUID) -> None:
+    """Delete the surgery with everything it owns: rows now, its files once that commits."""
+    surgery = get_surgery(session, organisation, surgery_id, lock=True)
+    keys = references.keys_of_surgery(session, surgery.id)
+    SurgeryRepository(session).delete(surgery.id)
+    references.release(session, storage, keys)
+
+
+def parse_description(description: dict[str, Any]) -> Surgery:
+    """The engine's surgery from a stored description."""
+    try:
+        return surgery_from_dict(description)
+    except SurgeryFormatError as exc:
+        raise _description_error(exc) from exc
+
+
+def _description_error(exc: SurgeryFormatError) -> SurgeryDescriptionInvalid:
+    return SurgeryDescriptionInvalid(f"{exc.field}: {exc.message} (see docs/surgery-format.md)", field=exc.field)
+
+
+def attach_video(
+    session: Session,
+    storage: Storage,
+    organisation: Organisation,
+    surgery_id: uuid.UUID,
+    staged: StagedObject,
+    meta: UploadMeta,
+) -> models.Upload:
+    """Check the staged video and make it the surgery's video.
+
+    Raises:
+        VideoUnreadable: it does not decode to the end.
+        VideoDoesNotMatchCamera: its frame size is not the camera's.
+        VideoNotCoveredByJointLog: the surgery's joint log does not span its frames.
+    """
+    info = _probe(staged)  # decoding takes a while: before the row is locked
+    surgery = get_surgery(session, organisation, surgery_id, lock=True)
+    parsed = parse_description(surgery.description)
+    camera = parsed.camera
+    if (info.width, info.height) != (camera.width, camera.height):
+        raise VideoDoesNotMatchCamera(
+            f"the video's frames are {info.width}x{info.height} pixels but the surgery's camera "
+            f"(camera.width, camera.height) is {camera.width}x{camera.height}; upload the video the camera "
+            "intrinsics belong to, or create a surgery whose camera matches this video"
+        )
+    joints = surgery.upload("joints")
+    if joints is not None:
+        log = _stored_joint_log(storage, joints, parsed)
+        gap = _coverage_gap(log, parsed, info.frame_count, info.timestamps[0], info.timestamps[-1])
+        if gap:
+            raise VideoNotCoveredByJointLog(
+                f"{gap}; the surgery's stored joint log must cover its video: DELETE "
+                f"/v1/surgeries/{surgery.id}/joints first, then upload this video and a joint log that covers it"
+            )
+    stored = _commit(session, storage, staged)
+    timestamps = _store_bytes(session, storage, info.timestamps.astype(TIMESTAMP_DTYPE).tobytes())
+    upload = models.Upload(
+        kind="video",
+        storage_key=stored.key,
+        size_bytes=stored.size,
+        sha256=stored.sha256,
+        filename=meta.filename,
+        content_type=meta.content_type,
+        timestamps_key=timestamps.key,
+        info={
+            "frame_count": info.frame_count,
+            "fps": info.fps,
+            "width": info.width,
+            "height": info.height,
+            "first_time_s": float(info.timestamps[0]),
+            "last_time_s": float(info.timestamps[-1]),
+        },
+    )
+    _replace(session, storage, surgery, upload)
+    return upload
+
+
+def attach_joints(
+    session: Session,
+    storage: Storage,
+    organisation: Organisation,
+    surgery_id: uuid.UUID,
+    staged: StagedObject,
+    meta: UploadMeta,
+) -> models.Upload:
+    """Check the staged joint log and make it the surgery's joint log.
+
+    Raises:
+        JointLogInvalid: the engine's parser refuses it for this surgery.
+        JointLogDoesNotCoverVideo: the surgery has a video whose frames the log does not span.
+    """
+    surgery = get_surgery(session, organisation, surgery_id, lock=True)
+    parsed = parse_description(surgery.description)
+    try:
+        log = parse_joint_log(staged.path.read_bytes(), parsed)
+    except JointLogError as exc:
+        raise JointLogInvalid(str(exc)) from exc
+    video = surgery.upload("video")
+    if video is not None:
+        gap = _coverage_gap(
+            log, parsed, video.info["frame_count"], video.info["first_time_s"], video.info["last_time_s"]
+        )
+        if gap:
+            raise JointLogDoesNotCoverVideo(f"{gap}; upload a joint log that spans every frame of the video")
+    stored = _commit(session, storage, staged)
+    upload = models.Upload(
+        kind="joints",
+        storage_key=stored.key,
+        size_bytes=stored.size,
+        sha256=stored.sha256,
+        filename=meta.filename,
+        content_type=meta.content_type,
+        info={
+            "clock": log.clock,
+            "rows": len(log),
+            "first": float(log.keys[0]),
+            "last": float(log.keys[-1]),
+            "columns": list(log.columns),
+        },
+    )
+    _replace(session, storage, surgery, upload)
+    return upload
+
+
+def delete_upload(
+    session: Session, storage: Storage, organisation: Organisation, surgery_id: uuid.UUID, kind: str
+) -> None:
+    surgery = get_surgery(session, organisation, surgery_id, lock=True)
+    old = SurgeryRepository(session).delete_upload(surgery, kind)
+    if old is None:
+        what = "video" if kind == "video" else "joint log"
+        raise UploadNotFound(f"surgery {surgery.id} has no {what}")
+    references.release(session, storage, _keys(old))
+
+
+def frame_timestamps(storage: Storage, video: models.Upload) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """The video's per-frame timestamps (seconds), as stored at upload."""
+    if video.timestamps_key is None:
+        raise ValueError(f"upload {video.id} is not a video")
+    return np.frombuffer(storage.read_bytes(video.timestamps_key), dtype=TIMESTAMP_DTYPE).astype(np.float64)
+
+
+def _probe(staged: StagedObject) -> VideoInfo:
+    try:
+        return probe_video(staged.path)
+    except VideoError as exc:
+        # The engine names the file: here that is a staging path, which means nothing to the client.
+        message = str(exc).replace(f"{staged.path}: ", "").replace(str(staged.path), "the upload")
+        raise VideoUnreadable(
+            f"the upload is not a readable video: {message}", size_bytes=staged.size
+        ) from exc
+
+
+def _coverage_gap(log: JointLog, surgery: Surgery, frame_count: int, first_s: float, last_s: float) -> str | None:
+    """Why the log does not span frames 0..frame_count-1 (timestamps first_s..last_s), or None."""
+    last_frame = frame_count - 1
+    # The engine's own rule of coverage (its tolerance at the ends), applied to the two end frames.
+    ends = joints_at_frames(log, surgery, np.array([first_s, last_s]), [0, last_frame])
+    if bool(ends.covered.all()):
+        return None
+    lo, hi = ends.log_range
+    if log.clock == "time_s":
+        return (
+            f"the joint log spans time_s {lo:.3f}-{hi:.3f} s but the video's frames 0-{last_frame} "
+            f"span {first_s:.3f}-{last_s:.3f} s"
+        )
+    return f"the joint log spans frames {int(lo)}-{int(hi)} but the video has frames 0-{last_frame}"
+
+
+def _stored_joint_log(storage: Storage, upload: models.Upload, surgery: Surgery) -> JointLog:
+    return parse_joint_log(storage.read_bytes(upload.storage_key), surgery)
+
+
+def _commit(session: Session, storage: Storage, staged: StagedObject) -> StoredObject:
+    """Move the staged file under its key; deleted again if this transaction rolls back."""
+    stored, created = staged.commit()
+    if created:
+        on_rollback(session, lambda: storage.delete(stored.key))
+    return stored
+
+
+def _store_bytes(session: Session, storage: Storage, data: bytes) -> StoredObject:
+    staged = storage.stage()
+    try:
+        staged.write(data)
+        return _commit(session, storage, staged)
+    finally:
+        staged.discard()
+
+
+def _replace(session: Session, storage: Storage, surgery: models.Surgery, upload: models.Upload) -> None:
+    old = SurgeryRepository(session).replace_upload(surgery, upload)
+    if old is not None:
+        references.release(session, storage, _keys(old))
+
+
+def _keys(upload: models.Upload) -> set[str]:
+    return {k for k in (upload.storage_key, upload.timestamps_key) if k}

@@ -1,0 +1,179 @@
+"""`ssts token|db|serve`: the commands that talk to the database directly, and the server process."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from server.cli import main
+from server.config import Settings
+
+from .helpers import assert_problem
+from .testclient import TestClient
+
+
+def ssts(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run `ssts ARGS` as the console script does, in this process: (exit status, stdout, stderr)."""
+    monkeypatch.setattr(sys, "argv", ["ssts", *args])
+    monkeypatch.setenv("COLUMNS", "200")
+    code = 0
+    try:
+        main()
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def env(monkeypatch: pytest.MonkeyPatch, client: TestClient, settings: Settings) -> None:
+    """The commands' SSTS_* settings: the database the test app serves."""
+    monkeypatch.setenv("SSTS_DATA_DIR", str(settings.data_dir))
+    monkeypatch.setenv("SSTS_DATABASE_URL", settings.database_url)
+
+
+def test_token_create_prints_the_token_last_and_it_authenticates(
+    env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], client: TestClient
+) -> None:
+    code, out, err = ssts(monkeypatch, capsys, "token", "create", "--org", "acme", "--name", "ci")
+    assert code == 0, err
+    token = out.splitlines()[-1]
+    assert out == token + "\n"  # stdout is the token alone: TOKEN=$(ssts token create ...)
+    assert token.startswith("ssts_") and len(token) > 40
+    assert "created organisation 'acme'" in err and "(ci)" in err
+    headers = {"Authorization": f"Bearer {token}"}
+    assert client.get("/v1/surgeries", headers=headers).status_code == 200
+
+    # A second token joins the existing organisation.
+    code, out, err = ssts(monkeypatch, capsys, "token", "create", "--org", "acme")
+    assert code == 0 and "created organisation" not in err
+
+
+def test_token_list_shows_tokens_but_not_secrets(
+    env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, out_a, _ = ssts(monkeypatch, capsys, "token", "create", "--org", "acme", "--name", "laptop")
+    _, out_b, _ = ssts(monkeypatch, capsys, "token", "create", "--org", "other")
+    secret_a, secret_b = out_a.strip(), out_b.strip()
+    code, out, _ = ssts(monkeypatch, capsys, "token", "list")
+    assert code == 0
+    assert "acme" in out and "other" in out and "laptop" in out
+    assert secret_a[:11] in out  # the prefix tells tokens apart
+    assert secret_a not in out and secret_b not in out
+    code, out, _ = ssts(monkeypatch, capsys, "token", "list", "--org", "other")
+    assert "other" in out and "acme" not in out
+    code, _, err = ssts(monkeypatch, capsys, "token", "list", "--org", "nobody")
+    assert code == 2 and err.strip() == "error: no organisation named 'nobody'"
+
+
+def test_token_revoke_stops_the_token(
+    env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], client: TestClient
+) -> None:
+    _, out, err = ssts(monkeypatch, capsys, "token", "create", "--org", "acme")
+    token = out.strip()
+    token_id = err.split("token ", 1)[1].split()[0]
+    headers = {"Authorization": f"Bearer {token}"}
+    assert client.get("/v1/surgeries", headers=headers).status_code == 200
+    code, _, err = ssts(monkeypatch, capsys, "token", "revoke", token_id)
+    assert code == 0 and f"revoked token {token_id}" in err
+    assert_problem(client.get("/v1/surgeries", headers=headers), 401, "token-invalid", "revoked")
+    _, out, _ = ssts(monkeypatch, capsys, "token", "list")
+    assert "UTC" in out or "-" in out  # the revoked date is listed
+
+
+def test_errors_are_one_line_and_exit_2(
+    env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = ssts(monkeypatch, capsys, "token", "revoke", "999999")
+    assert code == 2
+    assert err.strip().splitlines() == ["error: no token with id 999999; `ssts token list` shows the ids"]
+    code, _, err = ssts(monkeypatch, capsys, "token", "create", "--org", "  ")
+    assert code == 2 and err.strip() == "error: --org must not be empty"
+    code, _, err = ssts(monkeypatch, capsys, "token", "create", "--org", "o" * 201)
+    assert code == 2 and err.strip().startswith("error: organisation and token names are 1 to 200 characters")
+
+
+def test_db_upgrade_reports_the_revision(
+    env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = ssts(monkeypatch, capsys, "db", "upgrade")
+    assert code == 0 and "is at revision 0001" in err
+
+
+def test_token_create_before_any_server_ran(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    monkeypatch.setenv("SSTS_DATA_DIR", str(tmp_path / "fresh"))
+    monkeypatch.delenv("SSTS_DATABASE_URL", raising=False)
+    code, out, err = ssts(monkeypatch, capsys, "token", "create", "--org", "first")
+    assert code == 0, err
+    assert (tmp_path / "fresh" / "ssts.sqlite3").is_file()
+    assert out.strip().startswith("ssts_")
+
+
+def test_unreachable_database_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    monkeypatch.setenv("SSTS_DATA_DIR", str(tmp_path))
+    monkeypatch.setenv("SSTS_DATABASE_URL", f"sqlite:///{tmp_path / 'no' / 'folder' / 'x.sqlite3'}")
+    code, _, err = ssts(monkeypatch, capsys, "token", "list")
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: cannot open the database sqlite:///")
+
+
+def test_one_program_with_the_engine_commands(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, out, _ = ssts(monkeypatch, capsys, "--help")
+    assert code == 0
+    for command in ("calibrate", "demo", "token", "db", "serve"):
+        assert command in out
+    missing = str(tmp_path / "missing")
+    args = ["--video", missing, "--joints", missing, "--surgery", missing, "--out", str(tmp_path / "out")]
+    code, _, err = ssts(monkeypatch, capsys, "calibrate", *args)
+    assert code == 2 and err.startswith("error: surgery description") and len(err.strip().splitlines()) == 1
+    # A usage error is one line too.
+    code, _, err = ssts(monkeypatch, capsys, "token", "revoke")
+    assert code == 2 and err.strip().splitlines() == ["error: Missing argument 'token_id'."]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_serve_runs_the_api(tmp_path: Path) -> None:
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SSTS_")} | {"SSTS_DATA_DIR": str(tmp_path)}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                response = httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2)
+                break
+            except httpx.TransportError:
+                assert process.poll() is None, process.stdout.read().decode() if process.stdout else ""
+                assert time.monotonic() < deadline, "the server did not answer within 60 s"
+                time.sleep(0.2)
+        assert response.status_code == 200
+        assert response.json()["checks"] == {"database": "ok", "storage": "ok"}
+        assert httpx.get(f"http://127.0.0.1:{port}/v1/surgeries", timeout=5).status_code == 401
+        assert (tmp_path / "ssts.sqlite3").is_file()  # migrated on start-up
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
