@@ -8,11 +8,16 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
+from .calibrations.endpoints import router as calibrations_router
 from .config import Settings
 from .errors import Problem, install_handlers
 from .health.endpoints import router as health_router
+from .jobs.endpoints import router as jobs_router
+from .jobs.worker import InProcessWorker
 from .runtime import Runtime
+from .segmentations.endpoints import router as segmentations_router
 from .surgeries.endpoints import router as surgeries_router
+from .trained_models.endpoints import router as models_router
 
 API_DESCRIPTION = """\
 Self-supervised surgical tool segmentation as a service: upload a surgery's video and joint
@@ -25,7 +30,8 @@ Frames are numbered from 0.
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The API for `settings` (from the environment when None). Migrations run on start-up."""
+    """The API for `settings` (from the environment when None). Migrations run on start-up; with
+    `worker_in_process` (the default) worker threads run jobs inside this process."""
     settings = settings or Settings()
     runtime = Runtime.from_settings(settings)
 
@@ -33,10 +39,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if settings.migrate_on_startup:
             await run_in_threadpool(runtime.migrate)
-        # The jobs slice starts the in-process worker here (and stops it below).
+        worker = InProcessWorker(runtime, settings.workers) if settings.worker_in_process else None
+        if worker is not None:
+            worker.start()
         try:
             yield
         finally:
+            if worker is not None:
+                worker.stop()
             runtime.close()
 
     app = FastAPI(
@@ -49,6 +59,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     app.include_router(health_router)
     app.include_router(surgeries_router)
+    app.include_router(jobs_router)
+    app.include_router(calibrations_router)
+    app.include_router(models_router)
+    app.include_router(segmentations_router)
     _register_problem_schema(app)
     return app
 

@@ -1,4 +1,4 @@
-"""The full `ssts` command: the engine's commands plus `token`, `db` and `serve`.
+"""The full `ssts` command: the engine's commands plus `token`, `db`, `serve` and `worker`.
 
 The engine's Typer app (`ssts_engine.cli.app`) gets this module's groups added to it, so
 `ssts calibrate ...` and `ssts token create ...` are one program, and errors print as
@@ -44,11 +44,7 @@ def main() -> None:
 
 
 def _runtime() -> Runtime:
-    try:
-        settings = Settings()
-    except ValidationError as exc:
-        raise CliError(f"bad SSTS_* setting: {exc}") from exc
-    runtime = Runtime.from_settings(settings)
+    runtime = Runtime.from_settings(_settings())
     try:
         runtime.migrate()
     except Exception as exc:
@@ -142,13 +138,35 @@ def serve(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port to listen on.")] = 8000,
 ) -> None:
-    """Run the API server (settings from SSTS_* variables; migrations applied on start-up)."""
+    """Run the API server with an in-process job worker (SSTS_WORKER_IN_PROCESS=false: the API alone)."""
     import uvicorn
 
     from .app import create_app
 
-    # The jobs slice adds the in-process worker to the app's lifespan, and `ssts worker` beside this.
-    uvicorn.run(create_app(Settings()), host=host, port=port, log_level="info")
+    uvicorn.run(create_app(_settings()), host=host, port=port, log_level="info")
+
+
+@app.command("worker")
+def worker(
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="Worker processes (default SSTS_WORKERS, 1).")
+    ] = None,
+) -> None:
+    """Run job workers alone (one per GPU), on the queue of SSTS_QUEUE_URL; stop with Ctrl-C."""
+    import logging
+
+    from .jobs.worker import run_workers
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    settings = _settings()
+    run_workers(settings, workers or settings.workers)
+
+
+def _settings() -> Settings:
+    try:
+        return Settings()
+    except ValidationError as exc:
+        raise CliError(f"bad SSTS_* setting: {exc}") from exc
 
 
 def _safe_url(url: str) -> str:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MiB = 1024 * 1024
@@ -49,9 +49,30 @@ class Settings(BaseSettings):
     queue_url: str | None = Field(
         default=None,
         description=(
-            "Job queue (used from the jobs slice of issue 4 on): unset for the embedded Huey SQLite "
-            "queue in data_dir, or redis://HOST:PORT/DB for workers on several machines."
+            "Job queue: unset for the embedded Huey SQLite queue in data_dir (huey.sqlite3), or "
+            "redis://HOST:PORT/DB for workers on several machines."
         ),
+    )
+    queue_name: str = Field(
+        default="ssts", min_length=1, max_length=100, description="Name of the Huey queue (a Redis key prefix)."
+    )
+    worker_in_process: bool = Field(
+        default=True, description="`ssts serve` runs a job worker inside the API process (off: run `ssts worker`)."
+    )
+    workers: int = Field(default=1, ge=1, le=64, description="Jobs a worker runs at once (`ssts worker --workers`).")
+    job_lease_s: float = Field(
+        default=60.0, gt=0, description="A running job whose worker sent no heartbeat for this long is run again."
+    )
+    job_heartbeat_s: float = Field(default=5.0, gt=0, description="How often a worker heartbeats its running job.")
+    job_progress_interval_s: float = Field(
+        default=1.0, ge=0, description="Progress of a running job is written at most this often."
+    )
+    job_max_attempts: int = Field(
+        default=3, ge=1, le=100, description="Runs of a job (its worker died, or an unexpected error) before it fails."
+    )
+    device: str = Field(default="auto", description="Torch device of training and segmentation: auto, cpu, cuda, mps.")
+    calibration_workers: int = Field(
+        default=2, ge=1, le=64, description="Processes a calibration job spreads its search over (one core each)."
     )
     max_upload_bytes: int = Field(default=4 * GiB, gt=0, description="Largest video upload accepted, in bytes.")
     max_joint_log_bytes: int = Field(
@@ -63,6 +84,22 @@ class Settings(BaseSettings):
     migrate_on_startup: bool = Field(
         default=True, description="Apply the database migrations (alembic upgrade head) when the server starts."
     )
+
+    @model_validator(mode="after")
+    def _heartbeat_within_lease(self) -> Settings:
+        if self.job_heartbeat_s >= self.job_lease_s:
+            raise ValueError(
+                f"SSTS_JOB_HEARTBEAT_S ({self.job_heartbeat_s}) must be shorter than "
+                f"SSTS_JOB_LEASE_S ({self.job_lease_s})"
+            )
+        return self
+
+    @field_validator("queue_url")
+    @classmethod
+    def _known_queue(cls, url: str | None) -> str | None:
+        if url is not None and not url.startswith(("redis://", "rediss://", "unix://")):
+            raise ValueError(f"queue_url must be redis://HOST:PORT/DB (or unset for the embedded queue), got {url!r}")
+        return url or None
 
     @field_validator("database_url")
     @classmethod

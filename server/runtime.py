@@ -1,7 +1,7 @@
 """What a server process holds for its lifetime: settings, the database engine, storage.
 
-The API (`create_app`), the `ssts token|db` commands and, from the jobs slice on, the
-workers each build one `Runtime` from `Settings` and pass it down.
+The API (`create_app`), the `ssts token|db|worker` commands and each worker process build
+one `Runtime` from `Settings` and pass it down.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from sqlalchemy import Engine
 from .config import Settings
 from .db import migrate
 from .db.engine import SessionFactory, make_engine, make_session_factory
+from .jobs.queue import JobQueue
 from .storage import LocalStorage, Storage
 
 # A readiness check raises (any exception, its message shown) when its dependency is down.
@@ -26,8 +27,8 @@ class Runtime:
     engine: Engine
     sessions: SessionFactory
     storage: Storage
-    # name -> check, run by GET /readyz; the database and storage are always there, the
-    # jobs slice adds the queue.
+    queue: JobQueue
+    # name -> check, run by GET /readyz besides the database and storage (the queue's is here).
     readiness_checks: dict[str, ReadinessCheck] = field(default_factory=dict)
 
     @classmethod
@@ -35,11 +36,14 @@ class Runtime:
         if settings.database_url.startswith("sqlite:///"):
             settings.data_dir.mkdir(parents=True, exist_ok=True)
         engine = make_engine(settings.database_url)
+        queue = JobQueue(settings)
         return cls(
             settings=settings,
             engine=engine,
             sessions=make_session_factory(engine),
             storage=LocalStorage(settings.storage_dir),
+            queue=queue,
+            readiness_checks={"queue": queue.check},
         )
 
     def migrate(self) -> None:
@@ -47,4 +51,5 @@ class Runtime:
         migrate.upgrade(self.settings.database_url)
 
     def close(self) -> None:
+        self.queue.close()
         self.engine.dispose()

@@ -1,1 +1,1 @@
-"""Calibrations: T* found for a surgery, versioned, with the labels it drew. Routes come with the jobs slice."""
+"""Calibrations: T* found for a surgery, versioned, with the labels it drew (made by calibrate jobs)."""

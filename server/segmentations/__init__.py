@@ -1,4 +1,4 @@
-"""Segmentations: the masks a trained model gave for a surgery's frames, exported as pre-annotations.
+"""Segmentations: the masks a trained model gave for a surgery's frames (made by segment jobs).
 
-Routes and exports come with the jobs slice; this slice fixes the schema.
+The pre-annotation exports (COCO, Label Studio, CVAT) come with the next slice.
 """

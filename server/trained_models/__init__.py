@@ -1,4 +1,4 @@
 """Trained segmentation networks (the `models` resource): versioned checkpoints with their figures.
 
-Named `trained_models` so as not to read as "the ORM models"; routes come with the jobs slice.
+Named `trained_models` so as not to read as "the ORM models"; made by train jobs.
 """

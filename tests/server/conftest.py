@@ -8,6 +8,8 @@ test the tables are emptied and the storage folder removed. The synthetic surger
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import shutil
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -50,7 +52,20 @@ def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
 @pytest.fixture(scope="session")
 def settings(database_url: str, tmp_path_factory: pytest.TempPathFactory) -> Settings:
     data_dir = tmp_path_factory.mktemp("data")
-    return Settings(data_dir=data_dir, database_url=database_url, storage_dir=data_dir / "storage")
+    # No in-process worker: jobs stay queued unless a test starts real worker processes
+    # (tests/server/jobs/workers.py). A queue name of this session's own keeps runs apart on Redis.
+    return Settings(
+        data_dir=data_dir,
+        database_url=database_url,
+        storage_dir=data_dir / "storage",
+        queue_name=f"ssts-test-{os.getpid()}-{secrets.token_hex(4)}",
+        worker_in_process=False,
+        job_lease_s=3.0,
+        job_heartbeat_s=0.5,
+        job_progress_interval_s=0.2,
+        device="cpu",
+        calibration_workers=1,
+    )
 
 
 @pytest.fixture(scope="session")
@@ -66,6 +81,7 @@ def client(_session_client: TestClient) -> Iterator[TestClient]:
     with transaction(runtime.sessions) as session:
         for table in reversed(metadata.sorted_tables):
             session.execute(table.delete())
+    runtime.queue.huey.flush()  # ids of jobs this test left queued
     shutil.rmtree(runtime.settings.storage_dir, ignore_errors=True)
 
 

@@ -171,7 +171,7 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
                 assert time.monotonic() < deadline, "the server did not answer within 60 s"
                 time.sleep(0.2)
         assert response.status_code == 200
-        assert response.json()["checks"] == {"database": "ok", "storage": "ok"}
+        assert response.json()["checks"] == {"database": "ok", "storage": "ok", "queue": "ok"}
         assert httpx.get(f"http://127.0.0.1:{port}/v1/surgeries", timeout=5).status_code == 401
         assert (tmp_path / "ssts.sqlite3").is_file()  # migrated on start-up
     finally:

@@ -45,3 +45,14 @@ def test_a_bad_value_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SSTS_MAX_UPLOAD_BYTES", "0")
     with pytest.raises(ValueError, match="max_upload_bytes"):
         Settings()
+
+
+def test_job_settings_are_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SSTS_JOB_LEASE_S", "5")
+    monkeypatch.setenv("SSTS_JOB_HEARTBEAT_S", "5")
+    with pytest.raises(ValueError, match="SSTS_JOB_HEARTBEAT_S"):
+        Settings()
+    monkeypatch.setenv("SSTS_JOB_HEARTBEAT_S", "1")
+    monkeypatch.setenv("SSTS_QUEUE_URL", "amqp://rabbit")
+    with pytest.raises(ValueError, match="redis://"):
+        Settings()

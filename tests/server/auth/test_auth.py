@@ -1,6 +1,7 @@
 """Every /v1 route needs a valid bearer token, and an organisation sees only its own surgeries."""
 
 import hashlib
+import re
 from collections.abc import Callable
 
 import pytest
@@ -16,16 +17,36 @@ from ..helpers import Inputs, assert_problem, stored_files, upload_count
 from ..testclient import TestClient
 
 SOME_ID = "00000000-0000-4000-8000-000000000000"
-ROUTES = [
+# Every /v1 route, as OpenAPI names it; the tests fill each {parameter} with SOME_ID (or 0 for a frame).
+TEMPLATES = [
     ("get", "/v1/surgeries"),
     ("post", "/v1/surgeries"),
-    ("get", f"/v1/surgeries/{SOME_ID}"),
-    ("delete", f"/v1/surgeries/{SOME_ID}"),
-    ("put", f"/v1/surgeries/{SOME_ID}/video"),
-    ("put", f"/v1/surgeries/{SOME_ID}/joints"),
-    ("delete", f"/v1/surgeries/{SOME_ID}/video"),
-    ("delete", f"/v1/surgeries/{SOME_ID}/joints"),
+    ("get", "/v1/surgeries/{surgery_id}"),
+    ("delete", "/v1/surgeries/{surgery_id}"),
+    ("put", "/v1/surgeries/{surgery_id}/video"),
+    ("put", "/v1/surgeries/{surgery_id}/joints"),
+    ("delete", "/v1/surgeries/{surgery_id}/video"),
+    ("delete", "/v1/surgeries/{surgery_id}/joints"),
+    ("post", "/v1/surgeries/{surgery_id}/jobs"),
+    ("get", "/v1/surgeries/{surgery_id}/jobs"),
+    ("get", "/v1/jobs/{job_id}"),
+    ("post", "/v1/jobs/{job_id}/cancel"),
+    ("get", "/v1/surgeries/{surgery_id}/calibration"),
+    ("get", "/v1/surgeries/{surgery_id}/calibrations/{calibration_id}/trace"),
+    ("get", "/v1/surgeries/{surgery_id}/calibrations/{calibration_id}/labels/{frame}.png"),
+    ("get", "/v1/surgeries/{surgery_id}/models"),
+    ("get", "/v1/surgeries/{surgery_id}/models/{model_id}"),
+    ("get", "/v1/surgeries/{surgery_id}/models/{model_id}/checkpoint"),
+    ("get", "/v1/surgeries/{surgery_id}/segmentations"),
+    ("get", "/v1/surgeries/{surgery_id}/segmentations/{segmentation_id}/masks/{frame}.png"),
 ]
+
+
+def _fill(template: str) -> str:
+    return re.sub(r"\{(\w+)\}", lambda m: "0" if m.group(1) == "frame" else SOME_ID, template)
+
+
+ROUTES = [(method, _fill(template)) for method, template in TEMPLATES]
 
 
 @pytest.mark.parametrize(("method", "path"), ROUTES)
@@ -38,7 +59,7 @@ def test_no_token_is_401(client: TestClient, method: str, path: str) -> None:
 def test_every_v1_route_is_covered_here(client: TestClient) -> None:
     paths = client.get("/openapi.json").json()["paths"]
     listed = {(m, p) for p, item in paths.items() for m in item if p.startswith("/v1/")}
-    tested = {(m, p.replace(SOME_ID, "{surgery_id}")) for m, p in ROUTES}
+    tested = set(TEMPLATES)
     assert listed == tested
 
 

@@ -1,0 +1,73 @@
+"""`/v1/surgeries/{id}/calibration`: T* of the surgery, its versions, traces and label masks."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+from fastapi import APIRouter, Response
+
+from ..auth.deps import CurrentOrg
+from ..auth.errors import TokenInvalid, TokenMissing
+from ..deps import SessionDep, StorageDep
+from ..errors import InvalidRequest, ProblemError, problem_responses
+from ..jobs.errors import CalibrationNotFound, FrameNotFound
+from ..surgeries.errors import SurgeryNotFound
+from ..surgeries.service import get_surgery
+from .repository import CalibrationRepository
+from .schemas import CalibrationList, CalibrationOut
+
+router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["results"])
+
+
+def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
+    return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, SurgeryNotFound, *errors)
+
+
+@router.get("/calibration", summary="The latest calibration (T*) and every version", responses=_errors())
+def get_calibrations(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> CalibrationList:
+    surgery = get_surgery(session, org, surgery_id)
+    items = [CalibrationOut.of(c) for c in CalibrationRepository(session).all(surgery.id)]
+    return CalibrationList(latest=items[0] if items else None, items=items)
+
+
+@router.get(
+    "/calibrations/{calibration_id}/trace",
+    summary="The calibration's search trace (JSON, as the CLI's calibration.json)",
+    responses=_errors(CalibrationNotFound),
+    response_class=Response,
+)
+def get_trace(
+    surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
+) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
+    if calibration is None or calibration.trace_key is None:
+        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+    return Response(storage.read_bytes(calibration.trace_key), media_type="application/json")
+
+
+@router.get(
+    "/calibrations/{calibration_id}/labels/{frame}.png",
+    summary="The 0/255 label mask the calibration drew for one frame (0-based)",
+    responses=_errors(CalibrationNotFound, FrameNotFound),
+    response_class=Response,
+)
+def get_label(
+    surgery_id: uuid.UUID,
+    calibration_id: uuid.UUID,
+    frame: int,
+    org: CurrentOrg,
+    session: SessionDep,
+    storage: StorageDep,
+) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
+    if calibration is None:
+        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+    label = next((label for label in calibration.labels if label.frame_index == frame), None)
+    if label is None:
+        raise FrameNotFound(
+            f"calibration {calibration_id} drew no label for frame {frame}; its frames are {calibration.frames}"
+        )
+    return Response(storage.read_bytes(label.storage_key), media_type="image/png")

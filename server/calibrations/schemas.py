@@ -1,0 +1,36 @@
+"""The API shapes of calibrations."""
+
+from __future__ import annotations
+
+import datetime as dt
+import uuid
+from typing import Any
+
+from pydantic import BaseModel, Field
+
+from .models import Calibration
+
+
+class CalibrationOut(BaseModel):
+    id: uuid.UUID
+    version: int = Field(description="1, 2, ... per surgery; the highest is the latest.")
+    job_id: uuid.UUID | None
+    T_cam_robot: list[list[float]] = Field(description="T*: robot frame to camera frame, 4x4 row-major, mm.")
+    score: float
+    method: str
+    frames: list[int] = Field(description="The 0-based frames it was found from (and drew labels for).")
+    config: dict[str, Any]
+    elapsed_s: float | None
+    created_at: dt.datetime
+
+    @classmethod
+    def of(cls, c: Calibration) -> CalibrationOut:
+        return cls(
+            id=c.id, version=c.version, job_id=c.job_id, T_cam_robot=c.T_cam_robot, score=c.score,
+            method=c.method, frames=c.frames, config=c.config, elapsed_s=c.elapsed_s, created_at=c.created_at,
+        )
+
+
+class CalibrationList(BaseModel):
+    latest: CalibrationOut | None = Field(description="The highest version, or null before any calibration.")
+    items: list[CalibrationOut] = Field(description="Every version, newest first.")

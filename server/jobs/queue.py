@@ -1,0 +1,78 @@
+"""The task queue: Huey, with its SQLite storage (embedded) or Redis storage (deployments).
+
+The queue carries job ids only; the `jobs` table is the truth about each job. `JobQueue`
+is what the API enqueues into and what workers consume; both sides register the same one
+task, `run_job(job_id)`, by name.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+from huey import RedisHuey, SqliteHuey
+from huey.api import Huey
+
+from ..config import Settings
+
+log = logging.getLogger("ssts.jobs")
+
+TASK_NAME = "run_job"
+
+# What a delivered job id is handed to (set by `server.jobs.worker` in each worker process).
+JobHandler = Callable[[uuid.UUID], None]
+_handler: JobHandler | None = None
+_handler_pid: int | None = None
+
+
+def set_handler(handler: JobHandler | None) -> None:
+    """Route delivered job ids of this process to `handler` (a worker's `execute`)."""
+    global _handler, _handler_pid
+    _handler, _handler_pid = handler, os.getpid()
+
+
+def _deliver(job_id: str) -> None:
+    if _handler is None:
+        raise RuntimeError("no job handler in this process: start workers with `ssts worker`")
+    _handler(uuid.UUID(job_id))
+
+
+def make_huey(settings: Settings) -> Huey:
+    """Huey for the settings: Redis at `queue_url`, else a SQLite file in the data folder."""
+    # results=False: the jobs table holds results; Huey keeps only the queue.
+    if settings.queue_url:
+        return RedisHuey(settings.queue_name, url=settings.queue_url, results=False)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    return SqliteHuey(settings.queue_name, filename=str(settings.data_dir / "huey.sqlite3"), results=False)
+
+
+class JobQueue:
+    """Enqueue job ids; `huey` is what a consumer runs."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.huey = make_huey(settings)
+        self._task: Any = self.huey.task(name=TASK_NAME)(_deliver)
+
+    @property
+    def kind(self) -> str:
+        return "redis" if self.settings.queue_url else "sqlite"
+
+    def enqueue(self, job_id: uuid.UUID) -> None:
+        self._task(str(job_id))
+
+    def pending(self) -> int:
+        return int(self.huey.pending_count())
+
+    def check(self) -> None:
+        """Raise if the queue's storage does not answer (readiness)."""
+        self.huey.pending_count()
+
+    def close(self) -> None:
+        try:
+            self.huey.storage.close()
+        except Exception:  # closing is best effort: the process is ending
+            log.debug("closing the queue storage failed", exc_info=True)

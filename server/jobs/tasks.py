@@ -1,0 +1,349 @@
+"""What each job kind does: load its inputs by id, call one engine entry point, save the result.
+
+Each phase reads its inputs in its own session, runs the engine outside any transaction,
+stores files, then saves its row in one short transaction that first checks the job is
+still this worker's. A re-run of a job replaces what an earlier run of the same job saved
+(`job_id` is unique in each result table), so results are never duplicated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from ssts_engine import io
+from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, CalibrationResult, calibrate
+from ssts_engine.errors import SstsError
+from ssts_engine.frames import default_calibration_frames
+from ssts_engine.joints import joints_at_frames, parse_joint_log, require_coverage
+from ssts_engine.segmentation import (
+    CrfConfig,
+    Segmenter,
+    checkpoint_from_bytes,
+    checkpoint_to_bytes,
+    dense_crf,
+    profile,
+    train,
+)
+from ssts_engine.surgery import surgery_from_dict
+
+from ..calibrations.models import Calibration
+from ..calibrations.repository import CalibrationRepository
+from ..db import references
+from ..db.engine import on_rollback
+from ..segmentations.models import Segmentation, SegmentationMask
+from ..segmentations.repository import SegmentationRepository
+from ..storage import Storage
+from ..surgeries.models import Surgery, Upload
+from ..surgeries.service import frame_timestamps
+from ..trained_models.models import TrainedModel
+from ..trained_models.repository import ModelRepository
+from .params import CalibrateParams, SegmentParams, TrainParams, frame_indices
+
+# The CRF runs at half resolution, as the CLI's (ssts_engine/cli/_segment.py).
+CRF = CrfConfig(scale=0.5)
+SEGMENT_BATCH = 4
+
+Progress = Callable[[float, str], None]
+
+
+class PhaseContext:
+    """What a phase needs from its runner: sessions, storage, settings, progress and the save check."""
+
+    def __init__(
+        self,
+        *,
+        job_id: uuid.UUID,
+        surgery_id: uuid.UUID,
+        storage: Storage,
+        read: Callable[[], AbstractContextManager[Session]],
+        save: Callable[[], AbstractContextManager[Session]],
+        progress: Progress,
+        device: str,
+        calibration_workers: int,
+    ) -> None:
+        self.job_id = job_id
+        self.surgery_id = surgery_id
+        self.storage = storage
+        self.read = read  # a context manager: a session to read inputs
+        self.save = save  # a context manager: a session that commits, only while the job is this worker's
+        self.progress = progress
+        self.device = device
+        self.calibration_workers = calibration_workers
+
+
+class InputGone(SstsError):
+    """An input the job was created with is no longer there (deleted meanwhile)."""
+
+
+def _inputs(session: Session, surgery_id: uuid.UUID) -> tuple[Surgery, Upload | None, Upload | None]:
+    surgery = session.get(Surgery, surgery_id)
+    if surgery is None:
+        raise InputGone(f"surgery {surgery_id} was deleted")
+    return surgery, surgery.upload("video"), surgery.upload("joints")
+
+
+def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
+    with ctx.read() as session:
+        surgery, video, joints = _inputs(session, ctx.surgery_id)
+        if video is None or joints is None:
+            raise InputGone("the surgery's video or joint log was removed: upload both, then calibrate again")
+        parsed = surgery_from_dict(surgery.description)
+        timestamps = frame_timestamps(ctx.storage, video)
+        frame_count = int(video.info["frame_count"])
+        video_key, joints_key = video.storage_key, joints.storage_key
+    if params.frames is not None:
+        indices = frame_indices(params.frames, frame_count)
+    else:
+        indices = default_calibration_frames(frame_count)
+    log = parse_joint_log(ctx.storage.read_bytes(joints_key), parsed)
+    fj = joints_at_frames(log, parsed, timestamps[indices], indices)
+    require_coverage(fj)
+    with ctx.storage.local_path(video_key) as video_path:
+        images = io.read_frames(video_path, indices)
+    frames = [CalibrationFrame(index=i, image=images[i], joints=fj.for_frame(i)) for i in indices]
+    config = CalibrationConfig(
+        method=params.method,
+        iterations=params.iterations,
+        seed=params.seed,
+        refine=params.refine,
+        workers=ctx.calibration_workers,
+    )
+    ctx.progress(0.0, f"calibrating on {len(frames)} frames")
+    result = calibrate(
+        parsed,
+        frames,
+        config,
+        lambda p: ctx.progress(
+            min(1.0, p.iteration / max(1, p.total)), f"{p.stage} {p.iteration}/{p.total}, best {p.best_score:.3f}"
+        ),
+    )
+    created: set[str] = set()
+    trace = _put(ctx.storage, json.dumps(_trace_document(result)).encode(), created)
+    labels = {index: _put(ctx.storage, encode_mask_png(mask), created) for index, mask in result.labels.items()}
+    with ctx.save() as session:
+        on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
+        _lock_surgery(session, ctx.surgery_id)
+        repo = CalibrationRepository(session)
+        old = repo.of_job(ctx.job_id)
+        version = old.version if old is not None else None
+        old_keys = repo.delete(old) if old is not None else set()
+        calibration = repo.add(
+            Calibration(
+                surgery_id=ctx.surgery_id,
+                job_id=ctx.job_id,
+                version=version or repo.next_version(ctx.surgery_id),
+                T_cam_robot=result.T_cam_robot.tolist(),
+                score=float(result.score),
+                method=result.method,
+                frames=[int(i) for i in result.frames],
+                trace_key=trace,
+                config={**dataclasses.asdict(config), "f1_prime": float(result.f1_prime)},
+                elapsed_s=float(result.elapsed_s),
+            ),
+            labels,
+        )
+        references.release(session, ctx.storage, old_keys)
+        return calibration.id
+
+
+def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> uuid.UUID:
+    with ctx.read() as session:
+        _, video, _ = _inputs(session, ctx.surgery_id)
+        calibration = CalibrationRepository(session).get(ctx.surgery_id, calibration_id)
+        if video is None:
+            raise InputGone("the surgery's video was removed: upload it, then train again")
+        if calibration is None:
+            raise InputGone(f"calibration {calibration_id} is gone: run a calibrate job, then train again")
+        label_keys = {label.frame_index: label.storage_key for label in calibration.labels}
+        facts = {
+            "calibration_id": str(calibration.id),
+            "version": calibration.version,
+            "T_cam_robot": calibration.T_cam_robot,
+            "score": calibration.score,
+            "method": calibration.method,
+            "frames": calibration.frames,
+        }
+        video_key = video.storage_key
+    order = sorted(label_keys)
+    masks = [decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
+    with ctx.storage.local_path(video_key) as video_path:
+        frames = io.read_frames(video_path, order)
+    changes: dict[str, Any] = {"seed": params.seed, "device": ctx.device}
+    if params.epochs is not None:
+        changes["epochs"] = params.epochs
+    config = dataclasses.replace(profile(params.profile), **changes)
+    ctx.progress(0.0, f"training on {len(order)} labelled frames")
+    trained = train(
+        [frames[i] for i in order],
+        masks,
+        config,
+        lambda p: ctx.progress(
+            p.epoch / p.total_epochs, f"epoch {p.epoch}/{p.total_epochs}, loss {p.train_loss:.4f}"
+        ),
+    )
+    data = checkpoint_to_bytes(trained, facts)
+    created: set[str] = set()
+    checkpoint = _put(ctx.storage, data, created)
+    history = trained.history
+    metrics = {
+        "history": history.to_dict(),
+        "best_epoch": history.best_epoch,
+        "epochs_run": len(history.train_loss),
+        "final_train_loss": history.train_loss[-1] if history.train_loss else None,
+        "heldout_iou": history.heldout_iou[history.best_epoch - 1] if history.heldout_iou else None,
+        "train_frames": [order[i] for i in trained.train_frames],
+        "heldout_frames": [order[i] for i in trained.heldout_frames],
+        "device": trained.device,
+        "pretrained": trained.pretrained,
+        "notices": list(trained.notices),
+    }
+    with ctx.save() as session:
+        on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
+        _lock_surgery(session, ctx.surgery_id)
+        repo = ModelRepository(session)
+        old = repo.of_job(ctx.job_id)
+        version = old.version if old is not None else None
+        old_keys = repo.delete(old) if old is not None else set()
+        model = repo.add(
+            TrainedModel(
+                surgery_id=ctx.surgery_id,
+                calibration_id=calibration_id,
+                job_id=ctx.job_id,
+                version=version or repo.next_version(ctx.surgery_id),
+                checkpoint_key=checkpoint,
+                checkpoint_bytes=len(data),
+                config={"profile": params.profile, **trained.config.to_dict()},
+                metrics=metrics,
+            )
+        )
+        references.release(session, ctx.storage, old_keys)
+        return model.id
+
+
+def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -> uuid.UUID:
+    with ctx.read() as session:
+        _, video, _ = _inputs(session, ctx.surgery_id)
+        model = ModelRepository(session).get(ctx.surgery_id, model_id)
+        if video is None:
+            raise InputGone("the surgery's video was removed: upload it, then segment again")
+        if model is None:
+            raise InputGone(f"model {model_id} is gone: train a model, then segment again")
+        video_key, checkpoint_key = video.storage_key, model.checkpoint_key
+        frame_count = int(video.info["frame_count"])
+    wanted = frame_indices(params.frames, frame_count) if params.frames is not None else list(range(frame_count))
+    segmenter = Segmenter(
+        checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH
+    )
+    created: set[str] = set()
+    masks: list[SegmentationMask] = []
+    ctx.progress(0.0, f"segmenting {len(wanted)} frames")
+    with ctx.storage.local_path(video_key) as video_path:
+        chosen = set(wanted)
+        images: dict[int, NDArray[np.uint8]] = {}
+
+        def stream() -> Iterator[tuple[int, NDArray[np.uint8]]]:
+            for index, image in io.iter_frames(video_path, wanted[0], wanted[-1] + 1):
+                if index in chosen:
+                    if params.crf:
+                        images[index] = image  # the CRF needs the frame again; only a batch is held
+                    yield index, image
+
+        for result in segmenter.segment(stream()):
+            mask = dense_crf(images.pop(result.index), result.probability, CRF) if params.crf else result.mask
+            tool = mask != 0
+            score = float(result.probability[tool].mean()) if tool.any() else 0.0
+            key = _put(ctx.storage, encode_mask_png(mask), created)
+            masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))
+            ctx.progress(len(masks) / len(wanted), f"segmented {len(masks)}/{len(wanted)} frames")
+    with ctx.save() as session:
+        on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
+        _lock_surgery(session, ctx.surgery_id)
+        repo = SegmentationRepository(session)
+        old = repo.of_job(ctx.job_id)
+        version = old.version if old is not None else None
+        old_keys = repo.delete(old) if old is not None else set()
+        segmentation = repo.add(
+            Segmentation(
+                surgery_id=ctx.surgery_id,
+                model_id=model_id,
+                job_id=ctx.job_id,
+                version=version or repo.next_version(ctx.surgery_id),
+                encoding="binary",
+                params={**params.model_dump(mode="json"), "model_id": str(model_id)},
+                frame_count=len(masks),
+            ),
+            masks,
+        )
+        references.release(session, ctx.storage, old_keys)
+        return segmentation.id
+
+
+def encode_mask_png(mask: NDArray[Any]) -> bytes:
+    """A (H, W) 0/1 (or bool, or 0/255) mask as a 0/255 single-channel PNG."""
+    out = (np.asarray(mask) != 0).astype(np.uint8) * 255
+    ok, png = cv2.imencode(".png", out)
+    if not ok:
+        raise SstsError("PNG encoding of a mask failed")
+    return bytes(png.tobytes())
+
+
+def decode_mask_png(data: bytes) -> NDArray[np.uint8]:
+    """A 0/255 mask PNG as (H, W) uint8 0/1."""
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise SstsError("a stored mask PNG cannot be decoded")
+    mask: NDArray[np.uint8] = (image >= 128).astype(np.uint8)
+    return mask
+
+
+def _trace_document(result: CalibrationResult) -> dict[str, Any]:
+    """The search's trace and the facts beside T*, as the CLI's calibration.json has them."""
+    return {
+        "T_cam_robot": result.T_cam_robot.tolist(),
+        "score": float(result.score),
+        "f1_prime": float(result.f1_prime),
+        "method": result.method,
+        "frames": [int(i) for i in result.frames],
+        "pivot_mm": result.pivot_cam.tolist(),
+        "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
+        "elapsed_s": round(float(result.elapsed_s), 3),
+        "evaluations": int(result.evaluations),
+        "trace": [
+            {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
+            for t in result.trace
+        ],
+    }
+
+
+def _put(storage: Storage, data: bytes, created: set[str]) -> str:
+    staged = storage.stage()
+    try:
+        staged.write(data)
+        stored, new = staged.commit()
+    finally:
+        staged.discard()
+    if new:
+        created.add(stored.key)
+    return stored.key
+
+
+def _delete_unreferenced(storage: Storage, keys: set[str]) -> None:
+    for key in sorted(keys):
+        storage.delete(key)
+
+
+def _lock_surgery(session: Session, surgery_id: uuid.UUID) -> None:
+    """Hold the surgery's row while a version number is chosen (PostgreSQL; SQLite has one writer)."""
+    if session.scalar(select(Surgery.id).where(Surgery.id == surgery_id).with_for_update()) is None:
+        raise InputGone(f"surgery {surgery_id} was deleted")
