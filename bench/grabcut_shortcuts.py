@@ -9,6 +9,11 @@ label IoU against ground truth of the pose it ranks best, next to the full cost'
 A shortcut is kept only if that IoU drops by at most 0.01.
 
     .venv/bin/python bench/grabcut_shortcuts.py [--poses 24] [--surgeries phantom colon invivo]
+
+With `--judge` it measures the shortcuts where they are used, on the benchmark itself: the
+robust calibration of each surgery with its F'1 judge at the paper's full cost, and with
+each shortcut judge, from the same seed; the label IoU at T* of each is compared with the
+full cost's. A shortcut is kept only if it drops by at most 0.01.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.calibration import PRESETS, mean_iou
 from ssts_engine import io
-from ssts_engine.calibration import PaperCost, PaperCostConfig, Problem
+from ssts_engine.calibration import CalibrationConfig, PaperCost, PaperCostConfig, Problem, calibrate
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import correction_between
 from ssts_engine.synth import generate, preset, write_synthetic_surgery
@@ -41,12 +46,48 @@ VARIANTS = {
 }
 
 
+JUDGES = {
+    "paper (full, 5 it)": PaperCostConfig(),
+    "crop + half, 3 it (default)": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3),
+    "crop + half, 1 it": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=1),
+    "crop + quarter, 3 it": PaperCostConfig(scale=0.25, crop_margin_px=24, grabcut_iterations=3),
+}
+
+
+def load(name: str, seed: int) -> tuple:
+    with tempfile.TemporaryDirectory() as tmp:
+        synth = generate(preset(name, seed=seed, frame_count=300))
+        write_synthetic_surgery(synth, Path(tmp))
+        surgery = io.load_surgery(Path(tmp) / "surgery.json")
+        frames = load_calibration_frames(Path(tmp) / "video.mp4", Path(tmp) / "joints.csv", surgery, None)
+        truth = {f.index: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(f.index)) for f in frames}
+    return synth, surgery, frames, truth
+
+
+def judge_comparison(args: argparse.Namespace) -> None:
+    print("| surgery | judge | IoU at T* | IoU at T* with the full-cost judge | wall (s) | kept |")
+    print("|---|---|---|---|---|---|")
+    for name in args.surgeries:
+        _, surgery, frames, truth = load(name, args.seed)
+        full_iou = None
+        for label, judge in JUDGES.items():
+            result = calibrate(surgery, frames, CalibrationConfig(seed=args.seed, judge_cost=judge))
+            iou = mean_iou(result.labels, truth)
+            full_iou = iou if full_iou is None else full_iou
+            kept = "reference" if label.startswith("paper") else ("yes" if iou >= full_iou - 0.01 else "no")
+            print(f"| {name} | {label} | {iou:.3f} | {full_iou:.3f} | {result.elapsed_s:.1f} | {kept} |", flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--surgeries", nargs="+", default=list(PRESETS), choices=PRESETS)
     p.add_argument("--poses", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--judge", action="store_true", help="compare the judges of the robust calibration instead")
     args = p.parse_args()
+    if args.judge:
+        judge_comparison(args)
+        return
     rng = np.random.default_rng(args.seed)
     print("| surgery | variant | ms per pose | corr. with full | IoU of its best pose | IoU of full's best | kept |")
     print("|---|---|---|---|---|---|---|")

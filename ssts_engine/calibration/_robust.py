@@ -43,7 +43,7 @@ from ._maps import (
 )
 from ._paper import PaperCost
 from ._problem import Array, Problem, resize_image
-from ._types import CalibrationConfig, CalibrationProgress, PaperCostConfig, ProgressCallback, TraceEntry
+from ._types import CalibrationConfig, CalibrationProgress, ProgressCallback, TraceEntry
 
 _RING_FULL_RES_PX = 16
 
@@ -235,9 +235,7 @@ def calibrate_robust(
     fine_maps = with_motion([greyness_map(im) for im in fine.images], fine_motion)
     # The paper's F'1 is a poor guide over the whole box but separates near-ties among
     # candidates that all lie on or beside the tool: it makes the final choice.
-    f1_judge = PaperCost(
-        problem, PaperCostConfig(scale=config.fine_scale, crop_margin_px=24, grabcut_iterations=3), config.workers
-    )
+    f1_judge = PaperCost(problem, config.judge_cost, config.workers)
     # F'1 alone can prefer a static grey structure that the projection happens to follow;
     # what the arms do that no structure does is move, so the judge adds the region
     # contrast on the motion maps (near zero for every candidate when nothing moves).

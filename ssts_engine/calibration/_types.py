@@ -51,6 +51,9 @@ class CalibrationConfig:
     carried: int = 2
     motion_weight: float = 1.0
     channels_beside_lens: bool = True
+    # The F'1 judge's GrabCut shortcuts (half resolution, cropped, 3 iterations); measured
+    # against the paper's full cost in bench/grabcut_shortcuts.py --judge.
+    judge_cost: PaperCostConfig = PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3)
     coarse_blur_px: float = 8.0
     local_starts: int = 8
     local_evaluations: int = 150
