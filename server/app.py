@@ -11,6 +11,7 @@ from starlette.concurrency import run_in_threadpool
 from .calibrations.endpoints import router as calibrations_router
 from .config import Settings
 from .errors import Problem, install_handlers
+from .exports.endpoints import router as exports_router
 from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
 from .jobs.worker import InProcessWorker
@@ -63,6 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(calibrations_router)
     app.include_router(models_router)
     app.include_router(segmentations_router)
+    app.include_router(exports_router)
     _register_problem_schema(app)
     return app
 

@@ -27,6 +27,7 @@ KEY_COLUMNS: tuple[InstrumentedAttribute[str] | InstrumentedAttribute[str | None
     CalibrationLabel.storage_key,
     TrainedModel.checkpoint_key,
     SegmentationMask.storage_key,
+    Segmentation.encodings_key,
 )
 _BATCH = 500
 
@@ -40,6 +41,7 @@ def keys_of_surgery(session: Session, surgery_id: uuid.UUID) -> set[str]:
         select(CalibrationLabel.storage_key).join(Calibration).where(Calibration.surgery_id == surgery_id),
         select(TrainedModel.checkpoint_key).where(TrainedModel.surgery_id == surgery_id),
         select(SegmentationMask.storage_key).join(Segmentation).where(Segmentation.surgery_id == surgery_id),
+        select(Segmentation.encodings_key).where(Segmentation.surgery_id == surgery_id),
     ]
     keys: set[str] = set()
     for query in queries:

@@ -41,6 +41,7 @@ from ..calibrations.models import Calibration
 from ..calibrations.repository import CalibrationRepository
 from ..db import references
 from ..db.engine import on_rollback
+from ..exports import store as export_store
 from ..segmentations.models import Segmentation, SegmentationMask
 from ..segmentations.repository import SegmentationRepository
 from ..storage import Storage
@@ -241,12 +242,14 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
             raise InputGone(f"model {model_id} is gone: train a model, then segment again")
         video_key, checkpoint_key = video.storage_key, model.checkpoint_key
         frame_count = int(video.info["frame_count"])
+        timestamps = frame_timestamps(ctx.storage, video)
     wanted = frame_indices(params.frames, frame_count) if params.frames is not None else list(range(frame_count))
     segmenter = Segmenter(
         checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH
     )
     created: set[str] = set()
     masks: list[SegmentationMask] = []
+    encoded: list[export_store.FrameEncoding] = []  # the exports' RLEs, computed once here
     ctx.progress(0.0, f"segmenting {len(wanted)} frames")
     with ctx.storage.local_path(video_key) as video_path:
         chosen = set(wanted)
@@ -263,9 +266,16 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
             mask = dense_crf(images.pop(result.index), result.probability, CRF) if params.crf else result.mask
             tool = mask != 0
             score = float(result.probability[tool].mean()) if tool.any() else 0.0
-            key = _put(ctx.storage, encode_mask_png(mask), created)
+            png = encode_mask_png(mask)
+            key = _put(ctx.storage, png, created)
             masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))
+            mask255 = tool.astype(np.uint8) * 255
+            encoded.append(
+                export_store.encode_frame(result.index, png, mask255, score, float(timestamps[result.index]))
+            )
             ctx.progress(len(masks) / len(wanted), f"segmented {len(masks)}/{len(wanted)} frames")
+    height, width = (int(v) for v in mask.shape) if encoded else (0, 0)
+    encodings_key = _put(ctx.storage, export_store.dump(encoded, width, height), created)
     with ctx.save() as session:
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
@@ -282,6 +292,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 encoding="binary",
                 params={**params.model_dump(mode="json"), "model_id": str(model_id)},
                 frame_count=len(masks),
+                encodings_key=encodings_key,
             ),
             masks,
         )

@@ -1,4 +1,4 @@
-"""`/v1/surgeries/{id}/segmentations`: the masks segment jobs produced (exports come next)."""
+"""`/v1/surgeries/{id}/segmentations`: the masks segment jobs produced (exports: server/exports/)."""
 
 from __future__ import annotations
 

@@ -37,6 +37,9 @@ class Segmentation(Base):
     encoding: Mapped[str] = mapped_column(String(16), default="binary")
     params: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     frame_count: Mapped[int] = mapped_column(Integer, default=0)
+    # The masks' export encodings (server/exports/store.py), written by the segment job, or by
+    # the first export of a segmentation saved before they existed.
+    encodings_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
     created_at: Mapped[dt.datetime] = created_at()
 
     masks: Mapped[list[SegmentationMask]] = relationship(

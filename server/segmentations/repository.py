@@ -49,6 +49,8 @@ class SegmentationRepository:
 
     def delete(self, segmentation: Segmentation) -> set[str]:
         keys = {mask.storage_key for mask in segmentation.masks}
+        if segmentation.encodings_key:
+            keys.add(segmentation.encodings_key)
         for mask in list(segmentation.masks):
             self.session.delete(mask)
         self.session.delete(segmentation)

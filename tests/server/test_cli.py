@@ -104,7 +104,7 @@ def test_db_upgrade_reports_the_revision(
     env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     code, _, err = ssts(monkeypatch, capsys, "db", "upgrade")
-    assert code == 0 and "is at revision 0001" in err
+    assert code == 0 and "is at revision 0002" in err
 
 
 def test_token_create_before_any_server_ran(

@@ -39,6 +39,9 @@ TEMPLATES = [
     ("get", "/v1/surgeries/{surgery_id}/models/{model_id}/checkpoint"),
     ("get", "/v1/surgeries/{surgery_id}/segmentations"),
     ("get", "/v1/surgeries/{surgery_id}/segmentations/{segmentation_id}/masks/{frame}.png"),
+    ("get", "/v1/surgeries/{surgery_id}/frames/{frame}.jpg"),
+    ("get", "/v1/surgeries/{surgery_id}/frames/{frame}/mask.png"),
+    ("get", "/v1/surgeries/{surgery_id}/masks"),
 ]
 
 

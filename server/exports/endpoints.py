@@ -1,0 +1,127 @@
+"""Frames and masks for labelling tools: `/v1/surgeries/{id}/frames/...` and `/v1/surgeries/{id}/masks`."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, Response
+
+from ..auth.deps import CurrentOrg
+from ..auth.errors import TokenInvalid, TokenMissing
+from ..deps import SessionDep, StorageDep
+from ..errors import InvalidRequest, ProblemError, problem_responses
+from ..jobs.errors import FrameNotFound
+from ..segmentations.endpoints import SegmentationNotFound
+from ..surgeries.errors import SurgeryNotFound
+from ..surgeries.service import frame_timestamps, get_surgery
+from . import service
+from .errors import ExportFormatUnknown, FrameSelectionInvalid, FramesNotSegmented, NoSegmentation, VideoMissing
+from .frames import encode_jpeg, read_frame
+
+router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["exports"])
+
+SegmentationQuery = Annotated[
+    uuid.UUID | None, Query(description="A segmentation of the surgery; the newest when absent.")
+]
+
+
+def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
+    return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, SurgeryNotFound, *errors)
+
+
+@router.get(
+    "/frames/{frame}.jpg",
+    summary="One frame of the video as JPEG (0-based)",
+    responses={200: {"content": {"image/jpeg": {}}}, **_errors(VideoMissing, FrameNotFound)},
+    response_class=Response,
+)
+def get_frame(surgery_id: uuid.UUID, frame: int, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    video = surgery.upload("video")
+    if video is None:
+        raise VideoMissing(f"surgery {surgery.id} has no video: upload one with PUT /v1/surgeries/{surgery.id}/video")
+    frame_count = int(video.info["frame_count"])
+    if not 0 <= frame < frame_count:
+        raise FrameNotFound(f"the video has frames 0-{frame_count - 1} (0-based); there is no frame {frame}")
+    key = video.storage_key
+
+    def build() -> bytes:
+        timestamps = frame_timestamps(storage, video)
+        with storage.local_path(key) as path:
+            return encode_jpeg(read_frame(path, frame, timestamps))
+
+    body = service.FRAME_CACHE.body(("jpg", key, frame), build)
+    return Response(body, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
+
+
+@router.get(
+    "/frames/{frame}/mask.png",
+    summary="The 0/255 mask of one frame (0-based) from the newest segmentation",
+    responses={
+        200: {"content": {"image/png": {}}},
+        **_errors(NoSegmentation, SegmentationNotFound, FrameNotFound),
+    },
+    response_class=Response,
+)
+def get_frame_mask(
+    surgery_id: uuid.UUID,
+    frame: int,
+    org: CurrentOrg,
+    session: SessionDep,
+    storage: StorageDep,
+    segmentation_id: SegmentationQuery = None,
+) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    segmentation = service.latest_segmentation(session, surgery, segmentation_id)
+    mask = next((m for m in segmentation.masks if m.frame_index == frame), None)
+    if mask is None:
+        raise FrameNotFound(
+            f"segmentation {segmentation.id} (version {segmentation.version}) has no mask for frame {frame}; "
+            "segment that frame with a segment job"
+        )
+    return Response(storage.read_bytes(mask.storage_key), media_type="image/png")
+
+
+@router.get(
+    "/masks",
+    summary="The masks as pre-annotations: png-zip, coco, labelstudio or cvat",
+    responses={
+        200: {
+            "content": {
+                "application/zip": {},
+                "application/json": {},
+                "application/xml": {},
+            }
+        },
+        **_errors(ExportFormatUnknown, FrameSelectionInvalid, NoSegmentation, SegmentationNotFound, FramesNotSegmented),
+    },
+    response_class=Response,
+)
+def get_masks(
+    surgery_id: uuid.UUID,
+    request: Request,
+    org: CurrentOrg,
+    session: SessionDep,
+    storage: StorageDep,
+    format: Annotated[str, Query(description="png-zip, coco, labelstudio or cvat.")],
+    frames: Annotated[
+        str | None, Query(description="0-based frames: 'a-b' (inclusive), '1,5,9', or absent for all segmented.")
+    ] = None,
+    segmentation_id: SegmentationQuery = None,
+) -> Response:
+    fmt = service.check_format(format)
+    surgery = get_surgery(session, org, surgery_id)
+    segmentation = service.latest_segmentation(session, surgery, segmentation_id)
+    video = surgery.upload("video")
+    segmented = [m.frame_index for m in segmentation.masks]
+    frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
+    wanted = service.select_frames(frames, segmented, frame_count)
+    encodings = service.encodings_of(session, storage, segmentation, video)
+    body = service.render(fmt, encodings, wanted, surgery_id=surgery.id, base_url=str(request.base_url))
+    name = f"surgery-{surgery.id}-v{segmentation.version}-{service.FILE_NAMES[fmt]}"
+    return Response(
+        body,
+        media_type=service.MEDIA_TYPES[fmt],
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )

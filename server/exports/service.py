@@ -1,0 +1,378 @@
+"""The rules of the exports: which segmentation and frames, the per-frame encodings, the four formats.
+
+Performance: a segmentation never changes once saved (a re-run of its job makes a new row
+with a new id), so its per-frame encodings (the 0/255 PNG bytes, COCO, Label Studio and CVAT
+RLEs, the frame's score and timestamp) are computed once per process and kept in a small LRU
+cache keyed by the segmentation's id (`EncodingCache`); the rendered export bodies are cached
+too, keyed by (segmentation, format, frames, base URL). A request after the first for a
+segmentation decodes no PNG: it assembles (or returns) the body from the cache.
+"""
+
+from __future__ import annotations
+
+import io as _io
+import json
+import threading
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from sqlalchemy.orm import Session
+
+from ssts_engine import SstsError
+from ssts_engine.frames import parse_frame_selection
+
+from ..db import references
+from ..db.engine import on_rollback
+from ..segmentations.endpoints import SegmentationNotFound
+from ..segmentations.models import Segmentation
+from ..segmentations.repository import SegmentationRepository
+from ..storage import Storage
+from ..surgeries import models as surgery_models
+from ..surgeries.service import frame_timestamps
+from . import store
+from .errors import ExportFormatUnknown, FrameSelectionInvalid, FramesNotSegmented, NoSegmentation
+from .store import FrameEncoding, SegmentationEncodings
+
+FORMATS = ("png-zip", "coco", "labelstudio", "cvat")
+MEDIA_TYPES = {
+    "png-zip": "application/zip",
+    "coco": "application/json",
+    "labelstudio": "application/json",
+    "cvat": "application/xml",
+}
+FILE_NAMES = {"png-zip": "masks.zip", "coco": "coco.json", "labelstudio": "labelstudio.json", "cvat": "cvat.xml"}
+
+# Label Studio: the names of the labelling config's tags (docs/api.md gives the config).
+LS_FROM_NAME = "tool"
+LS_TO_NAME = "image"
+TOOL_LABEL = "tool"
+
+
+def frame_name(index: int) -> str:
+    """The name of a 0-based frame in every export: `frame_000123`."""
+    return f"frame_{index:06d}"
+
+
+class EncodingCache:
+    """A thread-safe LRU of segmentations' encodings and of rendered export bodies."""
+
+    def __init__(self, segmentations: int = 16, bodies: int = 64) -> None:
+        self._lock = threading.Lock()
+        self._encodings: OrderedDict[uuid.UUID, SegmentationEncodings] = OrderedDict()
+        self._bodies: OrderedDict[tuple[Any, ...], bytes] = OrderedDict()
+        self._building: dict[uuid.UUID, threading.Lock] = {}
+        self._max_encodings = segmentations
+        self._max_bodies = bodies
+
+    def encodings(self, key: uuid.UUID, build: Callable[[], SegmentationEncodings]) -> SegmentationEncodings:
+        """The cached encodings of `key`, built once: concurrent first requests wait for one build."""
+        with self._lock:
+            found = self._encodings.get(key)
+            if found is not None:
+                self._encodings.move_to_end(key)
+                return found
+            building = self._building.setdefault(key, threading.Lock())
+        with building:
+            with self._lock:
+                found = self._encodings.get(key)
+            if found is not None:
+                return found
+            built = build()
+            with self._lock:
+                self._encodings[key] = built
+                self._building.pop(key, None)
+                while len(self._encodings) > self._max_encodings:
+                    self._encodings.popitem(last=False)
+        return built
+
+    def body(self, key: tuple[Any, ...], build: Callable[[], bytes]) -> bytes:
+        with self._lock:
+            found = self._bodies.get(key)
+            if found is not None:
+                self._bodies.move_to_end(key)
+                return found
+        built = build()
+        with self._lock:
+            self._bodies[key] = built
+            while len(self._bodies) > self._max_bodies:
+                self._bodies.popitem(last=False)
+        return built
+
+
+CACHE = EncodingCache()
+FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (video key, index)
+
+
+def latest_segmentation(
+    session: Session, surgery: surgery_models.Surgery, segmentation_id: uuid.UUID | None
+) -> Segmentation:
+    """The segmentation asked for, or the newest; NoSegmentation when there is none."""
+    repo = SegmentationRepository(session)
+    if segmentation_id is not None:
+        found = repo.get(surgery.id, segmentation_id)
+        if found is None:
+            raise SegmentationNotFound(f"surgery {surgery.id} has no segmentation {segmentation_id}")
+        return found
+    newest = repo.all(surgery.id)
+    if not newest:
+        raise NoSegmentation(
+            f"surgery {surgery.id} has no segmentation yet: run a segment job first "
+            f"(POST /v1/surgeries/{surgery.id}/jobs with {{\"kind\": \"segment\"}} or \"pipeline\")"
+        )
+    got = repo.get(surgery.id, newest[0].id)
+    assert got is not None
+    return got
+
+
+def check_format(fmt: str) -> str:
+    if fmt not in FORMATS:
+        raise ExportFormatUnknown(f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}", field="format")
+    return fmt
+
+
+def select_frames(frames: str | None, segmented: Sequence[int], frame_count: int) -> list[int]:
+    """The 0-based frames an export covers: all segmented ones when `frames` is None."""
+    if frames is None:
+        return sorted(segmented)
+    try:
+        wanted = parse_frame_selection(frames, frame_count)
+    except SstsError as exc:
+        raise FrameSelectionInvalid(
+            f"frames={frames!r}: {exc}; give an 'a-b' range or a comma-separated list of 0-based "
+            f"indices within 0-{frame_count - 1}",
+            field="frames",
+        ) from exc
+    if not wanted:
+        raise FrameSelectionInvalid(f"frames={frames!r} selects no frame", field="frames")
+    missing = sorted(set(wanted) - set(segmented))
+    if missing:
+        shown = ", ".join(str(i) for i in missing[:20]) + (", ..." if len(missing) > 20 else "")
+        raise FramesNotSegmented(
+            f"frames {shown} are not in the segmentation (it has {len(segmented)} frames); segment them "
+            "with a segment job whose params.frames include them, or choose segmented frames",
+            missing=missing,
+        )
+    return sorted(wanted)
+
+
+def encodings_of(
+    session: Session, storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
+) -> SegmentationEncodings:
+    """The segmentation's per-frame encodings: from this process's cache, else from their stored
+    file, else computed from the mask PNGs once and stored (for segmentations saved before)."""
+    return CACHE.encodings(segmentation.id, lambda: _stored_or_encode(session, storage, segmentation, video))
+
+
+def _stored_or_encode(
+    session: Session, storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
+) -> SegmentationEncodings:
+    key = segmentation.encodings_key
+    if key is not None and storage.exists(key):
+        loaded = store.load(storage.read_bytes(key), segmentation.id, segmentation.version, segmentation.model_id)
+        if loaded is not None:
+            return loaded
+    encodings = _encode(storage, segmentation, video)
+    staged = storage.stage()
+    try:
+        staged.write(store.dump(list(encodings.frames.values()), encodings.width, encodings.height))
+        stored, created = staged.commit()
+    finally:
+        staged.discard()
+    if created:
+        on_rollback(session, lambda: storage.delete(stored.key))
+    old = segmentation.encodings_key
+    segmentation.encodings_key = stored.key
+    if old and old != stored.key:
+        references.release(session, storage, {old})
+    return encodings
+
+
+def _encode(
+    storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
+) -> SegmentationEncodings:
+    timestamps = frame_timestamps(storage, video) if video is not None and video.timestamps_key else None
+    fps = float(video.info.get("fps", 0) or 0) if video is not None else 0.0
+    frames: dict[int, FrameEncoding] = {}
+    height = width = 0
+    for row in segmentation.masks:
+        png = storage.read_bytes(row.storage_key)
+        mask = _binary(png)
+        if segmentation.encoding != "binary":  # arm labels 1..k: exported as their union, 0/255
+            png = _png(mask)
+        height, width = mask.shape
+        if timestamps is not None and row.frame_index < timestamps.size:
+            t = float(timestamps[row.frame_index])
+        else:
+            t = row.frame_index / fps if fps else float(row.frame_index)
+        frames[row.frame_index] = store.encode_frame(row.frame_index, png, mask, row.score, t)
+    return SegmentationEncodings(
+        segmentation_id=segmentation.id,
+        version=segmentation.version,
+        model_id=segmentation.model_id,
+        width=width,
+        height=height,
+        frames=frames,
+    )
+
+
+def _binary(png: bytes) -> NDArray[np.uint8]:
+    """A stored mask PNG as (H, W) uint8 0/255: 255 wherever it is not background."""
+    image = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise SstsError("a stored mask PNG cannot be decoded")
+    out: NDArray[np.uint8] = (image != 0).astype(np.uint8) * 255
+    return out
+
+
+def _png(mask255: NDArray[np.uint8]) -> bytes:
+    ok, png = cv2.imencode(".png", mask255)
+    if not ok:
+        raise SstsError("PNG encoding of a mask failed")
+    return bytes(png.tobytes())
+
+
+def render(
+    fmt: str, enc: SegmentationEncodings, frames: list[int], *, surgery_id: uuid.UUID, base_url: str
+) -> bytes:
+    """The export body; cached per (segmentation, format, frames, base URL)."""
+    key = (enc.segmentation_id, fmt, tuple(frames), base_url if fmt == "labelstudio" else "")
+    builders: dict[str, Callable[[], bytes]] = {
+        "png-zip": lambda: _png_zip(enc, frames),
+        "coco": lambda: _coco(enc, frames, surgery_id),
+        "labelstudio": lambda: _labelstudio(enc, frames, surgery_id, base_url),
+        "cvat": lambda: _cvat(enc, frames, surgery_id),
+    }
+    return CACHE.body(key, builders[fmt])
+
+
+def _timestamps(enc: SegmentationEncodings, frames: list[int]) -> dict[str, float]:
+    return {str(i): enc.frames[i].timestamp_s for i in frames}
+
+
+def _png_zip(enc: SegmentationEncodings, frames: list[int]) -> bytes:
+    buffer = _io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:  # PNGs are compressed
+        for i in frames:
+            archive.writestr(_zip_info(f"{i:05d}.png"), enc.frames[i].png)
+        index = {
+            "segmentation_id": str(enc.segmentation_id),
+            "frame_numbering": "0-based",
+            "timestamps_s": _timestamps(enc, frames),
+        }
+        archive.writestr(_zip_info("frames.json"), json.dumps(index, indent=1))
+    return buffer.getvalue()
+
+
+def _zip_info(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.external_attr = 0o100644 << 16
+    return info
+
+
+def _coco(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) -> bytes:
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
+    for i in frames:
+        frame = enc.frames[i]
+        images.append({
+            "id": i, "file_name": f"{frame_name(i)}.jpg", "width": enc.width, "height": enc.height,
+            "frame_index": i, "timestamp_s": frame.timestamp_s,
+        })
+        if frame.coco.area == 0:
+            continue
+        annotations.append({
+            "id": len(annotations) + 1,
+            "image_id": i,
+            "category_id": 1,
+            "segmentation": {"size": list(frame.coco.size), "counts": frame.coco.counts},
+            "area": frame.coco.area,
+            "bbox": list(frame.coco.bbox),
+            "iscrowd": 0,
+            "score": frame.score,
+        })
+    doc = {
+        "info": {
+            "description": f"SSTS segmentation {enc.segmentation_id} (version {enc.version}) of surgery {surgery_id}",
+            "version": str(enc.version),
+            "frame_numbering": "0-based: images[].id is the frame index",
+        },
+        "images": images,
+        "annotations": annotations,
+        "categories": [{"id": 1, "name": TOOL_LABEL, "supercategory": "instrument"}],
+    }
+    return json.dumps(doc, separators=(",", ":")).encode()
+
+
+def _labelstudio(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID, base_url: str) -> bytes:
+    tasks = []
+    root = base_url.rstrip("/")
+    for i in frames:
+        frame = enc.frames[i]
+        result = []
+        if frame.labelstudio is not None:
+            result.append({
+                "id": f"{frame_name(i)}-tool",
+                "from_name": LS_FROM_NAME,
+                "to_name": LS_TO_NAME,
+                "type": "brushlabels",
+                "original_width": enc.width,
+                "original_height": enc.height,
+                "image_rotation": 0,
+                "value": {"format": "rle", "rle": frame.labelstudio, "brushlabels": [TOOL_LABEL]},
+            })
+        tasks.append({
+            "data": {
+                "image": f"{root}/v1/surgeries/{surgery_id}/frames/{i}.jpg",
+                "frame": i,
+                "surgery": str(surgery_id),
+                "timestamp_s": frame.timestamp_s,
+            },
+            "predictions": [{
+                "model_version": f"ssts-segmentation-v{enc.version}",
+                "score": frame.score if frame.score is not None else 0.0,
+                "result": result,
+            }],
+        })
+    return json.dumps(tasks, separators=(",", ":")).encode()
+
+
+def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) -> bytes:
+    root = ET.Element("annotations")
+    ET.SubElement(root, "version").text = "1.1"
+    meta = ET.SubElement(root, "meta")
+    task = ET.SubElement(meta, "task")
+    ET.SubElement(task, "name").text = f"surgery {surgery_id} segmentation v{enc.version}"
+    ET.SubElement(task, "size").text = str(len(frames))
+    labels = ET.SubElement(ET.SubElement(task, "labels"), "label")
+    ET.SubElement(labels, "name").text = TOOL_LABEL
+    ET.SubElement(labels, "type").text = "mask"
+    # The frame index -> timestamp mapping (an element CVAT's importer skips; frames are 0-based).
+    mapping = ET.SubElement(meta, "ssts_frames", {"numbering": "0-based", "surgery": str(surgery_id)})
+    for i in frames:
+        ET.SubElement(
+            mapping, "frame", {"id": str(i), "name": frame_name(i), "timestamp_s": repr(enc.frames[i].timestamp_s)}
+        )
+    for i in frames:
+        frame = enc.frames[i]
+        image = ET.SubElement(
+            root, "image",
+            {"id": str(i), "name": frame_name(i), "width": str(enc.width), "height": str(enc.height)},
+        )
+        if frame.cvat is None:
+            continue
+        rle = frame.cvat
+        ET.SubElement(image, "mask", {
+            "label": TOOL_LABEL, "source": "auto", "occluded": "0",
+            "rle": ", ".join(str(c) for c in rle.counts),
+            "left": str(rle.left), "top": str(rle.top), "width": str(rle.width), "height": str(rle.height),
+            "z_order": "0",
+        })
+    return bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True))
+

@@ -1,0 +1,95 @@
+"""Fixtures of the export tests: a surgery with its video uploaded and a segmentation saved.
+
+The segmentation is made through the segmentations repository with masks built here (real
+rows and real files in storage, as a segment job saves them), so that every pixel is known;
+test_pipeline.py makes one through the job machinery too.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from server.db.engine import transaction
+from server.jobs.tasks import encode_mask_png
+from server.runtime import Runtime
+from server.segmentations.models import Segmentation, SegmentationMask
+from server.segmentations.repository import SegmentationRepository
+
+from ..helpers import Inputs
+from ..testclient import TestClient
+
+Headers = dict[str, str]
+SEGMENTED = (0, 1, 2, 3, 5, 8, 13)  # frame 5 has an empty mask, frame 8 a full one
+
+
+@dataclass
+class Segmented:
+    surgery_id: str
+    segmentation_id: str
+    masks: dict[int, NDArray[np.bool_]]  # frame -> the stored mask, True on the tool
+    width: int
+    height: int
+    frame_count: int
+
+
+def build_mask(frame: int, height: int, width: int) -> NDArray[np.bool_]:
+    """A known mask per frame: a moving box and disc, one corner-touching, one empty, one full."""
+    yy, xx = np.mgrid[0:height, 0:width]
+    if frame == 5:
+        return np.zeros((height, width), dtype=bool)
+    if frame == 8:
+        return np.ones((height, width), dtype=bool)
+    mask = (abs(yy - height // 2) < height // 6) & (abs(xx - (width // 4 + 7 * frame)) < width // 8)
+    mask |= (yy - height // 3) ** 2 + (xx - 2 * width // 3) ** 2 < (height // 7) ** 2
+    if frame == 0:
+        mask[:5, :9] = True  # the crop starts on the tool: CVAT's RLE begins with a 0
+    if frame == 2:
+        mask[::3, ::4] ^= True  # many short runs
+    return mask
+
+
+def save_segmentation(runtime: Runtime, surgery_id: str, masks: dict[int, NDArray[np.bool_]]) -> str:
+    with transaction(runtime.sessions) as session:
+        repo = SegmentationRepository(session)
+        sid = uuid.UUID(surgery_id)
+        rows = [
+            SegmentationMask(
+                frame_index=i,
+                storage_key=runtime.storage.put_bytes(encode_mask_png(m)).key,
+                score=0.5 + i / 100,
+            )
+            for i, m in masks.items()
+        ]
+        segmentation = repo.add(
+            Segmentation(
+                surgery_id=sid,
+                version=repo.next_version(sid),
+                encoding="binary",
+                params={"frames": ",".join(map(str, masks))},
+                frame_count=len(masks),
+            ),
+            rows,
+        )
+        return str(segmentation.id)
+
+
+@pytest.fixture
+def video_surgery(client: TestClient, auth: Headers, surgery_id: str, inputs: Inputs) -> str:
+    response = client.put(f"/v1/surgeries/{surgery_id}/video", content=inputs.video, headers=auth)
+    assert response.status_code == 200, response.text
+    return surgery_id
+
+
+@pytest.fixture
+def segmented(client: TestClient, auth: Headers, video_surgery: str, runtime: Runtime) -> Segmented:
+    video = client.get(f"/v1/surgeries/{video_surgery}", headers=auth).json()["video"]
+    info = video["info"]
+    width, height, count = int(info["width"]), int(info["height"]), int(info["frame_count"])
+    masks = {i: build_mask(i, height, width) for i in SEGMENTED}
+    segmentation_id = save_segmentation(runtime, video_surgery, masks)
+    return Segmented(video_surgery, segmentation_id, masks, width, height, count)
