@@ -24,6 +24,27 @@ class VideoError(SstsError):
     """The video cannot be read, or does not match the camera."""
 
 
+class FrameArchiveError(VideoError):
+    """A zip or tar of frames cannot be made into a video; `member` names the entry at fault, if one."""
+
+    def __init__(self, message: str, member: str | None = None) -> None:
+        super().__init__(message)
+        self.member = member
+
+
+class FrameArchiveTooLarge(FrameArchiveError):
+    """The archive holds more than a limit allows (members, bytes, decoded pixels): a decompression bomb guard."""
+
+    def __init__(self, message: str, limit: int, member: str | None = None, *, unit: str = "bytes") -> None:
+        super().__init__(message, member)
+        self.limit = limit
+        self.unit = unit
+
+
+class FrameSizeMismatch(FrameArchiveError):
+    """A frame of the archive is not of the expected (camera's) size."""
+
+
 class RenderBackendUnavailable(SstsError):
     """The requested silhouette renderer cannot run on this machine."""
 

@@ -1,6 +1,7 @@
-"""The engine's file access: video, masks, JSON and the text inputs.
+"""The engine's file access: video, frame archives, masks, JSON and the text inputs.
 
-Everything else in the engine takes arrays, text or bytes. Video goes through PyAV: frame
+Everything else in the engine takes arrays, text, bytes or open files
+(`frame_archive` reads an archive from a file object). Video goes through PyAV: frame
 indices are 0-based in presentation order, and timestamps come from the container
 (pts * time_base relative to the stream's start), never from an assumed frame rate.
 """
@@ -12,11 +13,11 @@ import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 import av
 import av.error
@@ -24,7 +25,16 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import CheckpointError, JointLogError, PretrainedWeightsError, SstsError, SurgeryFormatError, VideoError
+from .errors import (
+    CheckpointError,
+    FrameArchiveError,
+    JointLogError,
+    PretrainedWeightsError,
+    SstsError,
+    SurgeryFormatError,
+    VideoError,
+)
+from .frame_archive import SNIFF_BYTES, ArchiveFormat, FrameArchive, FrameArchiveInfo, FrameArchiveLimits, sniff_archive
 from .joints import JointLog, compact_ranges, parse_joint_log
 from .surgery import Surgery, parse_surgery
 
@@ -57,26 +67,31 @@ class VideoInfo:
     timestamps: NDArray[np.float64]
 
 
-def probe_video(path: PathLike) -> VideoInfo:
-    """Decode the whole video stream once to count its frames and collect their timestamps.
+VideoCheck = Literal["decode", "keyframes"]
 
-    Decoding (not only demuxing) makes `frame_count` the number of frames that
-    `read_frames` and `iter_frames` can deliver, and finds truncated files.
+
+def probe_video(path: PathLike, check: VideoCheck = "decode") -> VideoInfo:
+    """Read the whole video stream once to count its frames and collect their timestamps.
+
+    `check="decode"` decodes every frame: `frame_count` is then the number of frames that
+    `read_frames` and `iter_frames` deliver, and any undecodable frame is found.
+    `check="keyframes"` reads every packet (its timestamp and size) but decodes only the key
+    frames: ten to a hundred times faster, it finds what is not a video, a wrong frame size,
+    truncation and broken key frames, but not damage inside a group of pictures, which
+    then surfaces when the frames are read (`VideoError` from `iter_frames`).
 
     Raises:
         VideoError: missing file, not a video, no video stream, no frame, no timestamps,
             truncated or corrupt stream.
     """
+    pts: list[int] | None = None
+    if check == "keyframes":
+        with _open(path) as container:
+            pts = _packet_pts(path, container)
     with _open(path) as container:
         stream = container.streams.video[0]
-        pts: list[int] = []
-        for i, frame in _decode(path, container):
-            if frame.pts is None:
-                raise VideoError(
-                    f"{path}: frame {i} has no presentation timestamp (a raw elementary "
-                    "stream?); remux it into MP4 or MKV, e.g. ffmpeg -i in.h264 -c copy out.mp4"
-                )
-            pts.append(frame.pts)
+        if pts is None:
+            pts = _decoded_pts(path, container)
         if not pts:
             raise VideoError(f"{path}: the video stream has no frames")
         time_base = stream.time_base
@@ -162,6 +177,108 @@ def write_video(path: PathLike, frames: Iterable[Image], fps: float | Fraction, 
         VideoError: no frames, frames of a bad or changing shape, odd width or height
             (yuv420p halves the chroma), or a bad fps.
     """
+    # MP4 index first: players can start before the end arrives, and a cut file is caught.
+    options = {"movflags": "faststart"} if Path(path).suffix.lower() in (".mp4", ".mov") else {}
+    _write_frames(
+        path,
+        frames,
+        fps,
+        codec="libx264",
+        pix_fmt="yuv420p",
+        codec_options={"crf": str(crf)},
+        container_options=options,
+        check=_check_h264_frame,
+    )
+
+
+def write_lossless_video(path: PathLike, frames: Iterable[Image], fps: float | Fraction) -> None:
+    """Write RGB uint8 (H, W, 3) frames as FFV1 in Matroska: it decodes to exactly these pixels.
+
+    FFV1 stores bgr0, the same 8-bit RGB samples repacked, so `read_frames` gives back the
+    input bit for bit (any width and height). Frame i gets pts i / fps, which Matroska keeps
+    to the millisecond (exact at 25 fps). The output is deterministic (bitexact: no encoder
+    version, no random track ids) and appears only when complete.
+
+    Raises:
+        VideoError: no frames, frames of a bad or changing shape, or a bad fps.
+    """
+    _write_frames(
+        path,
+        frames,
+        fps,
+        codec="ffv1",
+        pix_fmt="bgr0",
+        # Level 3 with per-slice CRCs (the archival profile); every frame is a key frame.
+        codec_options={"level": "3", "slicecrc": "1", "g": "1"},
+        container_options={"fflags": "+bitexact"},
+        container_format="matroska",
+        check=_check_rgb_frame,
+    )
+
+
+def frame_archive_format(path: PathLike) -> ArchiveFormat | None:
+    """The file's archive format by its content, not its name: "zip", "tar", "tar.gz", or None."""
+    with _open_binary(path) as f:
+        return sniff_archive(f.read(SNIFF_BYTES), os.fstat(f.fileno()).st_size)
+
+
+def convert_frame_archive(
+    archive: PathLike,
+    video: PathLike,
+    fps: float | Fraction,
+    *,
+    frame_size: tuple[int, int] | None = None,
+    limits: FrameArchiveLimits = FrameArchiveLimits(),
+) -> FrameArchiveInfo:
+    """Make a zip or tar of numbered PNG/JPEG frames a lossless video (`write_lossless_video`).
+
+    The archive is read member by member, never extracted (`ssts_engine.frame_archive`);
+    frames are decoded one at a time. Frame i of the video is the i-th image in order of
+    the number in its name, at i / fps seconds. A gzipped tar is unpacked to an anonymous
+    temporary file beside `video`.
+
+    Args:
+        frame_size: (width, height) every frame must have, checked on each image's header
+            before anything is decoded; None: the first frame's.
+
+    Raises:
+        FrameArchiveError: not an archive, or the archive or a member is at fault (`member`).
+        FrameSizeMismatch: a frame is not `frame_size`.
+        FrameArchiveTooLarge: the archive unpacks past `limits`.
+        VideoError: a bad fps.
+    """
+    if not (isinstance(fps, Fraction) or math.isfinite(fps)) or fps <= 0:
+        raise VideoError(f"fps must be a positive number, got {fps}")
+    target = Path(video)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with _open_binary(archive) as f, ExitStack() as stack:
+        fmt = sniff_archive(f.read(SNIFF_BYTES), os.fstat(f.fileno()).st_size)
+        f.seek(0)
+        if fmt is None:
+            raise FrameArchiveError(f"{archive}: not a zip or tar archive")
+        scratch = stack.enter_context(tempfile.TemporaryFile(dir=target.parent)) if fmt == "tar.gz" else None
+        try:
+            frames = stack.enter_context(FrameArchive(f, fmt, frame_size=frame_size, limits=limits, scratch=scratch))
+            write_lossless_video(target, frames.frames(), fps)
+        except FrameArchiveError as exc:
+            exc.args = (f"{archive}: {exc}",)
+            raise
+        return frames.info
+
+
+def _write_frames(
+    path: PathLike,
+    frames: Iterable[Image],
+    fps: float | Fraction,
+    *,
+    codec: str,
+    pix_fmt: str,
+    codec_options: dict[str, str],
+    container_options: dict[str, str],
+    check: Callable[[NDArray[Any], PathLike], None],
+    container_format: str | None = None,
+) -> None:
+    """Encode frames at a constant rate to a file beside `path`, renamed onto it when complete."""
     if not (isinstance(fps, Fraction) or math.isfinite(fps)) or fps <= 0:
         raise VideoError(f"fps must be a positive number, got {fps}")
     rate = Fraction(fps).limit_denominator(100_000)
@@ -171,9 +288,7 @@ def write_video(path: PathLike, frames: Iterable[Image], fps: float | Fraction, 
     os.close(fd)
     tmp = Path(name)
     try:
-        # MP4 index first: players can start before the end arrives, and a cut file is caught.
-        options = {"movflags": "faststart"} if target.suffix.lower() in (".mp4", ".mov") else {}
-        container = av.open(str(tmp), mode="w", options=options)
+        container = av.open(str(tmp), mode="w", format=container_format, options=container_options)
     except (av.error.FFmpegError, ValueError) as exc:
         tmp.unlink(missing_ok=True)
         raise VideoError(f"{path}: cannot write a video there ({exc})") from exc
@@ -185,12 +300,12 @@ def write_video(path: PathLike, frames: Iterable[Image], fps: float | Fraction, 
             image = np.asarray(image)
             if stream is None:
                 shape = image.shape
-                _check_video_frame(image, path)
-                stream = container.add_stream("libx264", rate=rate)
+                check(image, path)
+                stream = container.add_stream(codec, rate=rate)
                 stream.width, stream.height = shape[1], shape[0]
-                stream.pix_fmt = "yuv420p"
+                stream.pix_fmt = pix_fmt
                 stream.codec_context.time_base = 1 / rate
-                stream.options = {"crf": str(crf)}
+                stream.options = codec_options
             elif image.shape != shape or image.dtype != np.uint8:
                 raise VideoError(f"{path}: frame {i} is {image.dtype} {image.shape}, frame 0 was uint8 {shape}")
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
@@ -405,6 +520,46 @@ def _open(path: PathLike) -> Iterator[Any]:
         container.close()
 
 
+def _decoded_pts(path: PathLike, container: Any) -> list[int]:
+    """The pts of every decoded frame, in presentation order."""
+    pts: list[int] = []
+    for i, frame in _decode(path, container):
+        if frame.pts is None:
+            raise VideoError(
+                f"{path}: frame {i} has no presentation timestamp (a raw elementary "
+                "stream?); remux it into MP4 or MKV, e.g. ffmpeg -i in.h264 -c copy out.mp4"
+            )
+        pts.append(frame.pts)
+    return pts
+
+
+def _packet_pts(path: PathLike, container: Any) -> list[int] | None:
+    """The pts of every frame from its packet, decoding only the key frames; sorted into
+    presentation order. None when packets carry no pts (raw streams): decode them instead."""
+    stream = container.streams.video[0]
+    stream.codec_context.skip_frame = "NONKEY"
+    pts: list[int] = []
+    keyframes = 0
+    try:
+        for packet in container.demux(stream):
+            if packet.size and not packet.is_discard:  # not the final flush, not an edit-list lead-in
+                if packet.pts is None:
+                    return None
+                if not packet.is_corrupt:  # a packet cut short gives no frame, as in decoding
+                    pts.append(packet.pts)
+            for frame in packet.decode():
+                if (frame.width, frame.height) != (stream.codec_context.width, stream.codec_context.height):
+                    raise VideoError(f"{path}: frame size changes within the stream; re-encode it at one size")
+                keyframes += 1
+    except av.error.FFmpegError as exc:
+        raise VideoError(
+            f"{path}: reading failed after {len(pts)} frames ({exc.strerror}): the file is truncated or corrupt"
+        ) from exc
+    if pts and keyframes == 0:
+        raise VideoError(f"{path}: no key frame of the stream decodes: the file is corrupt")
+    return sorted(pts)
+
+
 def _decode(path: PathLike, container: Any) -> Iterator[tuple[int, Any]]:
     """Decoded frames of the first video stream, numbered in presentation order."""
     stream = container.streams.video[0]
@@ -458,14 +613,25 @@ def _median_rate(timestamps: NDArray[np.float64]) -> float:
     return float(1.0 / np.median(np.diff(timestamps)))
 
 
-def _check_video_frame(image: NDArray[Any], path: PathLike) -> None:
+def _check_rgb_frame(image: NDArray[Any], path: PathLike) -> None:
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise VideoError(f"{path}: frames must be RGB uint8 of shape (H, W, 3), got {image.dtype} {image.shape}")
+
+
+def _check_h264_frame(image: NDArray[Any], path: PathLike) -> None:
+    _check_rgb_frame(image, path)
     h, w = image.shape[:2]
     if h % 2 or w % 2:
         raise VideoError(
             f"{path}: H.264 yuv420p needs an even width and height, got {w}x{h}; crop or pad the frames by one pixel"
         )
+
+
+def _open_binary(path: PathLike) -> BinaryIO:
+    try:
+        return Path(path).open("rb")
+    except OSError as exc:
+        raise VideoError(f"{path}: cannot read: {exc.strerror}") from exc
 
 
 def _read_bytes(path: PathLike, error: Callable[[str], Exception]) -> bytes:

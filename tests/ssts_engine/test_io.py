@@ -183,7 +183,8 @@ def _mkv_without_frames(path: Path) -> Path:
     return path
 
 
-def test_bad_video_files_give_clear_errors(tmp_path: Path, video: Path) -> None:
+@pytest.mark.parametrize("check", ["decode", "keyframes"])
+def test_bad_video_files_give_clear_errors(tmp_path: Path, video: Path, check: io.VideoCheck) -> None:
     mkv, mp4 = tmp_path / "long.mkv", tmp_path / "long.mp4"
     io.write_video(mkv, frames(50), fps=25)
     io.write_video(mp4, frames(50), fps=25)
@@ -196,24 +197,61 @@ def test_bad_video_files_give_clear_errors(tmp_path: Path, video: Path) -> None:
         "cannot open as a video": text,
         "a still image": still,
         "has no video stream": _audio_only(tmp_path / "sound.m4a"),
-        "frames but the container declares 50": _truncated(mp4, tmp_path / "cut.mp4", 0.8),
+        # Decoding ends early; reading the packets meets the cut.
+        ("frames but the container declares 50" if check == "decode" else "after 2[01] frames .*truncated"): (
+            _truncated(mp4, tmp_path / "cut.mp4", 0.8)
+        ),
         "truncated": _truncated(mkv, tmp_path / "cut.mkv", 0.8),
         "no presentation timestamp": _raw_h264(tmp_path / "raw.h264"),
     }
     for fragment, path in cases.items():
         with pytest.raises(VideoError, match=fragment) as info:
-            io.probe_video(path)
+            io.probe_video(path, check)
         assert str(path) in str(info.value)
     for keep in (0.05, 0.1, 0.3, 0.7, 0.9):
         cut = _truncated(video, tmp_path / f"cut{keep}.mp4", keep)
         with pytest.raises(VideoError, match=f"cut{keep}"):
-            io.probe_video(cut)
+            io.probe_video(cut, check)
     with pytest.raises(VideoError):
-        io.probe_video(_mkv_without_frames(tmp_path / "empty.mkv"))
+        io.probe_video(_mkv_without_frames(tmp_path / "empty.mkv"), check)
     with pytest.raises(VideoError, match="no such file"):
         io.read_frames(tmp_path / "missing.mp4", [0])
     with pytest.raises(VideoError, match="no such file"):
         next(io.iter_frames(tmp_path / "missing.mp4"))
+
+
+def _encoded(path: Path, codec: str, options: dict[str, str], pix_fmt: str = "yuv420p") -> Path:
+    rng = np.random.default_rng(1)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(codec, rate=25)
+        stream.width, stream.height, stream.pix_fmt = 64, 48, pix_fmt
+        stream.options = options
+        for _ in range(40):
+            image = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
+        container.mux(stream.encode())
+    return path
+
+
+@pytest.mark.parametrize(
+    ("name", "codec", "options", "pix_fmt"),
+    [
+        ("bframes.mp4", "libx264", {"bf": "3", "g": "12"}, "yuv420p"),
+        ("open-gop.mkv", "libx264", {"x264-params": "open-gop=1:keyint=10:bframes=2"}, "yuv420p"),
+        ("no-pts.avi", "mpeg4", {}, "yuv420p"),  # AVI packets carry no pts: decoded instead
+        ("vp9.webm", "libvpx-vp9", {}, "yuv420p"),
+        ("lossless.mkv", "ffv1", {}, "bgr0"),
+        ("mjpeg.avi", "mjpeg", {}, "yuvj420p"),
+    ],
+)
+def test_checking_key_frames_finds_what_decoding_finds(
+    tmp_path: Path, name: str, codec: str, options: dict[str, str], pix_fmt: str
+) -> None:
+    path = _encoded(tmp_path / name, codec, options, pix_fmt)
+    decoded, packets = io.probe_video(path, "decode"), io.probe_video(path, "keyframes")
+    assert packets.frame_count == decoded.frame_count == len(list(io.iter_frames(path))) == 40
+    assert np.array_equal(packets.timestamps, decoded.timestamps)
+    assert (packets.width, packets.height, packets.fps) == (decoded.width, decoded.height, decoded.fps)
 
 
 @pytest.mark.parametrize(
