@@ -15,6 +15,7 @@ from .exports.endpoints import router as exports_router
 from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
 from .jobs.worker import InProcessWorker
+from .labelstudio.endpoints import router as labelstudio_router
 from .runtime import Runtime
 from .segmentations.endpoints import router as segmentations_router
 from .surgeries.endpoints import router as surgeries_router
@@ -25,7 +26,9 @@ Self-supervised surgical tool segmentation as a service: upload a surgery's vide
 log, run calibration, training and segmentation, fetch masks as pre-annotations.
 
 Every route but `/healthz` and `/readyz` needs `Authorization: Bearer <token>` (made with
-`ssts token create --org NAME`). Every error is RFC 9457 `application/problem+json`.
+`ssts token create --org NAME`), except that frame and mask URLs may be signed links
+(`?expires=...&signature=...`) and the Label Studio ML backend (`/labelstudio`) takes the token
+as HTTP Basic password. Every error is RFC 9457 `application/problem+json`.
 Frames are numbered from 0.
 """
 
@@ -65,6 +68,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(models_router)
     app.include_router(segmentations_router)
     app.include_router(exports_router)
+    app.include_router(labelstudio_router)
     _register_problem_schema(app)
     return app
 

@@ -8,13 +8,14 @@ The embedded defaults need nothing set: a SQLite file and a storage folder under
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MiB = 1024 * 1024
 GiB = 1024 * MiB
+DAY_S = 24 * 3600
 
 
 def _default_database_url(data: dict[str, Any]) -> str:
@@ -78,11 +79,32 @@ class Settings(BaseSettings):
     max_joint_log_bytes: int = Field(
         default=256 * MiB, gt=0, description="Largest joint log upload accepted, in bytes (it is parsed in memory)."
     )
+    video_check: Literal["keyframes", "decode"] = Field(
+        default="keyframes",
+        description=(
+            "How a video upload is checked: keyframes (every packet read, key frames decoded: fast) or "
+            "decode (every frame decoded: also finds damage inside a group of pictures, at decoding speed)."
+        ),
+    )
     upload_chunk_bytes: int = Field(
         default=1 * MiB, gt=0, description="Uploads are written to storage in pieces of this size."
     )
     migrate_on_startup: bool = Field(
         default=True, description="Apply the database migrations (alembic upgrade head) when the server starts."
+    )
+    url_signing_key: SecretStr | None = Field(
+        default=None,
+        min_length=32,
+        description=(
+            "Secret of the signed frame and mask links (HMAC-SHA256), at least 32 characters. Unset: a random "
+            "key made once in data_dir/url-signing.key. Every API process of a deployment must share one key."
+        ),
+    )
+    signed_url_ttl_s: int = Field(
+        default=7 * DAY_S,
+        gt=0,
+        le=366 * DAY_S,
+        description="How long a signed link (in the labelstudio export, or POST .../link) stays valid, in seconds.",
     )
 
     @model_validator(mode="after")

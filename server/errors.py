@@ -72,6 +72,12 @@ class Unauthorized(ProblemError):
     headers: ClassVar[dict[str, str]] = {"WWW-Authenticate": "Bearer"}
 
 
+class Forbidden(ProblemError):
+    status = 403
+    slug = "forbidden"
+    title = "Forbidden"
+
+
 class NotFound(ProblemError):
     status = 404
     slug = "not-found"

@@ -6,11 +6,13 @@ one `Runtime` from `Settings` and pass it down.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from sqlalchemy import Engine
 
+from .auth.links import LinkSigner, signer_from_settings
 from .config import Settings
 from .db import migrate
 from .db.engine import SessionFactory, make_engine, make_session_factory
@@ -30,6 +32,8 @@ class Runtime:
     queue: JobQueue
     # name -> check, run by GET /readyz besides the database and storage (the queue's is here).
     readiness_checks: dict[str, ReadinessCheck] = field(default_factory=dict)
+    _signer: LinkSigner | None = field(default=None, init=False, repr=False)
+    _signer_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Runtime:
@@ -45,6 +49,14 @@ class Runtime:
             queue=queue,
             readiness_checks={"queue": queue.check},
         )
+
+    def link_signer(self) -> LinkSigner:
+        """The signer of frame and mask links; its key is read (or made) on first use, not at start-up,
+        so that commands and workers that sign nothing never touch the key file."""
+        with self._signer_lock:
+            if self._signer is None:
+                self._signer = signer_from_settings(self.settings)
+            return self._signer
 
     def migrate(self) -> None:
         """Bring the database schema to the newest migration (alembic upgrade head)."""

@@ -1,6 +1,11 @@
 """What authentication refuses."""
 
-from ..errors import NotFound, Unauthorized
+from typing import ClassVar
+
+from ..errors import Forbidden, NotFound, Unauthorized
+
+# The challenge of the Label Studio ML backend routes: Label Studio sends HTTP Basic credentials.
+BASIC_CHALLENGE = 'Basic realm="ssts-labelstudio", charset="UTF-8"'
 
 
 class TokenMissing(Unauthorized):
@@ -15,6 +20,32 @@ class TokenInvalid(Unauthorized):
 
     slug = "token-invalid"
     title = "API token invalid"
+
+
+class BasicTokenMissing(TokenMissing):
+    """No credentials on a Label Studio ML backend route: Basic auth, the token as password."""
+
+    headers: ClassVar[dict[str, str]] = {"WWW-Authenticate": BASIC_CHALLENGE}
+
+
+class BasicTokenInvalid(TokenInvalid):
+    """The Basic-auth password (or bearer token) is not a valid token."""
+
+    headers: ClassVar[dict[str, str]] = {"WWW-Authenticate": BASIC_CHALLENGE}
+
+
+class LinkInvalid(Forbidden):
+    """The signature of a signed link does not match its path and expiry (altered, or for another path)."""
+
+    slug = "link-invalid"
+    title = "Signed link invalid"
+
+
+class LinkExpired(Forbidden):
+    """The signed link is past its expiry: export again for fresh links."""
+
+    slug = "link-expired"
+    title = "Signed link expired"
 
 
 class TokenNotFound(NotFound):

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Sequence
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session, joinedload
 
+from ..surgeries.models import Surgery
 from .models import ApiToken, Organisation
 
 
@@ -16,6 +18,14 @@ class AuthRepository:
 
     def organisation_by_name(self, name: str) -> Organisation | None:
         return self.session.scalar(select(Organisation).where(Organisation.name == name))
+
+    def organisation_of_surgery(self, surgery_id: uuid.UUID) -> Organisation | None:
+        """The organisation that owns the surgery (for a signed link, which names no organisation)."""
+        return self.session.scalar(
+            select(Organisation)
+            .join(Surgery, Surgery.organisation_id == Organisation.id)
+            .where(Surgery.id == surgery_id)
+        )
 
     def add_organisation(self, name: str) -> Organisation:
         organisation = Organisation(name=name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import secrets
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -11,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from ..db.base import utcnow
 from .errors import OrganisationNotFound, TokenInvalid, TokenNotFound
+from .links import LinkSigner, invalid_link
 from .models import ApiToken, Organisation
 from .repository import AuthRepository
 
@@ -63,6 +65,23 @@ def authenticate(session: Session, secret: str) -> Organisation:
             f"the bearer token {token.prefix}... was revoked on {token.revoked_at:%Y-%m-%d %H:%M} UTC; use another"
         )
     return token.organisation
+
+
+def authenticate_link(
+    session: Session, signer: LinkSigner, surgery_id: uuid.UUID, resource: str, expires: int, signature: str
+) -> Organisation:
+    """The organisation whose signed link this is: the owner of the surgery, if it signed `resource`.
+
+    Raises:
+        LinkInvalid: a signature that is not the server's for this resource and expiry (also for a
+            surgery that does not exist: a link says nothing about what exists).
+        LinkExpired: a genuine link past its expiry.
+    """
+    organisation = AuthRepository(session).organisation_of_surgery(surgery_id)
+    if organisation is None:
+        raise invalid_link()
+    signer.check(organisation.id, resource, expires, signature)
+    return organisation
 
 
 def list_tokens(session: Session, organisation: str | None = None) -> Sequence[ApiToken]:

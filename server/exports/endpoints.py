@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import uuid
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
-from ..auth.deps import CurrentOrg
-from ..auth.errors import TokenInvalid, TokenMissing
-from ..deps import SessionDep, StorageDep
+from ..auth.deps import CurrentOrg, FrameReader
+from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
+from ..auth.links import SignedLinks
+from ..deps import RuntimeDep, SessionDep, StorageDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
 from ..segmentations.endpoints import SegmentationNotFound
@@ -18,6 +19,8 @@ from ..surgeries.service import frame_timestamps, get_surgery
 from . import service
 from .errors import ExportFormatUnknown, FrameSelectionInvalid, FramesNotSegmented, NoSegmentation, VideoMissing
 from .frames import encode_jpeg, read_frame
+from .links import frame_links, video_frame
+from .schemas import FrameLinks
 
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["exports"])
 
@@ -33,17 +36,15 @@ def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
 @router.get(
     "/frames/{frame}.jpg",
     summary="One frame of the video as JPEG (0-based)",
-    responses={200: {"content": {"image/jpeg": {}}}, **_errors(VideoMissing, FrameNotFound)},
+    description="A bearer token, or a signed link (`expires`, `signature`) from a labelstudio export or `.../link`.",
+    responses={200: {"content": {"image/jpeg": {}}}, **_errors(LinkInvalid, LinkExpired, VideoMissing, FrameNotFound)},
     response_class=Response,
 )
-def get_frame(surgery_id: uuid.UUID, frame: int, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+def get_frame(
+    surgery_id: uuid.UUID, frame: int, org: FrameReader, session: SessionDep, storage: StorageDep
+) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    video = surgery.upload("video")
-    if video is None:
-        raise VideoMissing(f"surgery {surgery.id} has no video: upload one with PUT /v1/surgeries/{surgery.id}/video")
-    frame_count = int(video.info["frame_count"])
-    if not 0 <= frame < frame_count:
-        raise FrameNotFound(f"the video has frames 0-{frame_count - 1} (0-based); there is no frame {frame}")
+    video = video_frame(surgery, frame)
     key = video.storage_key
 
     def build() -> bytes:
@@ -58,29 +59,43 @@ def get_frame(surgery_id: uuid.UUID, frame: int, org: CurrentOrg, session: Sessi
 @router.get(
     "/frames/{frame}/mask.png",
     summary="The 0/255 mask of one frame (0-based) from the newest segmentation",
+    description="A bearer token, or a signed link (`expires`, `signature`) from `.../link`.",
     responses={
         200: {"content": {"image/png": {}}},
-        **_errors(NoSegmentation, SegmentationNotFound, FrameNotFound),
+        **_errors(LinkInvalid, LinkExpired, NoSegmentation, SegmentationNotFound, FrameNotFound),
     },
     response_class=Response,
 )
 def get_frame_mask(
     surgery_id: uuid.UUID,
     frame: int,
-    org: CurrentOrg,
+    org: FrameReader,
     session: SessionDep,
     storage: StorageDep,
     segmentation_id: SegmentationQuery = None,
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
     segmentation = service.latest_segmentation(session, surgery, segmentation_id)
-    mask = next((m for m in segmentation.masks if m.frame_index == frame), None)
-    if mask is None:
+    if not any(m.frame_index == frame for m in segmentation.masks):
         raise FrameNotFound(
             f"segmentation {segmentation.id} (version {segmentation.version}) has no mask for frame {frame}; "
             "segment that frame with a segment job"
         )
-    return Response(storage.read_bytes(mask.storage_key), media_type="image/png")
+    # The union of the arms, 0/255, whatever the stored encoding.
+    encodings = service.encodings_of(session, storage, segmentation, surgery.upload("video"))
+    return Response(encodings.frames[frame].png, media_type="image/png")
+
+
+@router.post(
+    "/frames/{frame}/link",
+    summary="Signed links to one frame's JPEG and mask (0-based), valid without a token until they expire",
+    responses=_errors(VideoMissing, FrameNotFound),
+)
+def post_frame_link(
+    surgery_id: uuid.UUID, frame: int, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
+) -> FrameLinks:
+    surgery = get_surgery(session, org, surgery_id)
+    return frame_links(surgery, frame, runtime.link_signer(), str(request.base_url))
 
 
 @router.get(
@@ -104,11 +119,16 @@ def get_masks(
     org: CurrentOrg,
     session: SessionDep,
     storage: StorageDep,
+    runtime: RuntimeDep,
     format: Annotated[str, Query(description="png-zip, coco, labelstudio or cvat.")],
     frames: Annotated[
         str | None, Query(description="0-based frames: 'a-b' (inclusive), '1,5,9', or absent for all segmented.")
     ] = None,
     segmentation_id: SegmentationQuery = None,
+    links: Annotated[
+        Literal["signed", "plain"],
+        Query(description="labelstudio: image URLs signed (no token needed until they expire) or plain."),
+    ] = "signed",
 ) -> Response:
     fmt = service.check_format(format)
     surgery = get_surgery(session, org, surgery_id)
@@ -118,7 +138,13 @@ def get_masks(
     frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
     wanted = service.select_frames(frames, segmented, frame_count)
     encodings = service.encodings_of(session, storage, segmentation, video)
-    body = service.render(fmt, encodings, wanted, surgery_id=surgery.id, base_url=str(request.base_url))
+    signed = None
+    if fmt == "labelstudio" and links == "signed":
+        signer = runtime.link_signer()
+        signed = SignedLinks(signer, org.id, signer.expiry())
+    body = service.render(
+        fmt, encodings, wanted, surgery_id=surgery.id, base_url=str(request.base_url), links=signed
+    )
     name = f"surgery-{surgery.id}-v{segmentation.version}-{service.FILE_NAMES[fmt]}"
     return Response(
         body,

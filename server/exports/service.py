@@ -28,6 +28,7 @@ from sqlalchemy.orm import Session
 from ssts_engine import SstsError
 from ssts_engine.frames import parse_frame_selection
 
+from ..auth.links import SignedLinks
 from ..db import references
 from ..db.engine import on_rollback
 from ..segmentations.endpoints import SegmentationNotFound
@@ -52,7 +53,8 @@ FILE_NAMES = {"png-zip": "masks.zip", "coco": "coco.json", "labelstudio": "label
 # Label Studio: the names of the labelling config's tags (docs/api.md gives the config).
 LS_FROM_NAME = "tool"
 LS_TO_NAME = "image"
-TOOL_LABEL = "tool"
+TOOL_LABEL = "tool"  # the one category of a binary segmentation (saved before arms were told apart)
+ARM_LABELS = "arms"  # a segmentation's encoding: mask PNGs hold 0 background, i + 1 for arm i
 
 
 def frame_name(index: int) -> str:
@@ -178,10 +180,12 @@ def _stored_or_encode(
         loaded = store.load(storage.read_bytes(key), segmentation.id, segmentation.version, segmentation.model_id)
         if loaded is not None:
             return loaded
-    encodings = _encode(storage, segmentation, video)
+    surgery = session.get(surgery_models.Surgery, segmentation.surgery_id)
+    arm_names = tuple(str(arm["name"]) for arm in surgery.description["robot"]["arms"]) if surgery else ()
+    encodings = _encode(storage, segmentation, video, arm_names)
     staged = storage.stage()
     try:
-        staged.write(store.dump(list(encodings.frames.values()), encodings.width, encodings.height))
+        staged.write(store.dump(list(encodings.frames.values()), encodings.width, encodings.height, encodings.labels))
         stored, created = staged.commit()
     finally:
         staged.discard()
@@ -195,39 +199,44 @@ def _stored_or_encode(
 
 
 def _encode(
-    storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
+    storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None, arm_names: tuple[str, ...]
 ) -> SegmentationEncodings:
     timestamps = frame_timestamps(storage, video) if video is not None and video.timestamps_key else None
     fps = float(video.info.get("fps", 0) or 0) if video is not None else 0.0
+    labels = arm_names if segmentation.encoding == ARM_LABELS else (TOOL_LABEL,)
     frames: dict[int, FrameEncoding] = {}
     height = width = 0
     for row in segmentation.masks:
-        png = storage.read_bytes(row.storage_key)
-        mask = _binary(png)
-        if segmentation.encoding != "binary":  # arm labels 1..k: exported as their union, 0/255
-            png = _png(mask)
-        height, width = mask.shape
+        stored = storage.read_bytes(row.storage_key)
+        image = _decode_png(stored)
+        height, width = image.shape
+        if segmentation.encoding == ARM_LABELS:  # 0 background, i + 1 arm i
+            parts = [image == i + 1 for i in range(len(labels))]
+            png = _png((image != 0).astype(np.uint8) * 255)
+        else:
+            parts, png = [image != 0], stored
         if timestamps is not None and row.frame_index < timestamps.size:
             t = float(timestamps[row.frame_index])
         else:
             t = row.frame_index / fps if fps else float(row.frame_index)
-        frames[row.frame_index] = store.encode_frame(row.frame_index, png, mask, row.score, t)
+        frames[row.frame_index] = store.encode_frame(row.frame_index, png, parts, row.score, t)
     return SegmentationEncodings(
         segmentation_id=segmentation.id,
         version=segmentation.version,
         model_id=segmentation.model_id,
         width=width,
         height=height,
+        labels=labels,
         frames=frames,
     )
 
 
-def _binary(png: bytes) -> NDArray[np.uint8]:
-    """A stored mask PNG as (H, W) uint8 0/255: 255 wherever it is not background."""
+def _decode_png(png: bytes) -> NDArray[np.uint8]:
+    """A stored mask PNG as (H, W) uint8, values as stored."""
     image = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
     if image is None:
         raise SstsError("a stored mask PNG cannot be decoded")
-    out: NDArray[np.uint8] = (image != 0).astype(np.uint8) * 255
+    out: NDArray[np.uint8] = image
     return out
 
 
@@ -239,14 +248,24 @@ def _png(mask255: NDArray[np.uint8]) -> bytes:
 
 
 def render(
-    fmt: str, enc: SegmentationEncodings, frames: list[int], *, surgery_id: uuid.UUID, base_url: str
+    fmt: str,
+    enc: SegmentationEncodings,
+    frames: list[int],
+    *,
+    surgery_id: uuid.UUID,
+    base_url: str,
+    links: SignedLinks | None = None,
 ) -> bytes:
-    """The export body; cached per (segmentation, format, frames, base URL)."""
-    key = (enc.segmentation_id, fmt, tuple(frames), base_url if fmt == "labelstudio" else "")
+    """The export body; cached per (segmentation, format, frames, base URL, links). `links`: sign
+    the labelstudio image URLs (their expiry is rounded, so bodies of one hour share a key)."""
+    if fmt == "labelstudio":
+        key: tuple[Any, ...] = (enc.segmentation_id, fmt, tuple(frames), base_url, links)
+    else:
+        key = (enc.segmentation_id, fmt, tuple(frames), "")
     builders: dict[str, Callable[[], bytes]] = {
         "png-zip": lambda: _png_zip(enc, frames),
         "coco": lambda: _coco(enc, frames, surgery_id),
-        "labelstudio": lambda: _labelstudio(enc, frames, surgery_id, base_url),
+        "labelstudio": lambda: _labelstudio(enc, frames, surgery_id, base_url, links),
         "cvat": lambda: _cvat(enc, frames, surgery_id),
     }
     return CACHE.body(key, builders[fmt])
@@ -285,18 +304,19 @@ def _coco(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
             "id": i, "file_name": f"{frame_name(i)}.jpg", "width": enc.width, "height": enc.height,
             "frame_index": i, "timestamp_s": frame.timestamp_s,
         })
-        if frame.coco.area == 0:
-            continue
-        annotations.append({
-            "id": len(annotations) + 1,
-            "image_id": i,
-            "category_id": 1,
-            "segmentation": {"size": list(frame.coco.size), "counts": frame.coco.counts},
-            "area": frame.coco.area,
-            "bbox": list(frame.coco.bbox),
-            "iscrowd": 0,
-            "score": frame.score,
-        })
+        for category_id, part in enumerate(frame.parts, start=1):
+            if part.coco.area == 0:
+                continue
+            annotations.append({
+                "id": len(annotations) + 1,
+                "image_id": i,
+                "category_id": category_id,
+                "segmentation": {"size": list(part.coco.size), "counts": part.coco.counts},
+                "area": part.coco.area,
+                "bbox": list(part.coco.bbox),
+                "iscrowd": 0,
+                "score": part.score,
+            })
     doc = {
         "info": {
             "description": f"SSTS segmentation {enc.segmentation_id} (version {enc.version}) of surgery {surgery_id}",
@@ -305,40 +325,69 @@ def _coco(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
         },
         "images": images,
         "annotations": annotations,
-        "categories": [{"id": 1, "name": TOOL_LABEL, "supercategory": "instrument"}],
+        "categories": [
+            {"id": k, "name": name, "supercategory": "instrument"} for k, name in enumerate(enc.labels, start=1)
+        ],
     }
     return json.dumps(doc, separators=(",", ":")).encode()
 
 
-def _labelstudio(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID, base_url: str) -> bytes:
+def labelstudio_result(enc: SegmentationEncodings, index: int) -> list[dict[str, Any]]:
+    """The `result` of frame `index`'s Label Studio prediction: one brushlabels region per arm
+    that the frame shows."""
+    frame = enc.frames[index]
+    return [
+        {
+            "id": f"{frame_name(index)}-{label}",
+            "from_name": LS_FROM_NAME,
+            "to_name": LS_TO_NAME,
+            "type": "brushlabels",
+            "original_width": enc.width,
+            "original_height": enc.height,
+            "image_rotation": 0,
+            "value": {"format": "rle", "rle": part.labelstudio, "brushlabels": [label]},
+        }
+        for label, part in zip(enc.labels, frame.parts, strict=True)
+        if part.labelstudio is not None
+    ]
+
+
+def labelstudio_model_version(enc: SegmentationEncodings) -> str:
+    return f"ssts-segmentation-v{enc.version}"
+
+
+def labelstudio_prediction(enc: SegmentationEncodings, index: int) -> dict[str, Any]:
+    """Frame `index`'s Label Studio prediction (`model_version`, `score`, `result`): the labelstudio
+    export's and the ML backend's (server/labelstudio)."""
+    score = enc.frames[index].score
+    return {
+        "model_version": labelstudio_model_version(enc),
+        "score": score if score is not None else 0.0,
+        "result": labelstudio_result(enc, index),
+    }
+
+
+def frame_path(surgery_id: uuid.UUID, index: int) -> str:
+    """The route of frame `index`'s JPEG."""
+    return f"/v1/surgeries/{surgery_id}/frames/{index}.jpg"
+
+
+def _labelstudio(
+    enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID, base_url: str, links: SignedLinks | None
+) -> bytes:
     tasks = []
     root = base_url.rstrip("/")
     for i in frames:
         frame = enc.frames[i]
-        result = []
-        if frame.labelstudio is not None:
-            result.append({
-                "id": f"{frame_name(i)}-tool",
-                "from_name": LS_FROM_NAME,
-                "to_name": LS_TO_NAME,
-                "type": "brushlabels",
-                "original_width": enc.width,
-                "original_height": enc.height,
-                "image_rotation": 0,
-                "value": {"format": "rle", "rle": frame.labelstudio, "brushlabels": [TOOL_LABEL]},
-            })
+        path = frame_path(surgery_id, i)
         tasks.append({
             "data": {
-                "image": f"{root}/v1/surgeries/{surgery_id}/frames/{i}.jpg",
+                "image": root + (links.sign(path) if links is not None else path),
                 "frame": i,
                 "surgery": str(surgery_id),
                 "timestamp_s": frame.timestamp_s,
             },
-            "predictions": [{
-                "model_version": f"ssts-segmentation-v{enc.version}",
-                "score": frame.score if frame.score is not None else 0.0,
-                "result": result,
-            }],
+            "predictions": [labelstudio_prediction(enc, i)],
         })
     return json.dumps(tasks, separators=(",", ":")).encode()
 
@@ -350,9 +399,11 @@ def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
     task = ET.SubElement(meta, "task")
     ET.SubElement(task, "name").text = f"surgery {surgery_id} segmentation v{enc.version}"
     ET.SubElement(task, "size").text = str(len(frames))
-    labels = ET.SubElement(ET.SubElement(task, "labels"), "label")
-    ET.SubElement(labels, "name").text = TOOL_LABEL
-    ET.SubElement(labels, "type").text = "mask"
+    labels = ET.SubElement(task, "labels")
+    for name in enc.labels:
+        label = ET.SubElement(labels, "label")
+        ET.SubElement(label, "name").text = name
+        ET.SubElement(label, "type").text = "mask"
     # The frame index -> timestamp mapping (an element CVAT's importer skips; frames are 0-based).
     mapping = ET.SubElement(meta, "ssts_frames", {"numbering": "0-based", "surgery": str(surgery_id)})
     for i in frames:
@@ -365,14 +416,15 @@ def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
             root, "image",
             {"id": str(i), "name": frame_name(i), "width": str(enc.width), "height": str(enc.height)},
         )
-        if frame.cvat is None:
-            continue
-        rle = frame.cvat
-        ET.SubElement(image, "mask", {
-            "label": TOOL_LABEL, "source": "auto", "occluded": "0",
-            "rle": ", ".join(str(c) for c in rle.counts),
-            "left": str(rle.left), "top": str(rle.top), "width": str(rle.width), "height": str(rle.height),
-            "z_order": "0",
-        })
+        for name, part in zip(enc.labels, frame.parts, strict=True):
+            if part.cvat is None:
+                continue
+            rle = part.cvat
+            ET.SubElement(image, "mask", {
+                "label": name, "source": "auto", "occluded": "0",
+                "rle": ", ".join(str(c) for c in rle.counts),
+                "left": str(rle.left), "top": str(rle.top), "width": str(rle.width), "height": str(rle.height),
+                "z_order": "0",
+            })
     return bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True))
 

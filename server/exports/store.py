@@ -19,20 +19,29 @@ from numpy.typing import NDArray
 
 from .encodings import CocoRle, CvatRle, coco_rle, cvat_rle, labelstudio_rle
 
-STORE_FORMAT = 1
+STORE_FORMAT = 2  # 2: one part per label (arm); 1 (one "tool" part) is computed again
+
+
+@dataclass(frozen=True)
+class PartEncoding:
+    """One label's (arm's) mask of a frame; the Label Studio and CVAT RLEs are None when empty."""
+
+    coco: CocoRle
+    labelstudio: list[int] | None
+    cvat: CvatRle | None
+    score: float | None
 
 
 @dataclass(frozen=True)
 class FrameEncoding:
-    """One frame's mask in every format; the Label Studio and CVAT RLEs are None for an empty mask."""
+    """One frame's masks in every format: the 0/255 PNG of all arms together, and per label
+    (in `SegmentationEncodings.labels` order) its RLEs."""
 
     index: int
     timestamp_s: float
     score: float | None
-    png: bytes  # the 0/255 PNG
-    coco: CocoRle
-    labelstudio: list[int] | None
-    cvat: CvatRle | None
+    png: bytes  # the 0/255 PNG of the union
+    parts: tuple[PartEncoding, ...]
 
 
 @dataclass(frozen=True)
@@ -42,48 +51,77 @@ class SegmentationEncodings:
     model_id: uuid.UUID | None
     width: int
     height: int
+    labels: tuple[str, ...]  # the categories: the arms' names (or "tool" for a binary segmentation)
     frames: dict[int, FrameEncoding]
 
 
 def encode_frame(
-    index: int, png: bytes, mask255: NDArray[np.uint8], score: float | None, timestamp_s: float
+    index: int,
+    png: bytes,
+    parts: list[NDArray[np.bool_]],
+    score: float | None,
+    timestamp_s: float,
+    part_scores: list[float | None] | None = None,
 ) -> FrameEncoding:
-    """The frame's encodings from its (H, W) 0/255 mask and the PNG stored for it."""
-    tool = mask255 != 0
-    return FrameEncoding(
-        index=index,
-        timestamp_s=timestamp_s,
-        score=score,
-        png=png,
-        coco=coco_rle(tool),
-        labelstudio=labelstudio_rle(mask255) if tool.any() else None,
-        cvat=cvat_rle(tool),
-    )
+    """The frame's encodings from its per-label boolean masks and the union's 0/255 PNG."""
+    scores = part_scores if part_scores is not None else [score] * len(parts)
+    encoded = []
+    for tool, part_score in zip(parts, scores, strict=True):
+        has_tool = bool(tool.any())
+        encoded.append(PartEncoding(
+            coco=coco_rle(tool),
+            labelstudio=labelstudio_rle(tool.astype(np.uint8) * 255) if has_tool else None,
+            cvat=cvat_rle(tool),
+            score=part_score,
+        ))
+    return FrameEncoding(index=index, timestamp_s=timestamp_s, score=score, png=png, parts=tuple(encoded))
 
 
-def dump(frames: list[FrameEncoding], width: int, height: int) -> bytes:
+def dump(frames: list[FrameEncoding], width: int, height: int, labels: tuple[str, ...]) -> bytes:
     doc = {
         "format": STORE_FORMAT,
         "width": width,
         "height": height,
+        "labels": list(labels),
         "frames": [
             {
                 "index": f.index,
                 "timestamp_s": f.timestamp_s,
                 "score": f.score,
                 "png": base64.b64encode(f.png).decode("ascii"),
-                "coco": {"counts": f.coco.counts, "size": list(f.coco.size), "area": f.coco.area,
-                         "bbox": list(f.coco.bbox)},
-                "labelstudio": f.labelstudio,
-                "cvat": None if f.cvat is None else {
-                    "counts": list(f.cvat.counts), "left": f.cvat.left, "top": f.cvat.top,
-                    "width": f.cvat.width, "height": f.cvat.height,
-                },
+                "parts": [_dump_part(p) for p in f.parts],
             }
             for f in sorted(frames, key=lambda f: f.index)
         ],
     }
     return json.dumps(doc, separators=(",", ":")).encode()
+
+
+def _dump_part(part: PartEncoding) -> dict[str, Any]:
+    coco, cvat = part.coco, part.cvat
+    return {
+        "coco": {"counts": coco.counts, "size": list(coco.size), "area": coco.area, "bbox": list(coco.bbox)},
+        "labelstudio": part.labelstudio,
+        "cvat": None if cvat is None else {
+            "counts": list(cvat.counts), "left": cvat.left, "top": cvat.top, "width": cvat.width,
+            "height": cvat.height,
+        },
+        "score": part.score,
+    }
+
+
+def _load_part(doc: dict[str, Any]) -> PartEncoding:
+    coco, cvat = doc["coco"], doc["cvat"]
+    return PartEncoding(
+        coco=CocoRle(counts=coco["counts"], size=(coco["size"][0], coco["size"][1]), area=coco["area"],
+                     bbox=(coco["bbox"][0], coco["bbox"][1], coco["bbox"][2], coco["bbox"][3])),
+        labelstudio=doc["labelstudio"],
+        cvat=None if cvat is None else CvatRle(
+            counts=tuple(cvat["counts"]), left=cvat["left"], top=cvat["top"], width=cvat["width"],
+            height=cvat["height"],
+        ),
+        score=doc["score"],
+    )
 
 
 def load(
@@ -93,23 +131,17 @@ def load(
     doc: dict[str, Any] = json.loads(data)
     if doc.get("format") != STORE_FORMAT:
         return None
-    frames: dict[int, FrameEncoding] = {}
-    for f in doc["frames"]:
-        coco, cvat = f["coco"], f["cvat"]
-        frames[int(f["index"])] = FrameEncoding(
+    frames = {
+        int(f["index"]): FrameEncoding(
             index=int(f["index"]),
             timestamp_s=float(f["timestamp_s"]),
             score=f["score"],
             png=base64.b64decode(f["png"]),
-            coco=CocoRle(counts=coco["counts"], size=(coco["size"][0], coco["size"][1]), area=coco["area"],
-                         bbox=(coco["bbox"][0], coco["bbox"][1], coco["bbox"][2], coco["bbox"][3])),
-            labelstudio=f["labelstudio"],
-            cvat=None if cvat is None else CvatRle(
-                counts=tuple(cvat["counts"]), left=cvat["left"], top=cvat["top"], width=cvat["width"],
-                height=cvat["height"],
-            ),
+            parts=tuple(_load_part(p) for p in f["parts"]),
         )
+        for f in doc["frames"]
+    }
     return SegmentationEncodings(
         segmentation_id=segmentation_id, version=version, model_id=model_id,
-        width=int(doc["width"]), height=int(doc["height"]), frames=frames,
+        width=int(doc["width"]), height=int(doc["height"]), labels=tuple(doc["labels"]), frames=frames,
     )

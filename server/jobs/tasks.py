@@ -22,10 +22,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from ssts_engine import io
+from ssts_engine.arms import ArmLabeller, split_labels
 from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, CalibrationResult, calibrate
 from ssts_engine.errors import SstsError
 from ssts_engine.frames import default_calibration_frames
-from ssts_engine.joints import joints_at_frames, parse_joint_log, require_coverage
+from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log, require_coverage
 from ssts_engine.segmentation import (
     CrfConfig,
     Segmenter,
@@ -42,6 +43,7 @@ from ..calibrations.repository import CalibrationRepository
 from ..db import references
 from ..db.engine import on_rollback
 from ..exports import store as export_store
+from ..exports.service import ARM_LABELS
 from ..segmentations.models import Segmentation, SegmentationMask
 from ..segmentations.repository import SegmentationRepository
 from ..storage import Storage
@@ -234,16 +236,34 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
 
 def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -> uuid.UUID:
     with ctx.read() as session:
-        _, video, _ = _inputs(session, ctx.surgery_id)
+        surgery, video, joints = _inputs(session, ctx.surgery_id)
         model = ModelRepository(session).get(ctx.surgery_id, model_id)
         if video is None:
             raise InputGone("the surgery's video was removed: upload it, then segment again")
         if model is None:
             raise InputGone(f"model {model_id} is gone: train a model, then segment again")
+        calibration = (
+            CalibrationRepository(session).get(ctx.surgery_id, model.calibration_id)
+            if model.calibration_id is not None else None
+        )
+        parsed = surgery_from_dict(surgery.description)
+        if len(parsed.arms) > 1 and (joints is None or calibration is None):
+            raise InputGone(
+                "telling the arms apart needs the joint log and the model's calibration: upload the joint log "
+                "(or calibrate and train again), then segment again"
+            )
         video_key, checkpoint_key = video.storage_key, model.checkpoint_key
+        joints_key = joints.storage_key if joints is not None else None
+        T_star = np.asarray(calibration.T_cam_robot if calibration is not None else parsed.T_cam_robot_guess)
         frame_count = int(video.info["frame_count"])
         timestamps = frame_timestamps(ctx.storage, video)
     wanted = frame_indices(params.frames, frame_count) if params.frames is not None else list(range(frame_count))
+    labeller = ArmLabeller(parsed, T_star)
+    arm_joints = None
+    if joints_key is not None:
+        log = parse_joint_log(ctx.storage.read_bytes(joints_key), parsed)
+        arm_joints = joints_at_frames(log, parsed, timestamps[wanted], wanted)
+    arm_names = tuple(arm.name for arm in parsed.arms)
     segmenter = Segmenter(
         checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH
     )
@@ -265,17 +285,28 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         for result in segmenter.segment(stream()):
             mask = dense_crf(images.pop(result.index), result.probability, CRF) if params.crf else result.mask
             tool = mask != 0
-            score = float(result.probability[tool].mean()) if tool.any() else 0.0
-            png = encode_mask_png(mask)
-            key = _put(ctx.storage, png, created)
+            score = _mean_probability(result.probability, tool)
+            if arm_joints is not None:
+                labels = labeller.label(tool, arm_joints.for_frame(result.index))
+            else:  # one arm: every tool pixel is its
+                labels = tool.astype(np.uint8)
+            parts = split_labels(labels, len(arm_names))
+            key = _put(ctx.storage, encode_label_png(labels), created)
             masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))
-            mask255 = tool.astype(np.uint8) * 255
-            encoded.append(
-                export_store.encode_frame(result.index, png, mask255, score, float(timestamps[result.index]))
-            )
+            encoded.append(export_store.encode_frame(
+                result.index, encode_mask_png(tool), parts, score, float(timestamps[result.index]),
+                [_mean_probability(result.probability, part) for part in parts],
+            ))
             ctx.progress(len(masks) / len(wanted), f"segmented {len(masks)}/{len(wanted)} frames")
+    if len(masks) != len(wanted):  # the upload check counted packets; decoding found fewer frames
+        got = {m.frame_index for m in masks}
+        missing = [i for i in wanted if i not in got]
+        raise SstsError(
+            f"the stored video decodes to fewer frames than its upload counted (frames {compact_ranges(missing)} "
+            "missing): it is damaged; upload it again (SSTS_VIDEO_CHECK=decode checks every frame at upload)"
+        )
     height, width = (int(v) for v in mask.shape) if encoded else (0, 0)
-    encodings_key = _put(ctx.storage, export_store.dump(encoded, width, height), created)
+    encodings_key = _put(ctx.storage, export_store.dump(encoded, width, height, arm_names), created)
     with ctx.save() as session:
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
@@ -289,7 +320,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 model_id=model_id,
                 job_id=ctx.job_id,
                 version=version or repo.next_version(ctx.surgery_id),
-                encoding="binary",
+                encoding=ARM_LABELS,
                 params={**params.model_dump(mode="json"), "model_id": str(model_id)},
                 frame_count=len(masks),
                 encodings_key=encodings_key,
@@ -307,6 +338,19 @@ def encode_mask_png(mask: NDArray[Any]) -> bytes:
     if not ok:
         raise SstsError("PNG encoding of a mask failed")
     return bytes(png.tobytes())
+
+
+def encode_label_png(labels: NDArray[np.uint8]) -> bytes:
+    """A (H, W) label map (0 background, i + 1 arm i) as a single-channel PNG, values as they are."""
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(labels, dtype=np.uint8))
+    if not ok:
+        raise SstsError("PNG encoding of a label map failed")
+    return bytes(png.tobytes())
+
+
+def _mean_probability(probability: NDArray[np.float32], where: NDArray[np.bool_]) -> float:
+    """The prediction's score: the mean tool probability over the pixels it claims."""
+    return float(probability[where].mean()) if where.any() else 0.0
 
 
 def decode_mask_png(data: bytes) -> NDArray[np.uint8]:

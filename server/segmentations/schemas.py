@@ -16,7 +16,10 @@ class SegmentationOut(BaseModel):
     version: int
     job_id: uuid.UUID | None
     model_id: uuid.UUID | None
-    encoding: str = Field(description="binary: each mask PNG is 0 (background) / 255 (tool).")
+    encoding: str = Field(
+        description="arms: each mask PNG holds 0 (background) or i + 1 (the surgery's arm i); "
+        "binary (segmentations saved before arms were told apart): 0 background, 255 tool."
+    )
     params: dict[str, Any]
     frame_count: int = Field(description="Frames segmented.")
     created_at: dt.datetime

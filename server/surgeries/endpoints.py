@@ -9,6 +9,8 @@ from fastapi import APIRouter, Query, Request, Response, status
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from ssts_engine import Camera
+
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..auth.models import Organisation
@@ -17,6 +19,7 @@ from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, problem_resp
 from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, read_small_body, stage
 from . import service
 from .errors import (
+    FrameArchiveInvalid,
     JointLogDoesNotCoverVideo,
     JointLogInvalid,
     SurgeryDescriptionInvalid,
@@ -127,10 +130,13 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
 
 @router.put(
     "/{surgery_id}/video",
-    summary="Upload (or replace) the surgery's video",
+    summary="Upload (or replace) the surgery's video, or a zip or tar of its numbered frames",
     description=(
         "Streamed to storage, then decoded whole: its frame size must be the camera's, and a stored joint "
-        "log must span its frames. A refused upload leaves nothing stored."
+        "log must span its frames. A zip or tar (or .tar.gz) of numbered PNG/JPEG frames, told by its "
+        "content, is made a lossless video first (FFV1 in Matroska: it decodes to exactly the frames' "
+        "pixels), frame i being the i-th in order of the number in its name, at i / fps seconds. A refused "
+        "upload leaves nothing stored."
     ),
     responses=_errors(
         SurgeryNotFound,
@@ -138,25 +144,48 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
         UploadEmpty,
         MultipartInvalid,
         VideoUnreadable,
+        FrameArchiveInvalid,
         VideoDoesNotMatchCamera,
         VideoNotCoveredByJointLog,
     ),
-    openapi_extra=_upload_body("video (MP4, MKV, ...)"),
+    openapi_extra=_upload_body("video (MP4, MKV, ...) or zip/tar of numbered PNG/JPEG frames"),
 )
 async def put_video(
-    surgery_id: uuid.UUID, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
+    surgery_id: uuid.UUID,
+    request: Request,
+    org: CurrentOrg,
+    session: SessionDep,
+    runtime: RuntimeDep,
+    fps: Annotated[
+        float | None,
+        Query(
+            gt=0,
+            le=1000,
+            description=(
+                f"Frames per second of a frame archive (default {service.DEFAULT_ARCHIVE_FPS:g}): frame i is at "
+                "i / fps seconds. Not with a video, whose container has the timestamps."
+            ),
+        ),
+    ] = None,
 ) -> VideoUpload:
-    await _before_streaming(session, org, surgery_id)
+    camera = await _before_streaming(session, org, surgery_id)
     settings = runtime.settings
     body = UploadBody(request, limit=settings.max_upload_bytes, chunk_bytes=settings.upload_chunk_bytes, what="video")
     staged = await stage(runtime.storage, body)
+    video: service.StagedVideo | None = None
     try:
+        video = await run_in_threadpool(
+            service.stage_video, runtime.storage, staged, body.meta, camera, fps, settings.max_upload_bytes,
+            settings.video_check,
+        )
         upload = await run_in_threadpool(
-            service.attach_video, session, runtime.storage, org, surgery_id, staged, body.meta
+            service.attach_video, session, runtime.storage, org, surgery_id, video, body.meta
         )
     finally:
         # After a commit the staging file has become the stored file, and this does nothing.
         staged.discard()
+        if video is not None:
+            video.staged.discard()
     return VideoUpload.of(upload)
 
 
@@ -212,8 +241,10 @@ def delete_joints(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, s
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-async def _before_streaming(session: Session, org: Organisation, surgery_id: uuid.UUID) -> None:
+async def _before_streaming(session: Session, org: Organisation, surgery_id: uuid.UUID) -> Camera:
     """Refuse an unknown surgery before reading a byte of the body, then end the read transaction:
-    no connection should sit idle in a transaction while a large body streams in."""
-    await run_in_threadpool(service.get_surgery, session, org, surgery_id)
+    no connection should sit idle in a transaction while a large body streams in. The camera
+    is what a frame archive is checked against before it is decoded."""
+    camera = await run_in_threadpool(service.surgery_camera, session, org, surgery_id)
     await run_in_threadpool(session.rollback)  # nothing was written
+    return camera

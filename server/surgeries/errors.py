@@ -31,6 +31,13 @@ class VideoUnreadable(UnprocessableContent):
     title = "Video cannot be decoded"
 
 
+class FrameArchiveInvalid(UnprocessableContent):
+    """A zip or tar of frames that cannot be made into a video; `member` names the entry at fault, if one."""
+
+    slug = "frame-archive-invalid"
+    title = "Frame archive cannot be used"
+
+
 class VideoDoesNotMatchCamera(UnprocessableContent):
     """The video's frame size is not the surgery camera's."""
 

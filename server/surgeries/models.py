@@ -38,8 +38,10 @@ class Upload(Base):
 
     `info` holds what validation found: for a video `frame_count`, `fps`, `width`, `height`,
     `first_time_s`, `last_time_s` (the per-frame timestamps are the stored file
-    `timestamps_key`: little-endian float64 seconds); for a joint log `clock`, `rows`,
-    `first`, `last` (clock values) and `columns`.
+    `timestamps_key`: little-endian float64 seconds), `source` ("video", or "frame-archive"
+    for a zip or tar of frames stored as a lossless video) and `archive` (what the archive
+    held, or null; rows from before these two have neither); for a joint log `clock`,
+    `rows`, `first`, `last` (clock values) and `columns`.
     """
 
     __tablename__ = "uploads"

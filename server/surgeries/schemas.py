@@ -11,6 +11,23 @@ from pydantic import BaseModel, Field
 from .models import Surgery, Upload
 
 
+class FrameArchiveInfo(BaseModel):
+    """The zip or tar of frames a video was made of. Frame i is its i-th image in order of the
+    number in its name (gaps in the numbering are closed up)."""
+
+    format: Literal["zip", "tar", "tar.gz"]
+    size_bytes: int = Field(description="The archive's size as uploaded (the upload's size_bytes is the video's).")
+    skipped: int = Field(description="Folders and junk entries skipped (__MACOSX/, dot files, Thumbs.db).")
+    first_name: str = Field(description="The member name of frame 0.")
+    last_name: str = Field(description="The member name of the last frame.")
+    first_number: int = Field(description="The number in frame 0's name.")
+    last_number: int = Field(description="The number in the last frame's name.")
+    missing_numbers: int = Field(
+        description="Numbers between first_number and last_number that no frame has; 0: frame i is number "
+        "first_number + i."
+    )
+
+
 class VideoInfo(BaseModel):
     frame_count: int = Field(description="Decoded frames; frames are numbered 0 to frame_count - 1.")
     fps: float = Field(description="The container's average frame rate (display only: frames have timestamps).")
@@ -18,6 +35,10 @@ class VideoInfo(BaseModel):
     height: int
     first_time_s: float = Field(description="Timestamp of frame 0, seconds from the stream's start.")
     last_time_s: float = Field(description="Timestamp of the last frame.")
+    source: Literal["video", "frame-archive"] = Field(
+        default="video", description="What was uploaded: a video, or a zip or tar of frames made a lossless video."
+    )
+    archive: FrameArchiveInfo | None = Field(default=None, description="The frame archive, if the source is one.")
 
 
 class JointLogInfo(BaseModel):

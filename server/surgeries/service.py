@@ -1,34 +1,43 @@
 """The rules of surgeries and their uploads: what is accepted, what is checked against what.
 
 A surgery's description is checked by the engine's parser; a video by decoding it whole
-(`ssts_engine.io.probe_video`) and comparing its frame size with the camera; a joint log
-by the engine's parser against the robot description and, with a video, by checking that
-it spans every frame. A refused upload leaves nothing behind: its staging file is
-discarded by the caller, and a file stored during a transaction that rolls back is deleted.
+(`ssts_engine.io.probe_video`) and comparing its frame size with the camera; a zip or tar
+of numbered frames is first made a lossless video by the engine
+(`ssts_engine.io.convert_frame_archive`); a joint log by the engine's parser against the
+robot description and, with a video, by checking that it spans every frame. A refused
+upload leaves nothing behind: its staging files are discarded by the caller, and a file
+stored during a transaction that rolls back is deleted.
 """
 
 from __future__ import annotations
 
 import json
+import tempfile
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from sqlalchemy.orm import Session
 
-from ssts_engine import JointLog, JointLogError, Surgery, SurgeryFormatError, VideoError, joints_at_frames
-from ssts_engine.io import VideoInfo, probe_video
+from ssts_engine import Camera, JointLog, JointLogError, Surgery, SurgeryFormatError, VideoError, joints_at_frames
+from ssts_engine.errors import FrameArchiveError, FrameArchiveTooLarge, FrameSizeMismatch
+from ssts_engine.frame_archive import FrameArchiveLimits
+from ssts_engine.io import VideoCheck, VideoInfo, convert_frame_archive, frame_archive_format, probe_video
 from ssts_engine.joints import parse_joint_log
 from ssts_engine.surgery import parse_surgery, surgery_from_dict
 
 from ..auth.models import Organisation
 from ..db import references
 from ..db.engine import on_rollback
+from ..errors import InvalidRequest
 from ..storage import StagedObject, Storage, StoredObject
-from ..streaming import UploadMeta
+from ..streaming import UploadMeta, UploadTooLarge
 from . import models
 from .errors import (
+    FrameArchiveInvalid,
     JointLogDoesNotCoverVideo,
     JointLogInvalid,
     SurgeryDescriptionInvalid,
@@ -43,6 +52,30 @@ from .repository import SurgeryRepository
 NAME_MAX_CHARS = 200  # the surgeries.name column
 # Timestamps are stored as a file of little-endian float64 seconds, one per frame.
 TIMESTAMP_DTYPE = np.dtype("<f8")
+# A frame archive has no clock: its frame i is at i / fps seconds.
+DEFAULT_ARCHIVE_FPS = 25.0
+# A frame archive becomes FFV1 in Matroska (ssts_engine.io.write_lossless_video).
+LOSSLESS_CONTENT_TYPE = "video/x-matroska"
+# What a frame archive may unpack to, in multiples of SSTS_MAX_UPLOAD_BYTES. Its images
+# uncompressed: PNG and JPEG barely compress further, so 4 is generous. Its frames decoded
+# (at worst about the size of the lossless video): JPEG at quality 90 is about a tenth of
+# its pixels, so 16 takes any JPEG archive within the upload limit, and bounds a bomb.
+ARCHIVE_IMAGE_EXPANSION = 4
+ARCHIVE_PIXEL_EXPANSION = 16
+_COPY_BYTES = 1024 * 1024
+
+
+@dataclass
+class StagedVideo:
+    """A checked video ready to store: the upload itself, or the lossless video made of its frames.
+
+    `archive` describes the frame archive it was made of (None for a video upload).
+    """
+
+    staged: StagedObject
+    info: VideoInfo
+    content_type: str | None
+    archive: dict[str, Any] | None = None
 
 
 def create_surgery(session: Session, organisation: Organisation, text: bytes) -> models.Surgery:
@@ -101,8 +134,47 @@ def parse_description(description: dict[str, Any]) -> Surgery:
         raise _description_error(exc) from exc
 
 
+def surgery_camera(session: Session, organisation: Organisation, surgery_id: uuid.UUID) -> Camera:
+    """The surgery's camera: its frame size bounds what an uploaded frame archive may decode to."""
+    return parse_description(get_surgery(session, organisation, surgery_id).description).camera
+
+
 def _description_error(exc: SurgeryFormatError) -> SurgeryDescriptionInvalid:
     return SurgeryDescriptionInvalid(f"{exc.field}: {exc.message} (see docs/surgery-format.md)", field=exc.field)
+
+
+def stage_video(
+    storage: Storage,
+    upload: StagedObject,
+    meta: UploadMeta,
+    camera: Camera,
+    fps: float | None,
+    max_upload_bytes: int,
+    check: VideoCheck = "keyframes",
+) -> StagedVideo:
+    """The staged upload as a video to store: a video is read whole (`check`: every packet,
+    key frames decoded, or every frame decoded; `SSTS_VIDEO_CHECK`); a zip or tar of numbered
+    PNG/JPEG frames (told by its content) is made a lossless video, then decoded whole.
+
+    Needs no database session: this is the slow part, and no transaction waits on it. The
+    caller discards the returned staging file, as it does the upload's.
+
+    Raises:
+        InvalidRequest: `fps` given with a video, whose container has the timestamps.
+        VideoUnreadable: a video that does not decode to the end.
+        FrameArchiveInvalid: an archive, or a member of it, that cannot be used.
+        VideoDoesNotMatchCamera: an archive frame of another size than the camera's.
+        UploadTooLarge: an archive that unpacks past the limits (`ARCHIVE_*_EXPANSION`).
+    """
+    if frame_archive_format(upload.path) is None:
+        if fps is not None:
+            raise InvalidRequest(
+                "query.fps: only for a zip or tar of frames; a video's frames have the timestamps of its "
+                "container: leave fps out",
+                errors=[{"field": "query.fps", "message": "only for a frame archive", "type": "value_error"}],
+            )
+        return StagedVideo(upload, _probe(upload, check), meta.content_type)
+    return _stage_frame_archive(storage, upload, camera, DEFAULT_ARCHIVE_FPS if fps is None else fps, max_upload_bytes)
 
 
 def attach_video(
@@ -110,17 +182,16 @@ def attach_video(
     storage: Storage,
     organisation: Organisation,
     surgery_id: uuid.UUID,
-    staged: StagedObject,
+    video: StagedVideo,
     meta: UploadMeta,
 ) -> models.Upload:
-    """Check the staged video and make it the surgery's video.
+    """Make the checked video (`stage_video`) the surgery's video.
 
     Raises:
-        VideoUnreadable: it does not decode to the end.
         VideoDoesNotMatchCamera: its frame size is not the camera's.
         VideoNotCoveredByJointLog: the surgery's joint log does not span its frames.
     """
-    info = _probe(staged)  # decoding takes a while: before the row is locked
+    info = video.info
     surgery = get_surgery(session, organisation, surgery_id, lock=True)
     parsed = parse_description(surgery.description)
     camera = parsed.camera
@@ -139,7 +210,7 @@ def attach_video(
                 f"{gap}; the surgery's stored joint log must cover its video: DELETE "
                 f"/v1/surgeries/{surgery.id}/joints first, then upload this video and a joint log that covers it"
             )
-    stored = _commit(session, storage, staged)
+    stored = _commit(session, storage, video.staged)
     timestamps = _store_bytes(session, storage, info.timestamps.astype(TIMESTAMP_DTYPE).tobytes())
     upload = models.Upload(
         kind="video",
@@ -147,7 +218,7 @@ def attach_video(
         size_bytes=stored.size,
         sha256=stored.sha256,
         filename=meta.filename,
-        content_type=meta.content_type,
+        content_type=video.content_type,
         timestamps_key=timestamps.key,
         info={
             "frame_count": info.frame_count,
@@ -156,6 +227,8 @@ def attach_video(
             "height": info.height,
             "first_time_s": float(info.timestamps[0]),
             "last_time_s": float(info.timestamps[-1]),
+            "source": "video" if video.archive is None else "frame-archive",
+            "archive": video.archive,
         },
     )
     _replace(session, storage, surgery, upload)
@@ -227,15 +300,69 @@ def frame_timestamps(storage: Storage, video: models.Upload) -> np.ndarray[Any, 
     return np.frombuffer(storage.read_bytes(video.timestamps_key), dtype=TIMESTAMP_DTYPE).astype(np.float64)
 
 
-def _probe(staged: StagedObject) -> VideoInfo:
+def _probe(staged: StagedObject, check: VideoCheck) -> VideoInfo:
     try:
-        return probe_video(staged.path)
+        return probe_video(staged.path, check)
     except VideoError as exc:
-        # The engine names the file: here that is a staging path, which means nothing to the client.
-        message = str(exc).replace(f"{staged.path}: ", "").replace(str(staged.path), "the upload")
         raise VideoUnreadable(
-            f"the upload is not a readable video: {message}", size_bytes=staged.size
+            f"the upload is not a readable video: {_client_message(exc, staged)}", size_bytes=staged.size
         ) from exc
+
+
+def _stage_frame_archive(
+    storage: Storage, upload: StagedObject, camera: Camera, fps: float, max_upload_bytes: int
+) -> StagedVideo:
+    """Convert the archive beside its staging file, then stage the lossless video for storing."""
+    limits = FrameArchiveLimits(
+        max_image_bytes=ARCHIVE_IMAGE_EXPANSION * max_upload_bytes,
+        max_pixel_bytes=ARCHIVE_PIXEL_EXPANSION * max_upload_bytes,
+    )
+    with tempfile.TemporaryDirectory(dir=upload.path.parent, prefix="frames-") as folder:
+        path = Path(folder) / "video.mkv"
+        try:
+            archive = convert_frame_archive(
+                upload.path, path, fps, frame_size=(camera.width, camera.height), limits=limits
+            )
+        except FrameSizeMismatch as exc:
+            raise VideoDoesNotMatchCamera(
+                f"the archive's {_client_message(exc, upload)}, the surgery's camera.width x camera.height; "
+                "upload the frames the camera intrinsics belong to, or create a surgery whose camera matches them",
+                member=exc.member,
+            ) from exc
+        except FrameArchiveTooLarge as exc:
+            limit = {"limit_bytes": exc.limit} if exc.unit == "bytes" else {"limit_entries": exc.limit}
+            raise UploadTooLarge(f"the frame archive is too large: {_client_message(exc, upload)}", **limit) from exc
+        except FrameArchiveError as exc:
+            raise FrameArchiveInvalid(
+                f"the frame archive cannot be used: {_client_message(exc, upload)}", member=exc.member
+            ) from exc
+        info = probe_video(path)  # our own file: a failure here is the server's, not the client's
+        if (info.frame_count, info.width, info.height) != (archive.frame_count, archive.width, archive.height):
+            raise RuntimeError(f"the lossless video of {archive} decodes to {info}")
+        staged = storage.stage()
+        try:
+            with path.open("rb") as f:
+                while chunk := f.read(_COPY_BYTES):
+                    staged.write(chunk)
+        except BaseException:
+            staged.discard()
+            raise
+    description = {
+        "format": archive.format,
+        "size_bytes": upload.size,
+        "skipped": archive.skipped,
+        "first_name": archive.first_name,
+        "last_name": archive.last_name,
+        "first_number": archive.first_number,
+        "last_number": archive.last_number,
+        "missing_numbers": archive.missing_numbers,
+    }
+    return StagedVideo(staged, info, LOSSLESS_CONTENT_TYPE, description)
+
+
+def _client_message(exc: Exception, staged: StagedObject) -> str:
+    """The engine names the file: here that is a staging path, which means nothing to the client."""
+    return str(exc).replace(f"{staged.path}: ", "").replace(str(staged.path), "the upload")
 
 
 def _coverage_gap(log: JointLog, surgery: Surgery, frame_count: int, first_s: float, last_s: float) -> str | None:

@@ -41,6 +41,7 @@ TEMPLATES = [
     ("get", "/v1/surgeries/{surgery_id}/segmentations/{segmentation_id}/masks/{frame}.png"),
     ("get", "/v1/surgeries/{surgery_id}/frames/{frame}.jpg"),
     ("get", "/v1/surgeries/{surgery_id}/frames/{frame}/mask.png"),
+    ("post", "/v1/surgeries/{surgery_id}/frames/{frame}/link"),
     ("get", "/v1/surgeries/{surgery_id}/masks"),
 ]
 

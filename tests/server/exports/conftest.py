@@ -15,7 +15,7 @@ import pytest
 from numpy.typing import NDArray
 
 from server.db.engine import transaction
-from server.jobs.tasks import encode_mask_png
+from server.jobs.tasks import encode_label_png, encode_mask_png
 from server.runtime import Runtime
 from server.segmentations.models import Segmentation, SegmentationMask
 from server.segmentations.repository import SegmentationRepository
@@ -53,14 +53,21 @@ def build_mask(frame: int, height: int, width: int) -> NDArray[np.bool_]:
     return mask
 
 
-def save_segmentation(runtime: Runtime, surgery_id: str, masks: dict[int, NDArray[np.bool_]]) -> str:
+def save_segmentation(
+    runtime: Runtime, surgery_id: str, masks: dict[int, NDArray[np.bool_]] | dict[int, NDArray[np.uint8]],
+    encoding: str = "binary",
+) -> str:
+    """Saves masks as a segment job would: `binary` (0/255 PNGs of boolean masks) or `arms`
+    (label maps, 0 background and i + 1 for arm i, stored as they are)."""
     with transaction(runtime.sessions) as session:
         repo = SegmentationRepository(session)
         sid = uuid.UUID(surgery_id)
         rows = [
             SegmentationMask(
                 frame_index=i,
-                storage_key=runtime.storage.put_bytes(encode_mask_png(m)).key,
+                storage_key=runtime.storage.put_bytes(
+                    encode_label_png(np.asarray(m, np.uint8)) if encoding == "arms" else encode_mask_png(m)
+                ).key,
                 score=0.5 + i / 100,
             )
             for i, m in masks.items()
@@ -69,7 +76,7 @@ def save_segmentation(runtime: Runtime, surgery_id: str, masks: dict[int, NDArra
             Segmentation(
                 surgery_id=sid,
                 version=repo.next_version(sid),
-                encoding="binary",
+                encoding=encoding,
                 params={"frames": ",".join(map(str, masks))},
                 frame_count=len(masks),
             ),

@@ -92,7 +92,7 @@ def test_the_cache_builds_a_segmentation_once_for_concurrent_requests() -> None:
     def build() -> SegmentationEncodings:
         calls.append(1)
         time.sleep(0.05)
-        return SegmentationEncodings(uuid.uuid4(), 1, None, 1, 1, {})
+        return SegmentationEncodings(uuid.uuid4(), 1, None, 1, 1, ("tool",), {})
 
     key = uuid.uuid4()
     results: list[SegmentationEncodings] = []

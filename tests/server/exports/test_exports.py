@@ -86,7 +86,8 @@ def test_labelstudio_decodes_with_the_converter(client: TestClient, auth: Header
     for task in tasks:
         i = task["data"]["frame"]
         assert task["data"]["surgery"] == segmented.surgery_id and task["data"]["timestamp_s"] == times[i]
-        assert task["data"]["image"] == f"http://testserver/v1/surgeries/{segmented.surgery_id}/frames/{i}.jpg"
+        image = f"http://testserver/v1/surgeries/{segmented.surgery_id}/frames/{i}.jpg"
+        assert task["data"]["image"].split("?")[0] == image  # signed: tests/server/auth/test_links.py
         (prediction,) = task["predictions"]
         assert prediction["model_version"] == "ssts-segmentation-v1"
         assert prediction["score"] == pytest.approx(0.5 + i / 100)

@@ -47,7 +47,7 @@ def test_pipeline_masks_export_in_every_format(
     stored = {}
     for i in range(5):
         png = client.get(f"{base}/segmentations/{sid}/masks/{i}.png", headers=auth).content
-        stored[i] = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE) == 255
+        stored[i] = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE) == 1  # arm 0 (the only one)
     height, width = stored[0].shape
 
     def get(fmt: str) -> bytes:

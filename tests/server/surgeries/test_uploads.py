@@ -79,6 +79,8 @@ class TestVideo:
             "height": 570,
             "first_time_s": 0.0,
             "last_time_s": pytest.approx(float(probe.timestamps[-1])),
+            "source": "video",
+            "archive": None,
         }
         assert body["info"]["frame_count"] == 30
         assert body["size_bytes"] == len(inputs.video)

@@ -1,0 +1,54 @@
+"""The Label Studio ML backend: `/labelstudio/health`, `/setup`, `/predict`, `/webhook`.
+
+Label Studio's model connection (project Settings -> Model) points at `http://HOST:8000/labelstudio`
+and sends HTTP Basic credentials: any user name, an API token as password. Every route needs
+them. Label Studio's timeouts are short (health 1 s, setup 3 s, predict 100 s): each route reads
+the database and the encodings cache only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from ..auth.deps import LabelStudioOrg
+from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
+from ..deps import SessionDep, StorageDep
+from ..errors import InvalidRequest, problem_responses
+from . import service
+from .schemas import HealthResponse, Prediction, PredictRequest, PredictResponse, SetupRequest, SetupResponse
+
+router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
+
+_ERRORS = problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest)
+
+
+@router.get("/health", summary="Label Studio's health check", responses=_ERRORS)
+def health(_: LabelStudioOrg) -> HealthResponse:
+    return HealthResponse(status="UP", model_class=service.MODEL_CLASS)
+
+
+@router.post("/setup", summary="Label Studio's connection of a project: the model version", responses=_ERRORS)
+def setup(body: SetupRequest, _: LabelStudioOrg) -> SetupResponse:
+    return SetupResponse(model_version=service.MODEL_FAMILY)
+
+
+@router.post(
+    "/predict",
+    summary="Predictions of tasks from a labelstudio export, from the stored masks",
+    description=(
+        "One prediction per task, in order. A task whose `data.surgery` / `data.frame` the token's "
+        "organisation has no stored mask for gets an empty prediction (`result: []`), not an error."
+    ),
+    responses=_ERRORS,
+)
+def predict(body: PredictRequest, org: LabelStudioOrg, session: SessionDep, storage: StorageDep) -> PredictResponse:
+    predictions = service.predict(session, storage, org, body.tasks, body.label_config)
+    return PredictResponse(results=[Prediction.model_validate(p) for p in predictions])
+
+
+@router.post("/webhook", summary="Label Studio's events (annotations, training): acknowledged", responses=_ERRORS)
+def webhook(_: LabelStudioOrg) -> dict[str, Any]:
+    # Nothing to train: the masks come from the robot's kinematics, not from the annotations.
+    return {}

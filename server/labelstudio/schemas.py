@@ -1,0 +1,56 @@
+"""The Label Studio ML backend protocol's bodies (label-studio-ml-backend's `label_studio_ml/api.py`).
+
+Label Studio sends more members than these (`params.login`, `hostname`, `access_token`, ...);
+they are accepted and ignored.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class PredictRequest(BaseModel):
+    """`POST /predict`: `{"tasks": [...], "project": "id.timestamp", "label_config": ..., "params": {...}}`."""
+
+    model_config = ConfigDict(extra="allow")
+
+    tasks: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="Label Studio tasks; those of a labelstudio export carry `data.surgery` and `data.frame`.",
+    )
+    project: str | int | None = Field(default=None, description="Label Studio's `{project id}.{created timestamp}`.")
+    label_config: str | None = None
+    params: dict[str, Any] | None = None
+
+
+class Prediction(BaseModel):
+    """One task's prediction, as in a task's `predictions` list (and the labelstudio export's)."""
+
+    model_version: str = Field(description="`ssts-segmentation-v{version}`; `ssts-segmentation` for no answer.")
+    score: float = Field(description="The frame's mean tool probability over its tool pixels; 0 for no answer.")
+    result: list[dict[str, Any]] = Field(description="Brush regions (brushlabels, RLE); empty for no answer.")
+
+
+class PredictResponse(BaseModel):
+    """One prediction per task, in the order of the request's tasks."""
+
+    results: list[Prediction]
+
+
+class SetupRequest(BaseModel):
+    """`POST /setup`: `{"project", "schema", "hostname", "access_token", "extra_params"}`."""
+
+    model_config = ConfigDict(extra="allow")
+
+    project: str | int | None = None
+
+
+class SetupResponse(BaseModel):
+    model_version: str
+
+
+class HealthResponse(BaseModel):
+    status: str = Field(description="`UP` while the server answers.")
+    model_class: str
