@@ -3,16 +3,21 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SRC := ssts_engine server clients
 
-.PHONY: setup demo test lint typecheck contracts pytest bench
+.PHONY: setup demo engine-demo test lint typecheck contracts pytest bench
 
 setup:
 	bash scripts/setup.sh
 
+# The service end to end: embedded server, token, upload through the client, pipeline, exports, overlays.
 demo: setup
-	$(VENV)/bin/ssts demo --out out/demo
+	$(PY) scripts/service_demo.py --out out/demo
+
+# The engine alone (no server): calibrate, train and segment a generated surgery, with a report.
+engine-demo: setup
+	$(VENV)/bin/ssts demo --out out/engine-demo
 
 lint: setup
-	$(VENV)/bin/ruff check $(SRC) tests bench
+	$(VENV)/bin/ruff check $(SRC) tests bench scripts
 
 typecheck: setup
 	$(VENV)/bin/mypy

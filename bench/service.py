@@ -1,0 +1,270 @@
+"""The service's own figures (issue 4, point 9), over HTTP on loopback against `ssts serve`.
+
+- upload: a generated surgery video remuxed to about `--video-gb` GB (the clip repeated, as a
+  long recording at the clip's bit rate), streamed with PUT; throughput (MB/s) until the last
+  byte is sent and until the server answered (its decode of every frame included), and the
+  growth of the server's resident memory (peak during the upload minus before).
+- pipeline: a 300-frame generated surgery uploaded, one pipeline job (calibrate, train,
+  segment, the defaults), timed from the first upload byte to the pre-annotations; meanwhile
+  `/healthz` is polled every 50 ms and its latency reported per phase (idle first).
+- export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
+  clients; latency p50 and p99 per format (after one warm-up request each, whose time is
+  printed as the cold figure).
+
+    .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import platform
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import av
+import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ssts_engine.synth import generate, preset, write_synthetic_surgery
+
+BIN = Path(sys.executable).parent
+FORMATS = ("png-zip", "coco", "labelstudio", "cvat")
+MB = 1e6
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--parts", default="upload,pipeline,export")
+    p.add_argument("--video-gb", type=float, default=1.0)
+    p.add_argument("--surgery", default="colon", choices=("phantom", "colon", "invivo"))
+    p.add_argument("--clients", type=int, default=50)
+    p.add_argument("--requests", type=int, default=10, help="requests per client and format")
+    args = p.parse_args()
+    parts = set(args.parts.split(","))
+    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        files = write_synthetic_surgery(generate(preset(args.surgery, seed=0, frame_count=300)), folder / "surgery")
+        description = json.loads(files.surgery.read_text())
+        with serve(folder / "data") as (base, pid, token):
+            http = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=600)
+            if "upload" in parts:
+                long = folder / "long.mp4"
+                repeat_video(files.video, long, int(args.video_gb * 1e9))
+                bench_upload(http, pid, description, long)
+                long.unlink()
+            surgery_id = None
+            if "pipeline" in parts or "export" in parts:
+                surgery_id = bench_pipeline(http, base, description, files.video, files.joints)
+            if "export" in parts and surgery_id is not None:
+                bench_export(base, token, surgery_id, args.clients, args.requests)
+
+
+@contextlib.contextmanager
+def serve(data_dir: Path) -> Iterator[tuple[str, int, str]]:
+    """`ssts serve` (embedded defaults: SQLite, local storage, an in-process worker) on a free port."""
+    env = {**os.environ, "SSTS_DATA_DIR": str(data_dir)}
+    token = subprocess.run(
+        [BIN / "ssts", "token", "create", "--org", "bench"], env=env, check=True, capture_output=True, text=True
+    ).stdout.strip().splitlines()[-1]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
+    server = subprocess.Popen(
+        [BIN / "ssts", "serve", "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            with contextlib.suppress(httpx.TransportError):
+                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                    break
+            if time.monotonic() > deadline or server.poll() is not None:
+                raise SystemExit(f"the server did not start; see {data_dir / 'server.log'}")
+            time.sleep(0.2)
+        yield base, server.pid, token
+    finally:
+        server.terminate()
+        server.wait(30)
+        log.close()
+
+
+def repeat_video(clip: Path, out: Path, target_bytes: int) -> None:
+    """`clip`'s packets again and again, timestamps shifted, until the file holds `target_bytes`:
+    a long recording at the clip's bit rate, made without encoding."""
+    with av.open(str(clip)) as source:
+        stream = source.streams.video[0]
+        packets = [p for p in source.demux(stream) if p.size > 0]
+        tb = stream.time_base
+        assert tb is not None
+        step = max(p.pts for p in packets if p.pts is not None) + (packets[1].pts or 0) - (packets[0].pts or 0)
+        with av.open(str(out), "w", format="mp4") as sink:
+            target = sink.add_stream_from_template(stream)
+            written, rep = 0, 0
+            while written < target_bytes:
+                for packet in packets:
+                    packet.stream = target
+                    shift = rep * step
+                    packet.pts = None if packet.pts is None else packet.pts + shift
+                    packet.dts = None if packet.dts is None else packet.dts + shift
+                    sink.mux(packet)
+                    written += packet.size
+                    packet.pts = None if packet.pts is None else packet.pts - shift
+                    packet.dts = None if packet.dts is None else packet.dts - shift
+                rep += 1
+    seconds = float(Fraction(rep * step) * tb)
+    print(f"video: {out.stat().st_size / MB:.0f} MB, {rep} x {clip.name} = {seconds / 60:.1f} min at "
+          f"{out.stat().st_size * 8 / seconds / 1e6:.1f} Mbit/s")
+
+
+def rss_kib(pid: int, field: str = "VmRSS") -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"no {field} for process {pid}")
+
+
+def bench_upload(http: httpx.Client, pid: int, description: dict[str, Any], video: Path) -> None:
+    surgery_id = http.post("/v1/surgeries", json=description).raise_for_status().json()["id"]
+    size = video.stat().st_size
+    before = rss_kib(pid)
+    Path(f"/proc/{pid}/clear_refs").write_text("5")  # resets the peak (VmHWM) to now
+    sent_at: list[float] = []
+
+    def body() -> Iterator[bytes]:
+        with video.open("rb") as f:
+            while chunk := f.read(1 << 20):
+                yield chunk
+        sent_at.append(time.perf_counter())
+
+    started = time.perf_counter()
+    response = http.put(f"/v1/surgeries/{surgery_id}/video", content=body(),
+                        headers={"Content-Length": str(size), "Content-Type": "video/mp4"})
+    answered = time.perf_counter()
+    response.raise_for_status()
+    peak = rss_kib(pid, "VmHWM")
+    info = response.json()["info"]
+    print(f"upload: {size / MB:.0f} MB, {info['frame_count']} frames; sent in {sent_at[0] - started:.1f} s "
+          f"({size / MB / (sent_at[0] - started):.0f} MB/s), answered after {answered - started:.1f} s "
+          f"({size / MB / (answered - started):.0f} MB/s, decoding every frame included)")
+    print(f"upload: server memory {before / 1024:.0f} MiB before, peak {peak / 1024:.0f} MiB: "
+          f"grew {(peak - before) / 1024:.0f} MiB")
+    http.delete(f"/v1/surgeries/{surgery_id}").raise_for_status()
+
+
+def bench_pipeline(http: httpx.Client, base: str, description: dict[str, Any], video: Path, joints: Path) -> str:
+    idle = poll_health(base, 3.0)
+    started = time.perf_counter()
+    surgery_id = http.post("/v1/surgeries", json=description).raise_for_status().json()["id"]
+    http.put(f"/v1/surgeries/{surgery_id}/video", content=video.read_bytes()).raise_for_status()
+    http.put(f"/v1/surgeries/{surgery_id}/joints", content=joints.read_bytes()).raise_for_status()
+    job = http.post(f"/v1/surgeries/{surgery_id}/jobs", json={"kind": "pipeline", "params": {}}).raise_for_status()
+    job_id = job.json()["id"]
+    latencies: dict[str, list[float]] = {}
+    phase = ["queued"]
+    stop = threading.Event()
+
+    def health() -> None:
+        with httpx.Client(base_url=base, timeout=30) as h:
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                h.get("/healthz").raise_for_status()
+                latencies.setdefault(phase[0], []).append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+    poller = threading.Thread(target=health, daemon=True)
+    poller.start()
+    while True:
+        state = http.get(f"/v1/jobs/{job_id}").raise_for_status().json()
+        phase[0] = state["phase"] or state["status"]
+        if state["status"] in ("succeeded", "failed", "cancelled"):
+            break
+        time.sleep(0.5)
+    done = time.perf_counter()
+    stop.set()
+    poller.join()
+    if state["status"] != "succeeded":
+        raise SystemExit(f"the pipeline job {state['status']}: {state['error']}")
+    for fmt in FORMATS:
+        http.get(f"/v1/surgeries/{surgery_id}/masks", params={"format": fmt}).raise_for_status()
+    exported = time.perf_counter()
+    print(f"pipeline: 300 frames, upload to pre-annotations {exported - started:.0f} s "
+          f"(job {done - started:.0f} s, the four exports {exported - done:.1f} s)")
+    print(f"healthz idle: {summary(idle)}")
+    for name, values in latencies.items():
+        print(f"healthz during {name}: {summary(values)}")
+    return str(surgery_id)
+
+
+def poll_health(base: str, seconds: float) -> list[float]:
+    out: list[float] = []
+    with httpx.Client(base_url=base, timeout=30) as h:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            h.get("/healthz").raise_for_status()
+            out.append(time.perf_counter() - t0)
+            time.sleep(0.05)
+    return out
+
+
+def summary(values: list[float]) -> str:
+    ms = sorted(v * 1000 for v in values)
+    return (f"n={len(ms)} p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms, "
+            f"max {ms[-1]:.1f} ms")
+
+
+def percentile(sorted_values: list[float], q: float) -> float:
+    if len(sorted_values) == 1:
+        return sorted_values[0]
+    return statistics.quantiles(sorted_values, n=100, method="inclusive")[int(q) - 1] if q < 100 else sorted_values[-1]
+
+
+def bench_export(base: str, token: str, surgery_id: str, clients: int, requests: int) -> None:
+    async def run(fmt: str) -> tuple[float, list[float], int]:
+        headers = {"Authorization": f"Bearer {token}"}
+        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+        async with httpx.AsyncClient(base_url=base, headers=headers, timeout=120, limits=limits) as http:
+            url, params = f"/v1/surgeries/{surgery_id}/masks", {"format": fmt}
+            t0 = time.perf_counter()
+            first = await http.get(url, params=params)
+            cold = time.perf_counter() - t0
+            first.raise_for_status()
+            times: list[float] = []
+
+            async def client() -> None:
+                for _ in range(requests):
+                    t = time.perf_counter()
+                    response = await http.get(url, params=params)
+                    response.raise_for_status()
+                    times.append(time.perf_counter() - t)
+
+            await asyncio.gather(*(client() for _ in range(clients)))
+            return cold, times, len(first.content)
+
+    for fmt in FORMATS:
+        cold, times, size = asyncio.run(run(fmt))
+        ms = sorted(t * 1000 for t in times)
+        print(f"export {fmt}: {size / 1e3:.0f} kB, cold {cold * 1000:.0f} ms; {clients} clients x {requests}: "
+              f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
