@@ -237,33 +237,49 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return statistics.quantiles(sorted_values, n=100, method="inclusive")[int(q) - 1] if q < 100 else sorted_values[-1]
 
 
+async def _http_get(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, request: bytes) -> int:
+    """One GET on a kept-alive connection; the body's size. A bare HTTP/1.1 client: httpx's
+    own overhead per request is larger than the server's, and would be what is measured."""
+    writer.write(request)
+    await writer.drain()
+    head = await reader.readuntil(b"\r\n\r\n")
+    status = int(head.split(b" ", 2)[1])
+    length = next(int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
+                  if line.lower().startswith(b"content-length:"))
+    body = await reader.readexactly(length)
+    if status != 200:
+        raise SystemExit(f"export answered {status}: {body[:300]!r}")
+    return length
+
+
 def bench_export(base: str, token: str, surgery_id: str, clients: int, requests: int) -> None:
-    async def run(fmt: str) -> tuple[float, list[float], int]:
-        headers = {"Authorization": f"Bearer {token}"}
-        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-        async with httpx.AsyncClient(base_url=base, headers=headers, timeout=120, limits=limits) as http:
-            url, params = f"/v1/surgeries/{surgery_id}/masks", {"format": fmt}
+    host, port = base.removeprefix("http://").split(":")
+    for fmt in FORMATS:
+        request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
+                   f"Authorization: Bearer {token}\r\n\r\n").encode()
+
+        async def run(request: bytes) -> tuple[float, list[float], int]:
+            connections = [await asyncio.open_connection(host, int(port), limit=1 << 22) for _ in range(clients)]
             t0 = time.perf_counter()
-            first = await http.get(url, params=params)
+            size = await _http_get(*connections[0], request)
             cold = time.perf_counter() - t0
-            first.raise_for_status()
             times: list[float] = []
 
-            async def client() -> None:
+            async def client(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
                 for _ in range(requests):
                     t = time.perf_counter()
-                    response = await http.get(url, params=params)
-                    response.raise_for_status()
+                    await _http_get(reader, writer, request)
                     times.append(time.perf_counter() - t)
 
-            await asyncio.gather(*(client() for _ in range(clients)))
-            return cold, times, len(first.content)
+            await asyncio.gather(*(client(r, w) for r, w in connections))
+            for _, writer in connections:
+                writer.close()
+            return cold, times, size
 
-    for fmt in FORMATS:
-        cold, times, size = asyncio.run(run(fmt))
+        cold, times, size = asyncio.run(run(request))
         ms = sorted(t * 1000 for t in times)
         print(f"export {fmt}: {size / 1e3:.0f} kB, cold {cold * 1000:.0f} ms; {clients} clients x {requests}: "
-              f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms")
+              f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms", flush=True)
 
 
 if __name__ == "__main__":

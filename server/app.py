@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
+import anyio.to_thread
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
@@ -16,6 +17,7 @@ from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
 from .jobs.worker import InProcessWorker
 from .labelstudio.endpoints import router as labelstudio_router
+from .limits import ConcurrencyLimit
 from .runtime import Runtime
 from .segmentations.endpoints import router as segmentations_router
 from .surgeries.endpoints import router as surgeries_router
@@ -41,6 +43,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # Every request in flight can get a thread at each of its hops (server/limits.py).
+        limiter = anyio.to_thread.current_default_thread_limiter()
+        limiter.total_tokens = max(limiter.total_tokens, settings.max_concurrent_requests + 8)
         if settings.migrate_on_startup:
             await run_in_threadpool(runtime.migrate)
         worker = InProcessWorker(runtime, settings.workers) if settings.worker_in_process else None
@@ -61,6 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.runtime = runtime
     install_handlers(app)
+    app.add_middleware(ConcurrencyLimit, max_requests=settings.max_concurrent_requests)
     app.include_router(health_router)
     app.include_router(surgeries_router)
     app.include_router(jobs_router)

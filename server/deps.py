@@ -14,7 +14,9 @@ from .runtime import Runtime
 from .storage import Storage
 
 
-def get_runtime(request: Request) -> Runtime:
+# The plain lookups are `async def`: FastAPI runs a sync dependency in its thread pool, and
+# that hop costs more than the lookup (it shows in the exports' latency under load).
+async def get_runtime(request: Request) -> Runtime:
     runtime: Runtime = request.app.state.runtime
     return runtime
 
@@ -22,11 +24,11 @@ def get_runtime(request: Request) -> Runtime:
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
 
 
-def get_settings(runtime: RuntimeDep) -> Settings:
+async def get_settings(runtime: RuntimeDep) -> Settings:
     return runtime.settings
 
 
-def get_storage(runtime: RuntimeDep) -> Storage:
+async def get_storage(runtime: RuntimeDep) -> Storage:
     return runtime.storage
 
 

@@ -39,7 +39,8 @@ class Runtime:
     def from_settings(cls, settings: Settings) -> Runtime:
         if settings.database_url.startswith("sqlite:///"):
             settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = make_engine(settings.database_url)
+        # One connection per request in flight (server/limits.py), and some for the workers' threads.
+        engine = make_engine(settings.database_url, pool_size=settings.max_concurrent_requests, max_overflow=8)
         queue = JobQueue(settings)
         return cls(
             settings=settings,

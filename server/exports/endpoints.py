@@ -76,13 +76,13 @@ def get_frame_mask(
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
     segmentation = service.latest_segmentation(session, surgery, segmentation_id)
-    if not any(m.frame_index == frame for m in segmentation.masks):
+    encodings = service.encodings_of(session, storage, segmentation, surgery.upload("video"))
+    if frame not in encodings.frames:
         raise FrameNotFound(
             f"segmentation {segmentation.id} (version {segmentation.version}) has no mask for frame {frame}; "
             "segment that frame with a segment job"
         )
     # The union of the arms, 0/255, whatever the stored encoding.
-    encodings = service.encodings_of(session, storage, segmentation, surgery.upload("video"))
     return Response(encodings.frames[frame].png, media_type="image/png")
 
 
@@ -134,10 +134,10 @@ def get_masks(
     surgery = get_surgery(session, org, surgery_id)
     segmentation = service.latest_segmentation(session, surgery, segmentation_id)
     video = surgery.upload("video")
-    segmented = [m.frame_index for m in segmentation.masks]
+    encodings = service.encodings_of(session, storage, segmentation, video)
+    segmented = list(encodings.frames)
     frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
     wanted = service.select_frames(frames, segmented, frame_count)
-    encodings = service.encodings_of(session, storage, segmentation, video)
     signed = None
     if fmt == "labelstudio" and links == "signed":
         signer = runtime.link_signer()

@@ -115,22 +115,17 @@ FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (vid
 def latest_segmentation(
     session: Session, surgery: surgery_models.Surgery, segmentation_id: uuid.UUID | None
 ) -> Segmentation:
-    """The segmentation asked for, or the newest; NoSegmentation when there is none."""
-    repo = SegmentationRepository(session)
-    if segmentation_id is not None:
-        found = repo.get(surgery.id, segmentation_id)
-        if found is None:
-            raise SegmentationNotFound(f"surgery {surgery.id} has no segmentation {segmentation_id}")
+    """The segmentation asked for, or the newest; NoSegmentation when there is none. One query,
+    without its mask rows: the exports read the frames from the (cached) encodings."""
+    found = SegmentationRepository(session).find(surgery.id, segmentation_id)
+    if found is not None:
         return found
-    newest = repo.all(surgery.id)
-    if not newest:
-        raise NoSegmentation(
-            f"surgery {surgery.id} has no segmentation yet: run a segment job first "
-            f"(POST /v1/surgeries/{surgery.id}/jobs with {{\"kind\": \"segment\"}} or \"pipeline\")"
-        )
-    got = repo.get(surgery.id, newest[0].id)
-    assert got is not None
-    return got
+    if segmentation_id is not None:
+        raise SegmentationNotFound(f"surgery {surgery.id} has no segmentation {segmentation_id}")
+    raise NoSegmentation(
+        f"surgery {surgery.id} has no segmentation yet: run a segment job first "
+        f"(POST /v1/surgeries/{surgery.id}/jobs with {{\"kind\": \"segment\"}} or \"pipeline\")"
+    )
 
 
 def check_format(fmt: str) -> str:

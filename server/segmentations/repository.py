@@ -27,6 +27,14 @@ class SegmentationRepository:
             .where(Segmentation.id == segmentation_id, Segmentation.surgery_id == surgery_id)
         )
 
+    def find(self, surgery_id: uuid.UUID, segmentation_id: uuid.UUID | None) -> Segmentation | None:
+        """The segmentation, or the surgery's newest when `segmentation_id` is None; its mask rows
+        load only when read."""
+        query = select(Segmentation).where(Segmentation.surgery_id == surgery_id)
+        if segmentation_id is not None:
+            return self.session.scalar(query.where(Segmentation.id == segmentation_id))
+        return self.session.scalar(query.order_by(Segmentation.version.desc()).limit(1))
+
     def of_job(self, job_id: uuid.UUID) -> Segmentation | None:
         return self.session.scalar(
             select(Segmentation).options(selectinload(Segmentation.masks)).where(Segmentation.job_id == job_id)
