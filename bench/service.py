@@ -2,14 +2,14 @@
 
 - upload: a generated surgery video remuxed to about `--video-gb` GB (the clip repeated, as a
   long recording at the clip's bit rate), streamed with PUT; throughput (MB/s) until the last
-  byte is sent and until the server answered (its decode of every frame included), and the
+  byte is sent and until the server answered (its check of the video included), and the
   growth of the server's resident memory (peak during the upload minus before).
 - pipeline: a 300-frame generated surgery uploaded, one pipeline job (calibrate, train,
   segment, the defaults), timed from the first upload byte to the pre-annotations; meanwhile
   `/healthz` is polled every 50 ms and its latency reported per phase (idle first).
 - export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
-  clients; latency p50 and p99 per format (after one warm-up request each, whose time is
-  printed as the cold figure).
+  clients (a bare HTTP/1.1 client, kept-alive connections); latency p50 and p99 per format
+  (after one warm-up request each, whose time is printed as the cold figure).
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
 """
@@ -163,7 +163,7 @@ def bench_upload(http: httpx.Client, pid: int, description: dict[str, Any], vide
     info = response.json()["info"]
     print(f"upload: {size / MB:.0f} MB, {info['frame_count']} frames; sent in {sent_at[0] - started:.1f} s "
           f"({size / MB / (sent_at[0] - started):.0f} MB/s), answered after {answered - started:.1f} s "
-          f"({size / MB / (answered - started):.0f} MB/s, decoding every frame included)")
+          f"({size / MB / (answered - started):.0f} MB/s, the server's check of the video included)")
     print(f"upload: server memory {before / 1024:.0f} MiB before, peak {peak / 1024:.0f} MiB: "
           f"grew {(peak - before) / 1024:.0f} MiB")
     http.delete(f"/v1/surgeries/{surgery_id}").raise_for_status()

@@ -60,6 +60,11 @@ class StagedObject(Protocol):
 
     def write(self, chunk: bytes) -> None: ...
 
+    def sync(self) -> None:
+        """Make what was written durable now (safe beside readers of `path`), so that `commit`
+        has little left to do: callers overlap it with validating the file."""
+        ...
+
     def commit(self) -> tuple[StoredObject, bool]:
         """Store the bytes under their key; also says whether the key is new (False: deduplicated)."""
         ...
@@ -183,6 +188,12 @@ class _LocalStaged:
         self._file.write(chunk)
         self._hash.update(chunk)
         self._size += len(chunk)
+
+    def sync(self) -> None:
+        if self._file is None:
+            raise StorageError("sync after commit or discard")
+        self._file.flush()
+        os.fsync(self._file.fileno())
 
     def commit(self) -> tuple[StoredObject, bool]:
         if self._file is None:

@@ -75,10 +75,11 @@ def probe_video(path: PathLike, check: VideoCheck = "decode") -> VideoInfo:
 
     `check="decode"` decodes every frame: `frame_count` is then the number of frames that
     `read_frames` and `iter_frames` deliver, and any undecodable frame is found.
-    `check="keyframes"` reads every packet (its timestamp and size) but decodes only the key
-    frames: ten to a hundred times faster, it finds what is not a video, a wrong frame size,
-    truncation and broken key frames, but not damage inside a group of pictures, which
-    then surfaces when the frames are read (`VideoError` from `iter_frames`).
+    `check="keyframes"` reads every packet (its timestamp and size) but decodes only key
+    frames: the first, the last, and one at least every `KEYFRAME_CHECK_SPACING_BYTES` of
+    stream between. Ten to a hundred times faster, it finds what is not a video, a wrong
+    frame size, truncation and broken streams, but not damage between the key frames it
+    decodes, which then surfaces when the frames are read (`VideoError` from `iter_frames`).
 
     Raises:
         VideoError: missing file, not a video, no video stream, no frame, no timestamps,
@@ -533,29 +534,55 @@ def _decoded_pts(path: PathLike, container: Any) -> list[int]:
     return pts
 
 
+# The keyframes check decodes the first and the last key frame, and one at least every this
+# many bytes of stream between (a 1 GB recording: about 64 of its ~260 key frames).
+KEYFRAME_CHECK_SPACING_BYTES = 16 << 20
+
+
 def _packet_pts(path: PathLike, container: Any) -> list[int] | None:
-    """The pts of every frame from its packet, decoding only the key frames; sorted into
-    presentation order. None when packets carry no pts (raw streams): decode them instead."""
+    """The pts of every frame from its packet, decoding key frames spread over the stream;
+    sorted into presentation order. None when packets carry no pts (raw streams): decode
+    them instead."""
     stream = container.streams.video[0]
     stream.codec_context.skip_frame = "NONKEY"
+    size = (stream.codec_context.width, stream.codec_context.height)
     pts: list[int] = []
-    keyframes = 0
+    decoded = 0
+    since_decoded = KEYFRAME_CHECK_SPACING_BYTES  # the first key frame is decoded
+    last_key: Any = None  # the latest key frame not decoded, decoded at the end
+
+    def decode(packet: Any) -> int:
+        frames = 0
+        for frame in stream.decode(packet):
+            if (frame.width, frame.height) != size:
+                raise VideoError(f"{path}: frame size changes within the stream; re-encode it at one size")
+            frames += 1
+        return frames
+
     try:
         for packet in container.demux(stream):
-            if packet.size and not packet.is_discard:  # not the final flush, not an edit-list lead-in
-                if packet.pts is None:
-                    return None
-                if not packet.is_corrupt:  # a packet cut short gives no frame, as in decoding
-                    pts.append(packet.pts)
-            for frame in packet.decode():
-                if (frame.width, frame.height) != (stream.codec_context.width, stream.codec_context.height):
-                    raise VideoError(f"{path}: frame size changes within the stream; re-encode it at one size")
-                keyframes += 1
+            if not packet.size or packet.is_discard:  # the final flush, an edit-list lead-in
+                continue
+            if packet.pts is None:
+                return None
+            if packet.is_corrupt:  # a packet cut short gives no frame, as in decoding
+                continue
+            pts.append(packet.pts)
+            since_decoded += packet.size
+            if packet.is_keyframe:
+                if since_decoded >= KEYFRAME_CHECK_SPACING_BYTES:
+                    decoded += decode(packet)
+                    since_decoded, last_key = 0, None
+                else:
+                    last_key = packet
+        if last_key is not None:
+            decoded += decode(last_key)
+        decoded += decode(None)  # frames the decoder's threads still hold
     except av.error.FFmpegError as exc:
         raise VideoError(
             f"{path}: reading failed after {len(pts)} frames ({exc.strerror}): the file is truncated or corrupt"
         ) from exc
-    if pts and keyframes == 0:
+    if pts and decoded == 0:
         raise VideoError(f"{path}: no key frame of the stream decodes: the file is corrupt")
     return sorted(pts)
 

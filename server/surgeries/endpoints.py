@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import uuid
 from typing import Annotated, Any
 
@@ -174,10 +175,21 @@ async def put_video(
     staged = await stage(runtime.storage, body)
     video: service.StagedVideo | None = None
     try:
-        video = await run_in_threadpool(
-            service.stage_video, runtime.storage, staged, body.meta, camera, fps, settings.max_upload_bytes,
-            settings.video_check,
+        # The check reads the file while its bytes go to disk: the commit's fsync is then short.
+        # Both finish before anything is discarded.
+        checked, synced = await asyncio.gather(
+            run_in_threadpool(
+                service.stage_video, runtime.storage, staged, body.meta, camera, fps, settings.max_upload_bytes,
+                settings.video_check,
+            ),
+            run_in_threadpool(staged.sync),
+            return_exceptions=True,
         )
+        for outcome in (checked, synced):
+            if isinstance(outcome, BaseException):
+                raise outcome
+        assert isinstance(checked, service.StagedVideo)
+        video = checked
         upload = await run_in_threadpool(
             service.attach_video, session, runtime.storage, org, surgery_id, video, body.meta
         )

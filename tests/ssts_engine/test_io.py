@@ -197,10 +197,7 @@ def test_bad_video_files_give_clear_errors(tmp_path: Path, video: Path, check: i
         "cannot open as a video": text,
         "a still image": still,
         "has no video stream": _audio_only(tmp_path / "sound.m4a"),
-        # Decoding ends early; reading the packets meets the cut.
-        ("frames but the container declares 50" if check == "decode" else "after 2[01] frames .*truncated"): (
-            _truncated(mp4, tmp_path / "cut.mp4", 0.8)
-        ),
+        "frames but the container declares 50": _truncated(mp4, tmp_path / "cut.mp4", 0.8),
         "truncated": _truncated(mkv, tmp_path / "cut.mkv", 0.8),
         "no presentation timestamp": _raw_h264(tmp_path / "raw.h264"),
     }
