@@ -90,7 +90,7 @@ class Settings(BaseSettings):
         default=1 * MiB, gt=0, description="Uploads are written to storage in pieces of this size."
     )
     max_concurrent_requests: int = Field(
-        default=32, ge=1, le=1024,
+        default=8, ge=1, le=1024,
         description=(
             "Requests handled at once by one API process (the rest queue); also its database pool's size. "
             "Health checks skip the queue."

@@ -32,6 +32,17 @@ def current_organisation(
 CurrentOrg = Annotated[Organisation, Depends(current_organisation)]
 
 
+async def bearer_token(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> str:
+    """The bearer token, not yet checked: for a route that checks it in its own session
+    (`authenticate`), in the one thread-pool hop it makes."""
+    if credentials is None or not credentials.credentials:
+        raise TokenMissing("send the header `Authorization: Bearer <token>`; create a token with `ssts token create`")
+    return credentials.credentials
+
+
+BearerToken = Annotated[str, Depends(bearer_token)]
+
+
 def frame_reader(
     request: Request,
     session: SessionDep,

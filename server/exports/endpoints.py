@@ -6,13 +6,17 @@ import uuid
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
-from ..auth.deps import CurrentOrg, FrameReader
+from ..auth.deps import BearerToken, CurrentOrg, FrameReader
 from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
 from ..auth.links import SignedLinks
+from ..auth.service import authenticate
+from ..db.engine import transaction
 from ..deps import RuntimeDep, SessionDep, StorageDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
+from ..runtime import Runtime
 from ..segmentations.endpoints import SegmentationNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import frame_timestamps, get_surgery
@@ -113,12 +117,10 @@ def post_frame_link(
     },
     response_class=Response,
 )
-def get_masks(
+async def get_masks(
     surgery_id: uuid.UUID,
     request: Request,
-    org: CurrentOrg,
-    session: SessionDep,
-    storage: StorageDep,
+    token: BearerToken,
     runtime: RuntimeDep,
     format: Annotated[str, Query(description="png-zip, coco, labelstudio or cvat.")],
     frames: Annotated[
@@ -130,22 +132,33 @@ def get_masks(
         Query(description="labelstudio: image URLs signed (no token needed until they expire) or plain."),
     ] = "signed",
 ) -> Response:
-    fmt = service.check_format(format)
-    surgery = get_surgery(session, org, surgery_id)
-    segmentation = service.latest_segmentation(session, surgery, segmentation_id)
-    video = surgery.upload("video")
-    encodings = service.encodings_of(session, storage, segmentation, video)
-    segmented = list(encodings.frames)
-    frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
-    wanted = service.select_frames(frames, segmented, frame_count)
-    signed = None
-    if fmt == "labelstudio" and links == "signed":
-        signer = runtime.link_signer()
-        signed = SignedLinks(signer, org.id, signer.expiry())
-    body = service.render(
-        fmt, encodings, wanted, surgery_id=surgery.id, base_url=str(request.base_url), links=signed
+    # One thread-pool hop for the token check, the lookups and the (cached) body: the export is
+    # what labelling tools fetch many of at once, and each hop costs more than the lookups.
+    return await run_in_threadpool(
+        _masks, runtime, token, surgery_id, format, frames, segmentation_id, links, str(request.base_url)
     )
-    name = f"surgery-{surgery.id}-v{segmentation.version}-{service.FILE_NAMES[fmt]}"
+
+
+def _masks(
+    runtime: Runtime, token: str, surgery_id: uuid.UUID, format: str, frames: str | None,
+    segmentation_id: uuid.UUID | None, links: str, base_url: str,
+) -> Response:
+    with transaction(runtime.sessions) as session:
+        org = authenticate(session, token)
+        fmt = service.check_format(format)
+        surgery = get_surgery(session, org, surgery_id)
+        segmentation = service.latest_segmentation(session, surgery, segmentation_id)
+        video = surgery.upload("video")
+        encodings = service.encodings_of(session, runtime.storage, segmentation, video)
+        segmented = list(encodings.frames)
+        frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
+        wanted = service.select_frames(frames, segmented, frame_count)
+        signed = None
+        if fmt == "labelstudio" and links == "signed":
+            signer = runtime.link_signer()
+            signed = SignedLinks(signer, org.id, signer.expiry())
+        body = service.render(fmt, encodings, wanted, surgery_id=surgery.id, base_url=base_url, links=signed)
+        name = f"surgery-{surgery.id}-v{segmentation.version}-{service.FILE_NAMES[fmt]}"
     return Response(
         body,
         media_type=service.MEDIA_TYPES[fmt],
