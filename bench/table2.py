@@ -137,9 +137,14 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
                 trained_segmenter(calib_images, [calibration.labels[f.index] for f in calib_frames], paper))
         fps = whole_video_fps(ssts, video)
 
+        # The loss weighs tool pixels delta times: its network's 0.5 is a posterior of about
+        # 1 / (delta + 1). These rows threshold at delta / (delta + 1), the unweighted 0.5.
+        unweighted = fast.pos_weight / (fast.pos_weight + 1.0)
+        reweighted = {f"SSTS, threshold {unweighted:.2f}": "SSTS", f"FSL, threshold {unweighted:.2f}": "FSL"}
         methods = ["projection at guess", "projection at T*", "GrabCut", "SSTS", "SSTS + CRF",
-                   "SSTS + CRF (full res.)", "FSL", *[k for k in variants if k.startswith("SSTS, paper")]]
-        acc = {m: MetricsAccumulator() for m in methods}
+                   "SSTS + CRF (full res.)", "FSL", *reweighted,
+                   *[k for k in variants if k.startswith("SSTS, paper")]]
+        acc = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
         seconds = {"GrabCut": 0.0, "SSTS + CRF": 0.0, "SSTS + CRF (full res.)": 0.0}
         pictures = []
         outputs = {k: {r.index: r for r in seg.segment((f.index, f.image) for f in tests)}
@@ -164,6 +169,8 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
             for label, out in outputs.items():
                 if label != "SSTS":
                     acc[label].add(gt, out[f.index].probability)
+            for label, source in reweighted.items():
+                acc[label].add(gt, outputs[source][f.index].probability)
             if k % 6 == 0:
                 pictures.append(draw_overlay(f.image, [
                     (gt, (255, 255, 255), f"frame {f.index}: ground truth"),
