@@ -39,7 +39,7 @@ def list_segmentations(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionD
 
 @router.get(
     "/{segmentation_id}/masks/{frame}.png",
-    summary="The 0/255 mask of one frame (0-based)",
+    summary="The stored mask of one frame (0-based): arm labels 0, 1, 2, ... (encoding arms) or 0/255 (binary)",
     responses=_errors(SegmentationNotFound, FrameNotFound),
     response_class=Response,
 )
