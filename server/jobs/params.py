@@ -63,6 +63,10 @@ class TrainParams(_Params):
 class SegmentParams(_Params):
     frames: Frames | None = Field(default=None, description="0-based frames; default: every frame.")
     crf: bool = Field(default=False, description="Dense-CRF post-processing with the frame as appearance term.")
+    threshold: float | None = Field(
+        default=None, gt=0, lt=1,
+        description="Tool probability from which a pixel is tool (without the CRF); default: the model's (0.5).",
+    )
     model_id: uuid.UUID | None = Field(default=None, description="The model to segment with; default: the latest.")
 
     _frames = field_validator("frames")(_check_frames)

@@ -265,7 +265,8 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         arm_joints = joints_at_frames(log, parsed, timestamps[wanted], wanted)
     arm_names = tuple(arm.name for arm in parsed.arms)
     segmenter = Segmenter(
-        checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH
+        checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH,
+        threshold=params.threshold,
     )
     created: set[str] = set()
     masks: list[SegmentationMask] = []

@@ -149,10 +149,14 @@ def segment_command(
     crf: Annotated[bool, typer.Option(help="Dense-CRF post-processing with the frame as appearance term")] = False,
     batch_size: Annotated[int, typer.Option(help="Frames per forward pass")] = 8,
     device: Annotated[str, typer.Option(help="auto (CUDA, then MPS, then CPU), cpu, cuda or mps")] = "auto",
+    threshold: Annotated[
+        float | None,
+        typer.Option(help="Tool probability from which a pixel is tool, in (0, 1) (default: the checkpoint's, 0.5)"),
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Segment the video with a trained network; write one 0/255 mask PNG per frame."""
-    segmenter = Segmenter(io.read_checkpoint(model), device=device, batch_size=batch_size)
+    segmenter = Segmenter(io.read_checkpoint(model), device=device, batch_size=batch_size, threshold=threshold)
     stream, total = selected_frames(video, frames)
     images: dict[int, NDArray[np.uint8]] = {}
 

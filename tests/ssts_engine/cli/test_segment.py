@@ -61,6 +61,22 @@ def test_segment_with_crf_writes_binary_masks(surgery_dir: Path, checkpoint: Pat
     assert mask.shape == (570, 760) and set(np.unique(mask)) <= {0, 1}
 
 
+def test_a_higher_threshold_keeps_a_subset_of_the_tool(surgery_dir: Path, checkpoint: Path, tmp_path: Path) -> None:
+    video = str(surgery_dir / "video.mp4")
+    masks = {}
+    for threshold in ("0.2", "0.8"):
+        out = tmp_path / threshold
+        done = run("segment", "--video", video, "--model", str(checkpoint), "--frames", "10",
+                   "--threshold", threshold, "--out", str(out), "--quiet")
+        assert done.returncode == 0, done.stderr
+        masks[threshold] = io.read_mask_png(out / io.mask_filename(10)).astype(bool)
+    assert not (masks["0.8"] & ~masks["0.2"]).any()
+    assert masks["0.2"].sum() > masks["0.8"].sum()
+    done = run("segment", "--video", video, "--model", str(checkpoint), "--threshold", "1.5",
+               "--out", str(tmp_path / "bad"), "--quiet")
+    assert "threshold" in one_line_error(done)
+
+
 def test_bad_inputs_are_one_line(surgery_dir: Path, labels: Path, checkpoint: Path, tmp_path: Path) -> None:
     video = str(surgery_dir / "video.mp4")
     done = run("train", "--video", video, "--labels", str(tmp_path / "nope"), "--out", str(tmp_path / "m.ckpt"))
