@@ -13,7 +13,7 @@ import json
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
-from typing import Any
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -138,14 +138,12 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
         repo = CalibrationRepository(session)
-        old = repo.of_job(ctx.job_id)
-        version = old.version if old is not None else None
-        old_keys = repo.delete(old) if old is not None else set()
+        version, old_keys = _replace_earlier_run(repo, ctx)
         calibration = repo.add(
             Calibration(
                 surgery_id=ctx.surgery_id,
                 job_id=ctx.job_id,
-                version=version or repo.next_version(ctx.surgery_id),
+                version=version,
                 T_cam_robot=result.T_cam_robot.tolist(),
                 score=float(result.score),
                 method=result.method,
@@ -215,15 +213,13 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
         repo = ModelRepository(session)
-        old = repo.of_job(ctx.job_id)
-        version = old.version if old is not None else None
-        old_keys = repo.delete(old) if old is not None else set()
+        version, old_keys = _replace_earlier_run(repo, ctx)
         model = repo.add(
             TrainedModel(
                 surgery_id=ctx.surgery_id,
                 calibration_id=calibration_id,
                 job_id=ctx.job_id,
-                version=version or repo.next_version(ctx.surgery_id),
+                version=version,
                 checkpoint_key=checkpoint,
                 checkpoint_bytes=len(data),
                 config={"profile": params.profile, **trained.config.to_dict()},
@@ -312,15 +308,13 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
         repo = SegmentationRepository(session)
-        old = repo.of_job(ctx.job_id)
-        version = old.version if old is not None else None
-        old_keys = repo.delete(old) if old is not None else set()
+        version, old_keys = _replace_earlier_run(repo, ctx)
         segmentation = repo.add(
             Segmentation(
                 surgery_id=ctx.surgery_id,
                 model_id=model_id,
                 job_id=ctx.job_id,
-                version=version or repo.next_version(ctx.surgery_id),
+                version=version,
                 encoding=ARM_LABELS,
                 params={**params.model_dump(mode="json"), "model_id": str(model_id)},
                 frame_count=len(masks),
@@ -380,6 +374,24 @@ def _trace_document(result: CalibrationResult) -> dict[str, Any]:
             for t in result.trace
         ],
     }
+
+
+class _ResultRepository(Protocol):
+    """What the result repositories (calibrations, models, segmentations) share for re-runs."""
+
+    def of_job(self, job_id: uuid.UUID) -> Any: ...
+    def delete(self, row: Any) -> set[str]: ...
+    def next_version(self, surgery_id: uuid.UUID) -> int: ...
+
+
+def _replace_earlier_run(repo: _ResultRepository, ctx: PhaseContext) -> tuple[int, set[str]]:
+    """A re-run of the job replaces what an earlier run saved: delete that row, keep its
+    version. Returns the version for the new row and the deleted row's files, which the
+    caller releases once the new row is added (a file both rows use stays)."""
+    old = repo.of_job(ctx.job_id)
+    if old is None:
+        return repo.next_version(ctx.surgery_id), set()
+    return int(old.version), repo.delete(old)
 
 
 def _put(storage: Storage, data: bytes, created: set[str]) -> str:
