@@ -9,7 +9,9 @@
   `/healthz` is polled every 50 ms and its latency reported per phase (idle first).
 - export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
   clients (a bare HTTP/1.1 client, kept-alive connections); latency p50 and p99 per format
-  (after one warm-up request each, whose time is printed as the cold figure).
+  (after one warm-up request each, whose time is printed as the cold figure), once as clients
+  that accept gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and
+  Label Studio send) and once as clients that do not (curl without `--compressed`).
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import itertools
 import json
 import os
 import platform
@@ -237,50 +240,94 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return statistics.quantiles(sorted_values, n=100, method="inclusive")[int(q) - 1] if q < 100 else sorted_values[-1]
 
 
-async def _http_get(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, request: bytes) -> int:
-    """One GET on a kept-alive connection; the body's size. A bare HTTP/1.1 client: httpx's
-    own overhead per request is larger than the server's, and would be what is measured."""
-    writer.write(request)
-    await writer.drain()
-    head = await reader.readuntil(b"\r\n\r\n")
-    status = int(head.split(b" ", 2)[1])
-    length = next(int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
-                  if line.lower().startswith(b"content-length:"))
-    body = await reader.readexactly(length)
-    if status != 200:
-        raise SystemExit(f"export answered {status}: {body[:300]!r}")
-    return length
+class _KeptAliveGet(asyncio.Protocol):
+    """One kept-alive HTTP/1.1 connection that sends the same GET again and again, and counts
+    each answer's body bytes as they arrive instead of collecting them: a load generator on the
+    server's own two cores must cost far less per request than the server, or it is what the
+    benchmark measures (httpx costs more than our handler; asyncio streams that assemble a
+    1 MB body, about as much)."""
+
+    def __init__(self, request: bytes) -> None:
+        self.request = request
+        self.transport: asyncio.Transport | None = None
+        self._head = bytearray()
+        self._remaining = -1  # body bytes still to come; -1 while reading the head
+        self._status = 0
+        self._size = 0
+        self._error = b""
+        self._answer: asyncio.Future[int] | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        self.transport = transport
+
+    async def get(self) -> int:
+        """Send the request; the body's size once it has all arrived."""
+        assert self.transport is not None
+        self._answer = asyncio.get_running_loop().create_future()
+        self.transport.write(self.request)
+        return await self._answer
+
+    def data_received(self, data: bytes) -> None:
+        if self._remaining < 0:
+            self._head += data
+            end = self._head.find(b"\r\n\r\n")
+            if end < 0:
+                return
+            head, data = bytes(self._head[:end]), bytes(self._head[end + 4:])
+            self._head.clear()
+            self._status = int(head.split(b" ", 2)[1])
+            self._size = self._remaining = next(
+                int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
+                if line.lower().startswith(b"content-length:"))
+            self._error = b""
+        if self._status != 200 and len(self._error) < 300:
+            self._error += data[:300]
+        self._remaining -= len(data)
+        if self._remaining == 0 and self._answer is not None:
+            self._remaining = -1
+            if self._status != 200:
+                self._answer.set_exception(SystemExit(f"export answered {self._status}: {self._error[:300]!r}"))
+            else:
+                self._answer.set_result(self._size)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._answer is not None and not self._answer.done():
+            self._answer.set_exception(SystemExit(f"the server closed the connection: {exc}"))
 
 
 def bench_export(base: str, token: str, surgery_id: str, clients: int, requests: int) -> None:
     host, port = base.removeprefix("http://").split(":")
-    for fmt in FORMATS:
+    for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
         request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
-                   f"Authorization: Bearer {token}\r\n\r\n").encode()
+                   f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
 
         async def run(request: bytes) -> tuple[float, list[float], int]:
-            connections = [await asyncio.open_connection(host, int(port), limit=1 << 22) for _ in range(clients)]
+            loop = asyncio.get_running_loop()
+            connections = [(await loop.create_connection(lambda: _KeptAliveGet(request), host, int(port)))[1]
+                           for _ in range(clients)]
             t0 = time.perf_counter()
-            size = await _http_get(*connections[0], request)
+            size = await connections[0].get()
             cold = time.perf_counter() - t0
             times: list[float] = []
 
-            async def client(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            async def client(connection: _KeptAliveGet) -> None:
                 for _ in range(requests):
                     t = time.perf_counter()
-                    await _http_get(reader, writer, request)
+                    await connection.get()
                     times.append(time.perf_counter() - t)
 
-            await asyncio.gather(*(client(r, w) for r, w in connections))
-            for _, writer in connections:
-                writer.close()
+            await asyncio.gather(*(client(c) for c in connections))
+            for c in connections:
+                assert c.transport is not None
+                c.transport.close()
             return cold, times, size
 
         cold, times, size = asyncio.run(run(request))
         ms = sorted(t * 1000 for t in times)
-        print(f"export {fmt}: {size / 1e3:.0f} kB, cold {cold * 1000:.0f} ms; {clients} clients x {requests}: "
+        print(f"export {fmt} ({accept.split(',')[0]}): {size / 1e3:.0f} kB, cold {cold * 1000:.0f} ms; "
+              f"{clients} clients x {requests}: "
               f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms", flush=True)
-
 
 if __name__ == "__main__":
     main()

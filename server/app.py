@@ -13,6 +13,7 @@ from .calibrations.endpoints import router as calibrations_router
 from .config import Settings
 from .errors import Problem, install_handlers
 from .exports.endpoints import router as exports_router
+from .exports.lane import ExportLane
 from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
 from .jobs.worker import InProcessWorker
@@ -66,6 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.runtime = runtime
     install_handlers(app)
+    app.add_middleware(ExportLane)  # inside the limit: it holds a database connection too
     app.add_middleware(ConcurrencyLimit, max_requests=settings.max_concurrent_requests)
     app.include_router(health_router)
     app.include_router(surgeries_router)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import secrets
 import uuid
@@ -59,12 +60,19 @@ def authenticate(session: Session, secret: str) -> Organisation:
     """
     token = AuthRepository(session).token_by_hash(hash_token(secret))
     if token is None:
-        raise TokenInvalid("the bearer token is not known; create one with `ssts token create --org NAME`")
-    if token.revoked_at is not None:
-        raise TokenInvalid(
-            f"the bearer token {token.prefix}... was revoked on {token.revoked_at:%Y-%m-%d %H:%M} UTC; use another"
-        )
+        raise unknown_token()
+    check_not_revoked(token.prefix, token.revoked_at)
     return token.organisation
+
+
+def unknown_token() -> TokenInvalid:
+    return TokenInvalid("the bearer token is not known; create one with `ssts token create --org NAME`")
+
+
+def check_not_revoked(prefix: str, revoked_at: dt.datetime | None) -> None:
+    """Raises TokenInvalid for a token revoked at `revoked_at` (None: not revoked)."""
+    if revoked_at is not None:
+        raise TokenInvalid(f"the bearer token {prefix}... was revoked on {revoked_at:%Y-%m-%d %H:%M} UTC; use another")
 
 
 def authenticate_link(

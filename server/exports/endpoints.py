@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import uuid
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
@@ -11,8 +12,6 @@ from starlette.concurrency import run_in_threadpool
 from ..auth.deps import BearerToken, CurrentOrg, FrameReader
 from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
 from ..auth.links import SignedLinks
-from ..auth.service import authenticate
-from ..db.engine import transaction
 from ..deps import RuntimeDep, SessionDep, StorageDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
@@ -134,33 +133,45 @@ async def get_masks(
 ) -> Response:
     # One thread-pool hop for the token check, the lookups and the (cached) body: the export is
     # what labelling tools fetch many of at once, and each hop costs more than the lookups.
-    return await run_in_threadpool(
-        _masks, runtime, token, surgery_id, format, frames, segmentation_id, links, str(request.base_url)
-    )
+    # Well-formed requests rarely get here: `ExportLane` answers them through `masks_response`.
+    gzipped = service.accepts_gzip(", ".join(request.headers.getlist("accept-encoding")))
+    query = MasksQuery(token, surgery_id, format, frames, segmentation_id, links, gzipped)
+    return await run_in_threadpool(masks_response, runtime, query, str(request.base_url))
 
 
-def _masks(
-    runtime: Runtime, token: str, surgery_id: uuid.UUID, format: str, frames: str | None,
-    segmentation_id: uuid.UUID | None, links: str, base_url: str,
-) -> Response:
-    with transaction(runtime.sessions) as session:
-        org = authenticate(session, token)
-        fmt = service.check_format(format)
-        surgery = get_surgery(session, org, surgery_id)
-        segmentation = service.latest_segmentation(session, surgery, segmentation_id)
-        video = surgery.upload("video")
-        encodings = service.encodings_of(session, runtime.storage, segmentation, video)
-        segmented = list(encodings.frames)
-        frame_count = int(video.info["frame_count"]) if video is not None else max(segmented, default=-1) + 1
-        wanted = service.select_frames(frames, segmented, frame_count)
-        signed = None
-        if fmt == "labelstudio" and links == "signed":
-            signer = runtime.link_signer()
-            signed = SignedLinks(signer, org.id, signer.expiry())
-        body = service.render(fmt, encodings, wanted, surgery_id=surgery.id, base_url=base_url, links=signed)
-        name = f"surgery-{surgery.id}-v{segmentation.version}-{service.FILE_NAMES[fmt]}"
-    return Response(
-        body,
-        media_type=service.MEDIA_TYPES[fmt],
-        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+@dataclass(frozen=True)
+class MasksQuery:
+    """An export request's parameters, as `get_masks` documents them."""
+
+    token: str
+    surgery_id: uuid.UUID
+    format: str
+    frames: str | None
+    segmentation_id: uuid.UUID | None
+    links: str
+    gzipped: bool  # the client accepts gzip
+
+
+def masks_response(runtime: Runtime, query: MasksQuery, base_url: str) -> Response:
+    """The export (raises the route's ProblemErrors). Its one query reads no ORM object; a
+    process that has not cached the segmentation's encodings loads them once."""
+    surgery_id, segmentation_id = query.surgery_id, query.segmentation_id
+    source = service.export_source(runtime.engine, query.token, surgery_id, segmentation_id)
+    fmt = service.check_format(query.format)
+    encodings = service.source_encodings(runtime.sessions, runtime.storage, source, surgery_id, segmentation_id)
+    segmented = list(encodings.frames)
+    video = source.video_info
+    frame_count = int(video["frame_count"]) if video is not None else max(segmented, default=-1) + 1
+    wanted = service.select_frames(query.frames, segmented, frame_count)
+    signed = None
+    if fmt == "labelstudio" and query.links == "signed":
+        signer = runtime.link_signer()
+        signed = SignedLinks(signer, source.organisation_id, signer.expiry())
+    body = service.render(
+        fmt, encodings, wanted, surgery_id=surgery_id, base_url=base_url, links=signed, gzipped=query.gzipped
     )
+    name = f"surgery-{surgery_id}-v{encodings.version}-{service.FILE_NAMES[fmt]}"
+    headers = {"Content-Disposition": f'attachment; filename="{name}"', "Vary": "Accept-Encoding"}
+    if query.gzipped:
+        headers["Content-Encoding"] = "gzip"
+    return Response(body, media_type=service.MEDIA_TYPES[fmt], headers=headers)

@@ -107,8 +107,12 @@ def get_surgery(
     """
     surgery = SurgeryRepository(session).get(organisation.id, surgery_id, lock=lock)
     if surgery is None:
-        raise SurgeryNotFound(f"no surgery {surgery_id} in organisation {organisation.name!r}")
+        raise surgery_not_found(surgery_id, organisation.name)
     return surgery
+
+
+def surgery_not_found(surgery_id: uuid.UUID, organisation_name: str) -> SurgeryNotFound:
+    return SurgeryNotFound(f"no surgery {surgery_id} in organisation {organisation_name!r}")
 
 
 def list_surgeries(

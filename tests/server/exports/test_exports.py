@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import io
 import itertools
 import json
@@ -260,3 +261,27 @@ def _mask_keys(runtime: Runtime, segmentation_id: str) -> list[str]:
                 )
             )
         )
+
+
+@pytest.mark.parametrize("fmt", ["png-zip", "labelstudio"])
+def test_gzip_for_clients_that_accept_it(client: TestClient, auth: Headers, segmented: Segmented, fmt: str) -> None:
+    url = f"/v1/surgeries/{segmented.surgery_id}/masks"
+    identity = client.get(url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "identity"})
+    assert "content-encoding" not in identity.headers and identity.headers["vary"] == "Accept-Encoding"
+    with client.stream("GET", url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "gzip"}) as r:
+        raw = b"".join(r.iter_raw())
+        assert r.headers["content-encoding"] == "gzip" and r.headers["vary"] == "Accept-Encoding"
+        assert int(r.headers["content-length"]) == len(raw) < len(identity.content)
+    assert gzip.decompress(raw) == identity.content
+    refused = client.get(url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "*, gzip;q=0"})
+    assert "content-encoding" not in refused.headers and refused.content == identity.content
+
+
+@pytest.mark.parametrize(
+    ("header", "accepted"),
+    [(None, False), ("", False), ("identity", False), ("br, zstd", False), ("gzip", True), ("GZIP", True),
+     ("gzip, deflate, br", True), ("deflate;q=0.5, gzip;q=0.1", True), ("gzip;q=0", False), ("gzip; q=0.0", False),
+     ("*", True), ("*;q=0", False), ("*, gzip;q=0", False), ("x-gzip", True), ("gzip;q=abc", False)],
+)
+def test_accepts_gzip(header: str | None, accepted: bool) -> None:
+    assert service.accepts_gzip(header) is accepted

@@ -1,0 +1,76 @@
+"""A short way in for the exports: `GET /v1/surgeries/{id}/masks` without FastAPI's routing and
+dependency solving.
+
+Labelling tools and scripts fetch exports many at once. Once a segmentation's body is cached,
+serving it costs less than FastAPI spends matching the route and solving its parameters
+(measured in docs/benchmarks.md), so this middleware answers a well-formed export request
+itself, through the very function the route calls (`masks_response`), with the same problem+json
+for its errors. A request it cannot read exactly as the route would (a missing or malformed
+parameter, a header that is not `Bearer <token>`) goes on to FastAPI, which validates it and
+documents the route in OpenAPI.
+"""
+
+from __future__ import annotations
+
+import re
+import uuid
+from urllib.parse import parse_qsl
+
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from ..errors import ProblemError, problem_response
+from .endpoints import MasksQuery, masks_response
+from .service import accepts_gzip
+
+_UUID = r"[0-9a-fA-F]{8}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{12}"
+_PATH = re.compile(rf"/v1/surgeries/({_UUID})/masks")
+_ID = re.compile(_UUID)
+_LINKS = frozenset({"signed", "plain"})
+
+
+class ExportLane:
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        query = _export_query(scope) if scope["type"] == "http" and scope["method"] == "GET" else None
+        if query is None:
+            await self.app(scope, receive, send)
+            return
+        runtime = scope["app"].state.runtime
+        base_url = str(Request(scope).base_url)
+        try:
+            response = await run_in_threadpool(masks_response, runtime, query, base_url)
+        except ProblemError as exc:
+            response = problem_response(exc)
+        await response(scope, receive, send)
+
+
+def _export_query(scope: Scope) -> MasksQuery | None:
+    """The export request's parameters, or None when FastAPI should read (and validate) them."""
+    path, root = scope["path"], scope.get("root_path", "")
+    match = _PATH.fullmatch(path[len(root):] if root and path.startswith(root) else path)
+    if match is None:
+        return None
+    authorization = [v for k, v in scope["headers"] if k == b"authorization"]
+    if len(authorization) != 1:
+        return None
+    scheme, _, token = authorization[0].decode("latin-1").partition(" ")
+    token = token.strip()
+    if scheme.lower() != "bearer" or not token:
+        return None  # FastAPI's HTTPBearer reads the header the same way, and answers the rest
+    pairs = parse_qsl(scope["query_string"].decode("latin-1"), keep_blank_values=True)
+    params = dict(pairs)
+    if len(params) != len(pairs) or "format" not in params:
+        return None  # repeated or missing parameters: FastAPI's rules and messages
+    links = params.get("links", "signed")
+    segmentation = params.get("segmentation_id")
+    if links not in _LINKS or (segmentation is not None and _ID.fullmatch(segmentation) is None):
+        return None
+    return MasksQuery(
+        token=token, surgery_id=uuid.UUID(match.group(1)), format=params["format"], frames=params.get("frames"),
+        segmentation_id=uuid.UUID(segmentation) if segmentation is not None else None, links=links,
+        gzipped=accepts_gzip(", ".join(v.decode("latin-1") for k, v in scope["headers"] if k == b"accept-encoding")),
+    )

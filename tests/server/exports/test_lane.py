@@ -1,0 +1,122 @@
+"""The export lane: which requests it answers itself, and that its answers are the route's."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+import pytest
+
+from server.auth.service import create_token, list_tokens, revoke_token
+from server.db.engine import transaction
+from server.exports.endpoints import MasksQuery
+from server.exports.lane import _export_query
+from server.runtime import Runtime
+
+from ..helpers import assert_problem
+from ..testclient import TestClient
+from .conftest import Segmented
+
+Headers = dict[str, str]
+SURGERY = "0b5c1a52-6c38-4c1f-9f55-6a4b2b0f1c7e"
+
+
+def scope(path: str, query: str = "", headers: list[tuple[bytes, bytes]] | None = None) -> dict[str, Any]:
+    return {
+        "type": "http", "method": "GET", "path": path, "root_path": "", "query_string": query.encode(),
+        "headers": [(b"authorization", b"Bearer ssts_abc")] if headers is None else headers,
+    }
+
+
+def test_the_lane_reads_a_well_formed_export_request() -> None:
+    segmentation = "7d1f0e1c-2c4b-4c7d-8f5e-1a2b3c4d5e6f"
+    query = _export_query(scope(
+        f"/v1/surgeries/{SURGERY}/masks", f"format=coco&frames=0-4&segmentation_id={segmentation}&links=plain",
+        [(b"authorization", b"bearer  ssts_abc "), (b"accept-encoding", b"br"), (b"accept-encoding", b"gzip")],
+    ))
+    assert query == MasksQuery(
+        token="ssts_abc", surgery_id=uuid.UUID(SURGERY), format="coco", frames="0-4",
+        segmentation_id=uuid.UUID(segmentation), links="plain", gzipped=True,
+    )
+    plain = _export_query(scope(f"/v1/surgeries/{SURGERY.replace('-', '')}/masks", "format=png-zip&extra=1"))
+    assert plain is not None and plain.links == "signed" and plain.frames is None and not plain.gzipped
+    # An unknown format is ours to refuse (the same 400 the route gives), not FastAPI's.
+    assert _export_query(scope(f"/v1/surgeries/{SURGERY}/masks", "format=yolo")) is not None
+
+
+@pytest.mark.parametrize(
+    ("path", "query", "headers"),
+    [
+        (f"/v1/surgeries/{SURGERY}/masks", "", None),  # no format: FastAPI's 422
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco&format=cvat", None),  # repeated
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco&links=none", None),
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco&segmentation_id=latest", None),
+        ("/v1/surgeries/not-a-uuid/masks", "format=coco", None),
+        (f"/v1/surgeries/{SURGERY}/masks/extra", "format=coco", None),
+        (f"/v1/surgeries/{SURGERY}/frames/0.jpg", "", None),
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco", []),  # no token: FastAPI's 401
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco", [(b"authorization", b"Basic dTpw")]),
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco", [(b"authorization", b"Bearer ")]),
+        (f"/v1/surgeries/{SURGERY}/masks", "format=coco", [(b"authorization", b"Bearer a")] * 2),
+    ],
+)
+def test_the_lane_leaves_the_rest_to_fastapi(path: str, query: str, headers: list[tuple[bytes, bytes]] | None) -> None:
+    assert _export_query(scope(path, query, headers)) is None
+
+
+def test_the_lane_keeps_to_the_root_path() -> None:
+    behind_proxy = scope(f"/ssts/v1/surgeries/{SURGERY}/masks", "format=cvat")
+    behind_proxy["root_path"] = "/ssts"
+    assert _export_query(behind_proxy) is not None
+
+
+@pytest.mark.parametrize("fmt", ["png-zip", "coco", "labelstudio", "cvat"])
+@pytest.mark.parametrize("encoding", ["identity", "gzip"])
+def test_lane_and_route_answer_alike(
+    client: TestClient, auth: Headers, segmented: Segmented, fmt: str, encoding: str
+) -> None:
+    url = f"/v1/surgeries/{segmented.surgery_id}/masks"
+    headers = {**auth, "Accept-Encoding": encoding}
+    by_lane = client.get(url, params={"format": fmt}, headers=headers)
+    # A repeated parameter is FastAPI's to read (it takes the last): the same request by the route.
+    by_route = client.get(f"{url}?format={fmt}&format={fmt}", headers=headers)
+    assert by_lane.status_code == by_route.status_code == 200
+    assert by_lane.headers == by_route.headers
+    assert by_lane.content == by_route.content
+
+
+@pytest.mark.parametrize(
+    ("query", "status", "slug"),
+    [("format=yolo", 400, "export-format-unknown"), ("format=cvat&frames=3-6", 409, "frames-not-segmented"),
+     ("format=coco&segmentation_id=00000000-0000-4000-8000-000000000000", 404, "segmentation-not-found")],
+)
+def test_lane_and_route_refuse_alike(
+    client: TestClient, auth: Headers, segmented: Segmented, query: str, status: int, slug: str
+) -> None:
+    url = f"/v1/surgeries/{segmented.surgery_id}/masks"
+    by_lane = client.get(f"{url}?{query}", headers=auth)
+    by_route = client.get(f"{url}?{query}&{query}", headers=auth)
+    assert assert_problem(by_lane, status, slug) == assert_problem(by_route, status, slug)
+
+
+def test_a_revoked_or_unknown_token_is_401(client: TestClient, runtime: Runtime, segmented: Segmented) -> None:
+    with transaction(runtime.sessions) as session:
+        secret = create_token(session, "org-a", "to revoke").secret
+    url = f"/v1/surgeries/{segmented.surgery_id}/masks?format=coco"
+    assert client.get(url, headers={"Authorization": f"Bearer {secret}"}).status_code == 200
+    with transaction(runtime.sessions) as session:
+        token = next(t for t in list_tokens(session, "org-a") if t.name == "to revoke")
+        revoke_token(session, token.id)
+    revoked = client.get(url, headers={"Authorization": f"Bearer {secret}"})
+    assert_problem(revoked, 401, "token-invalid", f"{secret[:11]}... was revoked")
+    unknown = client.get(url, headers={"Authorization": "Bearer ssts_not-a-token"})
+    assert_problem(unknown, 401, "token-invalid", "not known", "ssts token create")
+
+
+def test_the_lane_sits_inside_the_request_limit(client: TestClient) -> None:
+    from server.exports.lane import ExportLane
+    from server.limits import ConcurrencyLimit
+
+    order = [m.cls for m in client.app.user_middleware]  # type: ignore[attr-defined]
+    # Starlette runs the first of user_middleware outermost.
+    assert order.index(ConcurrencyLimit) < order.index(ExportLane)
