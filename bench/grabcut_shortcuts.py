@@ -13,7 +13,11 @@ A shortcut is kept only if that IoU drops by at most 0.01.
 With `--judge` it measures the shortcuts where they are used, on the benchmark itself: the
 robust calibration of each surgery with its F'1 judge at the paper's full cost, and with
 each shortcut judge, from the same seed; the label IoU at T* of each is compared with the
-full cost's. A shortcut is kept only if it drops by at most 0.01.
+full cost's. A shortcut is kept only if it drops by at most 0.01; with `--seeds 0 1 2 3 4`
+on the mean over the seeds (one seed's comparison is a near-tie's coin flip, see
+docs/benchmarks.md).
+
+    .venv/bin/python bench/grabcut_shortcuts.py --judge --seeds 0 1 2 3 4 --judges "crop + half, 3 it (default)"
 """
 
 from __future__ import annotations
@@ -65,17 +69,33 @@ def load(name: str, seed: int) -> tuple:
 
 
 def judge_comparison(args: argparse.Namespace) -> None:
-    print("| surgery | judge | IoU at T* | IoU at T* with the full-cost judge | wall (s) | kept |")
-    print("|---|---|---|---|---|---|")
+    """Per surgery and seed, the label IoU at T* with each judge; with several seeds, their means.
+    The search is stochastic: one seed's near-tie between two candidates can flip with the
+    judge's GrabCut noise, so the 0.01 criterion is read on the mean over seeds."""
+    print("| surgery | judge | seed | IoU at T* | IoU at T* with the full-cost judge | wall (s) | kept |")
+    print("|---|---|---|---|---|---|---|")
+    reference = next(iter(JUDGES))
+    judges = {k: v for k, v in JUDGES.items() if k == reference or not args.judges or k in args.judges}
     for name in args.surgeries:
-        _, surgery, frames, truth = load(name, args.seed)
-        full_iou = None
-        for label, judge in JUDGES.items():
-            result = calibrate(surgery, frames, CalibrationConfig(seed=args.seed, judge_cost=judge))
-            iou = mean_iou(result.labels, truth)
-            full_iou = iou if full_iou is None else full_iou
-            kept = "reference" if label.startswith("paper") else ("yes" if iou >= full_iou - 0.01 else "no")
-            print(f"| {name} | {label} | {iou:.3f} | {full_iou:.3f} | {result.elapsed_s:.1f} | {kept} |", flush=True)
+        _, surgery, frames, truth = load(name, 0)
+        ious: dict[str, list[float]] = {label: [] for label in judges}
+        for seed in args.seeds:
+            for label, judge in judges.items():
+                result = calibrate(surgery, frames, CalibrationConfig(seed=seed, judge_cost=judge))
+                ious[label].append(mean_iou(result.labels, truth))
+                full = ious[reference][-1]
+                print(f"| {name} | {label} | {seed} | {ious[label][-1]:.3f} | {full:.3f} | "
+                      f"{result.elapsed_s:.1f} | {_kept(label, ious[label][-1], full)} |", flush=True)
+        if len(args.seeds) > 1:
+            full_mean = float(np.mean(ious[reference]))
+            for label, values in ious.items():
+                mean = float(np.mean(values))
+                print(f"| {name} | {label} | mean of {len(values)} | {mean:.4f} | {full_mean:.4f} | - | "
+                      f"{_kept(label, mean, full_mean)} |", flush=True)
+
+
+def _kept(label: str, iou: float, full: float) -> str:
+    return "reference" if label.startswith("paper") else ("yes" if iou >= full - 0.01 else "no")
 
 
 def main() -> None:
@@ -84,6 +104,8 @@ def main() -> None:
     p.add_argument("--poses", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--judge", action="store_true", help="compare the judges of the robust calibration instead")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="--judge: the calibration seeds")
+    p.add_argument("--judges", nargs="+", choices=list(JUDGES)[1:], help="--judge: only these shortcuts")
     args = p.parse_args()
     if args.judge:
         judge_comparison(args)

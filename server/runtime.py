@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from sqlalchemy import Engine
@@ -32,6 +33,11 @@ class Runtime:
     queue: JobQueue
     # name -> check, run by GET /readyz besides the database and storage (the queue's is here).
     readiness_checks: dict[str, ReadinessCheck] = field(default_factory=dict)
+    # Threads of the export lane (server/exports/lane.py): a plain executor costs a request less
+    # than AnyIO's thread-pool hop, which FastAPI's routes take.
+    export_threads: ThreadPoolExecutor = field(
+        default_factory=lambda: ThreadPoolExecutor(thread_name_prefix="ssts-export"), repr=False
+    )
     _signer: LinkSigner | None = field(default=None, init=False, repr=False)
     _signer_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
@@ -64,5 +70,6 @@ class Runtime:
         migrate.upgrade(self.settings.database_url)
 
     def close(self) -> None:
+        self.export_threads.shutdown(wait=False, cancel_futures=True)
         self.queue.close()
         self.engine.dispose()

@@ -12,11 +12,11 @@ documents the route in OpenAPI.
 
 from __future__ import annotations
 
+import asyncio
 import re
 import uuid
 from urllib.parse import parse_qsl
 
-from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.types import ASGIApp, Receive, Scope, Send
 
@@ -42,7 +42,9 @@ class ExportLane:
         runtime = scope["app"].state.runtime
         base_url = str(Request(scope).base_url)
         try:
-            response = await run_in_threadpool(masks_response, runtime, query, base_url)
+            response = await asyncio.get_running_loop().run_in_executor(
+                runtime.export_threads, masks_response, runtime, query, base_url
+            )
         except ProblemError as exc:
             response = problem_response(exc)
         await response(scope, receive, send)

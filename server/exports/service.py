@@ -325,7 +325,8 @@ def render(
         key = (enc.segmentation_id, fmt, tuple(frames), "")
     if gzipped:
         return CACHE.body((*key, "gzip"), lambda: gzip.compress(
-            render(fmt, enc, frames, surgery_id=surgery_id, base_url=base_url, links=links), mtime=0
+            render(fmt, enc, frames, surgery_id=surgery_id, base_url=base_url, links=links),
+            compresslevel=6, mtime=0,
         ))
     builders: dict[str, Callable[[], bytes]] = {
         "png-zip": lambda: _png_zip(enc, frames),
