@@ -10,6 +10,9 @@ frames' pixels, for:
 - GrabCut on each frame seeded by the projection at T* (the paper's "Grabcut");
 - SSTS: the network trained (fast profile) on the labels at T*, with and without the CRF;
 - FSL: the same network trained on the ground-truth masks of the same 19 frames;
+- each of SSTS, SSTS + CRF and FSL with the product's default step after the network: the
+  regions of a frame's mask that no arm's projection at T* (from that frame's joints)
+  overlaps are dropped ("arm regions");
 
 plus training and segmentation times and frames per second (the whole video, streamed).
 `--paper-epochs N` adds SSTS trained with the paper's profile for N epochs (its 1000 take
@@ -37,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssts_engine import io
+from ssts_engine.arms import ArmLabeller
 from ssts_engine.calibration import CalibrationConfig, Problem, calibrate
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.overlay import draw_overlay
@@ -141,8 +145,11 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         # 1 / (delta + 1). These rows threshold at delta / (delta + 1), the unweighted 0.5.
         unweighted = fast.pos_weight / (fast.pos_weight + 1.0)
         reweighted = {f"SSTS, threshold {unweighted:.2f}": "SSTS", f"FSL, threshold {unweighted:.2f}": "FSL"}
+        # The product's default: regions that no arm's projection (at T*) overlaps are dropped.
+        labeller = ArmLabeller(surgery, calibration.T_cam_robot)
+        regions = {"SSTS, arm regions": "SSTS", "SSTS + CRF, arm regions": "SSTS + CRF", "FSL, arm regions": "FSL"}
         methods = ["projection at guess", "projection at T*", "GrabCut", "SSTS", "SSTS + CRF",
-                   "SSTS + CRF (full res.)", "FSL", *reweighted,
+                   "SSTS + CRF (full res.)", "FSL", *reweighted, *regions,
                    *[k for k in variants if k.startswith("SSTS, paper")]]
         acc = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
         seconds = {"GrabCut": 0.0, "SSTS + CRF": 0.0, "SSTS + CRF (full res.)": 0.0}
@@ -171,6 +178,11 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
                     acc[label].add(gt, out[f.index].probability)
             for label, source in reweighted.items():
                 acc[label].add(gt, outputs[source][f.index].probability)
+            for label, source in regions.items():
+                # The output as its row scored it, zero on the dropped regions (ROC included).
+                scored = crf_mask.astype(np.float32) if source == "SSTS + CRF" else outputs[source][f.index].probability
+                kept = labeller.label(scored > 0.5, f.joints, drop_unreached=True) != 0
+                acc[label].add(gt, np.where(kept, scored, 0.0))
             if k % 6 == 0:
                 pictures.append(draw_overlay(f.image, [
                     (gt, (255, 255, 255), f"frame {f.index}: ground truth"),
@@ -223,7 +235,13 @@ def main() -> None:
         m = entry["methods"]
         print(f"SSTS IoU / FSL IoU = {m['SSTS']['iou'] / m['FSL']['iou']:.3f} (target >= 0.95); "
               f"SSTS + CRF / FSL = {m['SSTS + CRF']['iou'] / m['FSL']['iou']:.3f}; "
-              f"SSTS - GrabCut = {m['SSTS']['iou'] - m['GrabCut']['iou']:+.3f} IoU", flush=True)
+              f"SSTS - GrabCut = {m['SSTS']['iou'] - m['GrabCut']['iou']:+.3f} IoU (target >= 0.15 in vivo)",
+              flush=True)
+        arm, fsl_arm = m["SSTS, arm regions"]["iou"], m["FSL, arm regions"]["iou"]
+        print(f"with arm regions (the product's default): SSTS / FSL = {arm / fsl_arm:.3f}; "
+              f"SSTS - GrabCut = {arm - m['GrabCut']['iou']:+.3f} IoU; SSTS + CRF / FSL = "
+              f"{m['SSTS + CRF, arm regions']['iou'] / fsl_arm:.3f}, - GrabCut "
+              f"{m['SSTS + CRF, arm regions']['iou'] - m['GrabCut']['iou']:+.3f}", flush=True)
     (args.out / "table2.json").write_text(json.dumps(report, indent=2))
 
 

@@ -33,8 +33,8 @@ class Runtime:
     queue: JobQueue
     # name -> check, run by GET /readyz besides the database and storage (the queue's is here).
     readiness_checks: dict[str, ReadinessCheck] = field(default_factory=dict)
-    # Threads of the export lane (server/exports/lane.py): a plain executor costs a request less
-    # than AnyIO's thread-pool hop, which FastAPI's routes take.
+    # Threads of the export lane (server/exports/lane.py), one per request it may have in flight:
+    # a plain executor costs a request less than AnyIO's thread-pool hop, which FastAPI's routes take.
     export_threads: ThreadPoolExecutor = field(
         default_factory=lambda: ThreadPoolExecutor(thread_name_prefix="ssts-export"), repr=False
     )
@@ -55,6 +55,7 @@ class Runtime:
             storage=LocalStorage(settings.storage_dir),
             queue=queue,
             readiness_checks={"queue": queue.check},
+            export_threads=ThreadPoolExecutor(settings.max_concurrent_requests, thread_name_prefix="ssts-export"),
         )
 
     def link_signer(self) -> LinkSigner:

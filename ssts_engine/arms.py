@@ -49,8 +49,15 @@ class ArmLabeller:
             cy=grid.cy + self._pad_y,
         )
 
-    def label(self, mask: NDArray[np.generic], joints: Sequence[ArmJoints]) -> NDArray[np.uint8]:
-        """The (H, W) label map of a frame's tool mask (nonzero = tool) at its joint values."""
+    def label(
+        self, mask: NDArray[np.generic], joints: Sequence[ArmJoints], *, drop_unreached: bool = False
+    ) -> NDArray[np.uint8]:
+        """The (H, W) label map of a frame's tool mask (nonzero = tool) at its joint values.
+
+        `drop_unreached`: regions of the mask (8-connected) that overlap no arm's silhouette
+        become background. The network segments whatever looks like an instrument; a region no
+        arm reaches is another instrument, a highlight or a reflection, not one of the arms
+        (a tip bent further than the model says stays: it hangs off a region that overlaps)."""
         cam = self.surgery.camera
         tool = np.asarray(mask) != 0
         if tool.shape != (cam.height, cam.width):
@@ -58,10 +65,12 @@ class ArmLabeller:
         if len(joints) != len(self.surgery.arms):
             raise ValueError(f"expected joint values for {len(self.surgery.arms)} arm(s), got {len(joints)}")
         labels = np.zeros(tool.shape, np.uint8)
-        if len(self.surgery.arms) == 1 or not tool.any():
+        if not tool.any() or (len(self.surgery.arms) == 1 and not drop_unreached):
             labels[tool] = 1
             return labels
         distances = np.stack([self._distance(arm_index, q) for arm_index, q in enumerate(joints)])
+        if drop_unreached:
+            tool = _regions_overlapping(tool, np.min(distances, axis=0) == 0)
         nearest = np.argmin(distances, axis=0).astype(np.uint8) + 1
         # No arm anywhere near the view: the first arm takes the pixels (argmin of all-inf is 0).
         labels[tool] = nearest[tool]
@@ -91,6 +100,16 @@ class ArmLabeller:
             borderMode=cv2.BORDER_REPLICATE,
         )
         return remapped
+
+
+def _regions_overlapping(mask: NDArray[np.bool_], inside: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The 8-connected regions of `mask` that have a pixel in `inside`."""
+    count, regions = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    reached = np.zeros(count, bool)
+    reached[regions[mask & inside]] = True
+    reached[0] = False  # the background
+    kept: NDArray[np.bool_] = reached[regions]
+    return kept
 
 
 def split_labels(labels: NDArray[np.uint8], arm_count: int) -> list[NDArray[np.bool_]]:

@@ -67,6 +67,11 @@ class SegmentParams(_Params):
         default=None, gt=0, lt=1,
         description="Tool probability from which a pixel is tool (without the CRF); default: the model's (0.5).",
     )
+    only_arm_regions: bool = Field(
+        default=True,
+        description="Drop the regions of a frame's segmentation that no arm's projection (at T*, from the "
+        "frame's joints) overlaps: another instrument, a highlight. Needs the joint log.",
+    )
     model_id: uuid.UUID | None = Field(default=None, description="The model to segment with; default: the latest.")
 
     _frames = field_validator("frames")(_check_frames)

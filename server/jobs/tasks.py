@@ -282,11 +282,14 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         for result in segmenter.segment(stream()):
             mask = dense_crf(images.pop(result.index), result.probability, CRF) if params.crf else result.mask
             tool = mask != 0
-            score = _mean_probability(result.probability, tool)
             if arm_joints is not None:
-                labels = labeller.label(tool, arm_joints.for_frame(result.index))
-            else:  # one arm: every tool pixel is its
+                labels = labeller.label(
+                    tool, arm_joints.for_frame(result.index), drop_unreached=params.only_arm_regions
+                )
+                tool = labels != 0
+            else:  # one arm and no joint log: every tool pixel is its
                 labels = tool.astype(np.uint8)
+            score = _mean_probability(result.probability, tool)
             parts = split_labels(labels, len(arm_names))
             key = _put(ctx.storage, encode_label_png(labels), created)
             masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))

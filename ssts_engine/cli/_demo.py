@@ -21,7 +21,7 @@ from ..segmentation import Segmenter, checkpoint_to_bytes
 from ._app import app, console
 from ._calibrate import run_calibration, write_calibration
 from ._inputs import load_calibration_frames
-from ._segment import calibration_facts, load_training_data, run_training, training_config
+from ._segment import arm_regions, calibration_facts, load_training_data, run_training, training_config
 
 
 @app.command("synth")
@@ -80,14 +80,17 @@ def demo_command(
     model_path = out / "model.ckpt"
     io.write_checkpoint(model_path, checkpoint_to_bytes(trained, calibration_facts(calib_dir / "labels")))
 
-    segmenter = Segmenter(io.read_checkpoint(model_path), batch_size=8)
+    checkpoint = io.read_checkpoint(model_path)
+    keep = arm_regions(checkpoint.calibration, video, surgery_dir / "joints.csv", surgery_dir / "surgery.json", None)
+    segmenter = Segmenter(checkpoint, batch_size=8)
     seg_dir = out / "segmentation"
     calibration_frames = set(result.frames)
     later: list[float] = []
     for r in segmenter.segment(io.iter_frames(video)):
-        io.write_mask_png(seg_dir / io.mask_filename(r.index), r.mask)
+        mask = keep(r.index, r.mask)
+        io.write_mask_png(seg_dir / io.mask_filename(r.index), mask)
         if r.index not in calibration_frames and r.index >= 90:
-            later.append(_iou(r.mask, truth(r.index)))
+            later.append(_iou(mask, truth(r.index)))
 
     # Overlays: two calibration frames and four later ones (contact happens there).
     count = io.probe_video(video).frame_count

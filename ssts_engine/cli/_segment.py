@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -14,8 +14,10 @@ from numpy.typing import NDArray
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from .. import io
+from ..arms import ArmLabeller
 from ..errors import SstsError
 from ..frames import parse_frame_selection
+from ..joints import joints_at_frames, require_coverage
 from ..segmentation import (
     PROFILES,
     CrfConfig,
@@ -140,6 +142,35 @@ def selected_frames(video: Path, selection: str | None) -> tuple[Iterator[tuple[
     return stream, len(wanted)
 
 
+def arm_regions(
+    calibration: dict[str, Any], video: Path, joints: Path | None, surgery: Path | None, selection: str | None
+) -> Callable[[int, NDArray[np.uint8]], NDArray[np.uint8]]:
+    """What `segment` does to each frame's mask after the network: with a joint log and the
+    surgery, drop the regions that no arm's projection at the model's T* overlaps (see
+    `ArmLabeller.label`); without them, nothing."""
+    if joints is None and surgery is None:
+        return lambda _index, mask: mask
+    if joints is None or surgery is None:
+        raise SstsError("--joints and --surgery go together: give both, or neither to keep every region")
+    if "T_cam_robot" not in calibration:
+        raise SstsError(
+            "the model records no T_cam_robot (it was trained from labels without their calibration.json): "
+            "train it from the labels folder `ssts calibrate` wrote, or segment without --joints"
+        )
+    described = io.load_surgery(surgery)
+    info = io.probe_video(video)
+    indices = parse_frame_selection(selection, info.frame_count) if selection else list(range(info.frame_count))
+    per_frame = joints_at_frames(io.load_joint_log(joints, described), described, info.timestamps[indices], indices)
+    require_coverage(per_frame)
+    labeller = ArmLabeller(described, np.asarray(calibration["T_cam_robot"], dtype=np.float64))
+
+    def keep(index: int, mask: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        labels = labeller.label(mask, per_frame.for_frame(index), drop_unreached=True)
+        return np.where(labels != 0, mask, 0).astype(np.uint8)
+
+    return keep
+
+
 @app.command("segment")
 def segment_command(
     video: Annotated[Path, typer.Option(help="Endoscope video to segment")],
@@ -153,10 +184,17 @@ def segment_command(
         float | None,
         typer.Option(help="Tool probability from which a pixel is tool, in (0, 1) (default: the checkpoint's, 0.5)"),
     ] = None,
+    joints: Annotated[
+        Path | None,
+        typer.Option(help="Joint log: with --surgery, drop regions no arm's projection (model's T*) overlaps"),
+    ] = None,
+    surgery: Annotated[Path | None, typer.Option(help="Surgery description JSON, with --joints")] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Segment the video with a trained network; write one 0/255 mask PNG per frame."""
-    segmenter = Segmenter(io.read_checkpoint(model), device=device, batch_size=batch_size, threshold=threshold)
+    checkpoint = io.read_checkpoint(model)
+    keep = arm_regions(checkpoint.calibration, video, joints, surgery, frames)
+    segmenter = Segmenter(checkpoint, device=device, batch_size=batch_size, threshold=threshold)
     stream, total = selected_frames(video, frames)
     images: dict[int, NDArray[np.uint8]] = {}
 
@@ -174,7 +212,7 @@ def segment_command(
         task = bar.add_task("segmenting", total=total)
         for result in segmenter.segment(remembered(stream) if crf else stream):
             mask = dense_crf(images.pop(result.index), result.probability, CLI_CRF) if crf else result.mask
-            io.write_mask_png(out / io.mask_filename(result.index), mask)
+            io.write_mask_png(out / io.mask_filename(result.index), keep(result.index, mask))
             written += 1
             bar.update(task, completed=written)
     console.print(

@@ -44,7 +44,7 @@ def _silhouettes(surgery: Surgery) -> list[np.ndarray]:
     T = np.asarray(T_CAM_ROBOT, dtype=np.float64)
     return [
         mask_to_raw(rasterize_tubes([Tube.from_backbone(backbone(arm, q))], grid, T), lens) != 0
-        for arm, q in zip(surgery.arms, JOINTS, strict=True)
+        for arm, q in zip(surgery.arms, JOINTS[: len(surgery.arms)], strict=True)
     ]
 
 
@@ -108,3 +108,25 @@ def test_a_mask_of_another_size_is_refused() -> None:
         labeller.label(np.zeros((10, 10), np.uint8), JOINTS)
     with pytest.raises(ValueError, match="expected joint values for 2 arm"):
         labeller.label(np.zeros((240, 320), np.uint8), JOINTS[:1])
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+def test_regions_no_arm_reaches_can_be_dropped(arms: int) -> None:
+    surgery = _surgery(_arm("left", -6.0), _arm("right", 6.0)) if arms == 2 else _surgery(_arm("left", -6.0))
+    silhouettes = _silhouettes(surgery)
+    union = np.logical_or.reduce(silhouettes)
+    # Each arm as the network sees it: a little wider than the model, its tip bent further
+    # (a part outside the projection, joined to it), and another instrument nowhere near.
+    mask = cv2.dilate(union.astype(np.uint8), np.ones((5, 5), np.uint8)) != 0
+    ys, xs = np.nonzero(silhouettes[0])
+    tip_y, tip_x = ys[np.argmax(xs)], xs.max()
+    mask[tip_y - 2:tip_y + 3, tip_x:tip_x + 12] = True
+    other = np.zeros_like(mask)
+    other[200:230, 10:60] = True
+    assert not (other & cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)).any()
+    labeller = ArmLabeller(surgery, np.asarray(T_CAM_ROBOT, dtype=np.float64))
+    joints = JOINTS[:arms]
+    kept = labeller.label(mask | other, joints, drop_unreached=True)
+    assert np.array_equal(kept != 0, mask)  # the bent tip stays, the other instrument goes
+    assert (labeller.label(mask | other, joints)[other] != 0).all()  # by default every region stays
+    assert not labeller.label(other, joints, drop_unreached=True).any()

@@ -1,5 +1,6 @@
 """`ssts train` and `ssts segment` as a user runs them: real processes, real video, real checkpoint."""
 
+import json
 import shutil
 from pathlib import Path
 
@@ -100,3 +101,43 @@ def test_labels_off_the_video_grid_are_refused(surgery_dir: Path, tmp_path: Path
     done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(folder),
                "--out", str(tmp_path / "m.ckpt"))
     assert "raw pixel grid" in one_line_error(done)
+
+
+def test_segment_drops_regions_no_arm_reaches_with_joints_and_surgery(
+    surgery_dir: Path, labels: Path, tmp_path: Path
+) -> None:
+    # A labels folder with its calibration.json, as `ssts calibrate` writes them (T* = the truth here).
+    calibrated = tmp_path / "calib" / "labels"
+    shutil.copytree(labels, calibrated)
+    truth = json.loads((surgery_dir / "truth.json").read_text())
+    (calibrated.parent / "calibration.json").write_text(json.dumps({"T_cam_robot": truth["T_cam_robot"]}))
+    model = tmp_path / "model.ckpt"
+    video = str(surgery_dir / "video.mp4")
+    done = run("train", "--video", video, "--labels", str(calibrated), "--out", str(model), "--epochs", "2", "--quiet")
+    assert done.returncode == 0, done.stderr
+    masks = {}
+    for name, extra in (("all", []), ("arm", ["--joints", str(surgery_dir / "joints.csv"),
+                                               "--surgery", str(surgery_dir / "surgery.json")])):
+        done = run("segment", "--video", video, "--model", str(model), "--frames", "10,30", "--threshold", "0.2",
+                   "--out", str(tmp_path / name), "--quiet", *extra)
+        assert done.returncode == 0, done.stderr
+        masks[name] = [io.read_mask_png(tmp_path / name / io.mask_filename(i)).astype(bool) for i in (10, 30)]
+    for every, kept in zip(masks["all"], masks["arm"], strict=True):
+        assert not (kept & ~every).any()  # only whole regions are dropped
+        n, regions = cv2.connectedComponents(every.astype(np.uint8), connectivity=8)
+        for r in range(1, n):
+            region = regions == r
+            assert region[kept].all() or not region[kept].any()
+
+
+def test_arm_regions_need_both_files_and_a_calibrated_model(
+    surgery_dir: Path, checkpoint: Path, tmp_path: Path
+) -> None:
+    video = str(surgery_dir / "video.mp4")
+    done = run("segment", "--video", video, "--model", str(checkpoint), "--joints", str(surgery_dir / "joints.csv"),
+               "--out", str(tmp_path / "o"))
+    assert "--joints and --surgery go together" in one_line_error(done)
+    done = run("segment", "--video", video, "--model", str(checkpoint), "--joints", str(surgery_dir / "joints.csv"),
+               "--surgery", str(surgery_dir / "surgery.json"), "--out", str(tmp_path / "o"))
+    assert "records no T_cam_robot" in one_line_error(done)
+    assert not (tmp_path / "o").exists()
