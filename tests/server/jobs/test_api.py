@@ -84,6 +84,7 @@ def test_train_with_an_unknown_calibration_is_404(client: TestClient, auth: Head
         ("segment", {"crf": "sometimes"}, "params.crf", "valid boolean"),
         ("segment", {"threshold": 1.0}, "params.threshold", "less than 1"),
         ("segment", {"threshold": 0}, "params.threshold", "greater than 0"),
+        ("segment", {"only_arm_regions": "maybe"}, "params.only_arm_regions", "valid boolean"),
         ("segment", {"frames": [0, -1]}, "params.frames", "0-based indices, got -1"),
         ("segment", {"frames": 7}, "params.frames", "a list of 0-based frame indices or a string"),
         ("pipeline", {"train": {"calibration_id": SOME_ID}}, "params.train", "its own calibration"),
