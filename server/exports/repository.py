@@ -31,7 +31,6 @@ class ExportSource:
     organisation_name: str
     surgery_id: uuid.UUID | None
     segmentation_id: uuid.UUID | None
-    segmentation_version: int | None
     video_info: dict[str, Any] | None
 
 
@@ -59,7 +58,7 @@ def _source_query(by_id: bool) -> Select[Any]:
     return (
         select(
             ApiToken.prefix, ApiToken.revoked_at, Organisation.id, Organisation.name, Surgery.id,
-            Segmentation.id, Segmentation.version, Upload.info,
+            Segmentation.id, Upload.info,
         )
         .join(Organisation, Organisation.id == ApiToken.organisation_id)
         .outerjoin(Surgery, surgery_on)
