@@ -37,13 +37,28 @@ def masks() -> list[NDArray[np.bool_]]:
 
 
 @pytest.mark.parametrize("mask", masks(), ids=lambda m: f"{m.shape}-{int(m.sum())}")
-def test_labelstudio_rle_is_the_converters(mask: NDArray[np.bool_]) -> None:
+def test_labelstudio_rle_decodes_with_the_converter(mask: NDArray[np.bool_]) -> None:
     mask255 = mask.astype(np.uint8) * 255
     ours = labelstudio_rle(mask255)
-    assert ours == mask2rle(mask255)  # the same bytes as Label Studio's own encoder
-    assert all(type(v) is int for v in ours)
+    assert all(type(v) is int and 0 <= v <= 255 for v in ours)
     decoded = decode_rle(ours).reshape(*mask.shape, 4)
-    assert np.array_equal(decoded[..., 3], mask255)
+    assert np.array_equal(decoded, np.repeat(mask255[..., None], 4, axis=2))  # R, G, B and alpha
+    assert len(ours) <= len(mask2rle(mask255))  # never longer than Label Studio's own encoder's
+
+
+def test_labelstudio_rle_fits_its_field_sizes_to_the_runs() -> None:
+    """A tool across a 760 px wide frame: runs of hundreds to thousands of values, which the
+    fixed sizes (3, 4, 8, 16) store in 16-bit fields; the header names narrower ones."""
+    mask255 = np.zeros((570, 760), dtype=np.uint8)
+    rows = np.arange(570)
+    for y in rows[100:500]:
+        mask255[y, 300 + y // 4 : 340 + y // 4] = 255
+    ours = labelstudio_rle(mask255)
+    header = int.from_bytes(bytes(ours[:7]), "big") >> (56 - 53)  # the first 53 bits
+    sizes = [((header >> (12 - 4 * k)) & 0xF) + 1 for k in range(4)]
+    assert sizes != [3, 4, 8, 16] and sizes == sorted(sizes)
+    assert len(ours) < 0.95 * len(mask2rle(mask255))
+    assert np.array_equal(decode_rle(ours).reshape(570, 760, 4)[..., 3], mask255)
 
 
 @pytest.mark.parametrize("mask", masks(), ids=lambda m: f"{m.shape}-{int(m.sum())}")
