@@ -18,7 +18,7 @@ from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
 from .jobs.worker import InProcessWorker
 from .labelstudio.endpoints import router as labelstudio_router
-from .limits import ConcurrencyLimit
+from .limits import ConcurrencyLimit, RequestSlots
 from .runtime import Runtime
 from .segmentations.endpoints import router as segmentations_router
 from .surgeries.endpoints import router as surgeries_router
@@ -67,8 +67,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.runtime = runtime
     install_handlers(app)
-    app.add_middleware(ExportLane)  # inside the limit: it holds a database connection too
-    app.add_middleware(ConcurrencyLimit, max_requests=settings.max_concurrent_requests)
+    # The lane runs ahead of the limit and takes a slot only while it builds an export.
+    slots = RequestSlots(settings.max_concurrent_requests)
+    app.add_middleware(ConcurrencyLimit, slots=slots)
+    app.add_middleware(ExportLane, slots=slots)  # added last: outermost
     app.include_router(health_router)
     app.include_router(surgeries_router)
     app.include_router(jobs_router)

@@ -7,7 +7,10 @@ serving it costs less than FastAPI spends matching the route and solving its par
 itself, through the very function the route calls (`masks_response`), with the same problem+json
 for its errors. A request it cannot read exactly as the route would (a missing or malformed
 parameter, a header that is not `Bearer <token>`) goes on to FastAPI, which validates it and
-documents the route in OpenAPI.
+documents the route in OpenAPI. It runs ahead of the request limit (server/limits.py) and
+takes one of its slots only to build the answer (the query, the cached or rendered body): the
+body is sent after the slot is given back, so a few large downloads draining to their clients
+do not hold up everyone else's requests.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from starlette.requests import Request
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from ..errors import ProblemError, problem_response
+from ..limits import RequestSlots
 from .endpoints import MasksQuery, masks_response
 from .service import accepts_gzip
 
@@ -31,8 +35,9 @@ _LINKS = frozenset({"signed", "plain"})
 
 
 class ExportLane:
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, slots: RequestSlots) -> None:
         self.app = app
+        self.slots = slots
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         query = _export_query(scope) if scope["type"] == "http" and scope["method"] == "GET" else None
@@ -41,12 +46,13 @@ class ExportLane:
             return
         runtime = scope["app"].state.runtime
         base_url = str(Request(scope).base_url)
-        try:
-            response = await asyncio.get_running_loop().run_in_executor(
-                runtime.export_threads, masks_response, runtime, query, base_url
-            )
-        except ProblemError as exc:
-            response = problem_response(exc)
+        async with self.slots.held():
+            try:
+                response = await asyncio.get_running_loop().run_in_executor(
+                    runtime.export_threads, masks_response, runtime, query, base_url
+                )
+            except ProblemError as exc:
+                response = problem_response(exc)
         await response(scope, receive, send)
 
 

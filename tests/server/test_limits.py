@@ -6,7 +6,7 @@ import asyncio
 from typing import Any
 
 from server.config import Settings
-from server.limits import ConcurrencyLimit
+from server.limits import ConcurrencyLimit, RequestSlots
 from server.runtime import Runtime
 
 
@@ -41,7 +41,7 @@ async def _request(app: Any, path: str) -> bytes:
 
 def test_requests_beyond_the_limit_wait_and_all_are_answered() -> None:
     inner = _Slow()
-    app = ConcurrencyLimit(inner, max_requests=3)
+    app = ConcurrencyLimit(inner, RequestSlots(3))
 
     async def run() -> list[bytes]:
         return await asyncio.gather(*(_request(app, f"/v1/surgeries/{i}") for i in range(12)))
@@ -53,7 +53,7 @@ def test_requests_beyond_the_limit_wait_and_all_are_answered() -> None:
 
 def test_health_checks_skip_the_queue() -> None:
     inner = _Slow()
-    app = ConcurrencyLimit(inner, max_requests=1)
+    app = ConcurrencyLimit(inner, RequestSlots(1))
 
     async def run() -> float:
         busy = [asyncio.create_task(_request(app, "/v1/surgeries")) for _ in range(4)]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
 import uuid
 from typing import Any
 
@@ -113,10 +115,57 @@ def test_a_revoked_or_unknown_token_is_401(client: TestClient, runtime: Runtime,
     assert_problem(unknown, 401, "token-invalid", "not known", "ssts token create")
 
 
-def test_the_lane_sits_inside_the_request_limit(client: TestClient) -> None:
+def test_the_lane_runs_ahead_of_the_request_limit(client: TestClient) -> None:
     from server.exports.lane import ExportLane
     from server.limits import ConcurrencyLimit
 
     order = [m.cls for m in client.app.user_middleware]  # type: ignore[attr-defined]
     # Starlette runs the first of user_middleware outermost.
-    assert order.index(ConcurrencyLimit) < order.index(ExportLane)
+    assert order.index(ExportLane) < order.index(ConcurrencyLimit)
+    lane, limit = (client.app.user_middleware[order.index(c)] for c in (ExportLane, ConcurrencyLimit))  # type: ignore[attr-defined]
+    assert lane.kwargs["slots"] is limit.kwargs["slots"]
+
+
+def test_an_export_sends_its_body_after_giving_its_slot_back(
+    client: TestClient, auth: Headers, segmented: Segmented
+) -> None:
+    """With one slot, a download whose client has not read the body yet leaves the slot free."""
+    from server.exports.lane import ExportLane
+    from server.limits import RequestSlots
+
+    slots = RequestSlots(1)
+    passed_on: list[str] = []
+
+    async def fastapi(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        passed_on.append(scope["path"])
+
+    lane = ExportLane(fastapi, slots)
+    request = {
+        **scope(f"/v1/surgeries/{segmented.surgery_id}/masks", "format=coco",
+                [(b"authorization", auth["Authorization"].encode()), (b"host", b"testserver")]),
+        "app": client.app, "scheme": "http", "server": ("testserver", 80),
+    }
+
+    async def run() -> tuple[int, bytes]:
+        reading = asyncio.Event()
+        sent: list[dict[str, Any]] = []
+
+        async def slow_client(message: dict[str, Any]) -> None:
+            sent.append(message)
+            if message["type"] == "http.response.body":
+                reading.set()
+                await asyncio.sleep(0.2)  # a client draining a large body
+
+        async def receive() -> dict[str, Any]:
+            return {"type": "http.request", "body": b"", "more_body": False}
+
+        download = asyncio.create_task(lane(request, receive, slow_client))
+        await asyncio.wait_for(reading.wait(), 10)
+        async with asyncio.timeout(0.05):  # the slot is free while the body is on its way
+            async with slots.held():
+                pass
+        await download
+        return sent[0]["status"], sent[-1]["body"]
+
+    status, body = asyncio.run(run())
+    assert status == 200 and json.loads(body)["images"] and passed_on == []
