@@ -58,6 +58,12 @@ class Runtime:
             export_threads=ThreadPoolExecutor(settings.max_concurrent_requests, thread_name_prefix="ssts-export"),
         )
 
+    @property
+    def exports_inline(self) -> bool:
+        """Whether the export lane may answer a cached export in the event loop: its one query
+        then reads a local SQLite file. A networked database keeps it on the lane's threads."""
+        return self.engine.dialect.name == "sqlite"
+
     def link_signer(self) -> LinkSigner:
         """The signer of frame and mask links; its key is read (or made) on first use, not at start-up,
         so that commands and workers that sign nothing never touch the key file."""

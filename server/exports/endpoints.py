@@ -152,13 +152,16 @@ class MasksQuery:
     gzipped: bool  # the client accepts gzip
 
 
-def masks_response(runtime: Runtime, query: MasksQuery, base_url: str) -> Response:
+def masks_response(runtime: Runtime, query: MasksQuery, base_url: str, *, build_missing: bool = True) -> Response:
     """The export (raises the route's ProblemErrors). Its one query reads no ORM object; a
-    process that has not cached the segmentation's encodings loads them once."""
+    process that has not cached the segmentation's encodings loads them once.
+    `build_missing=False`: raise service.NotCached rather than load encodings or render a body."""
     surgery_id, segmentation_id = query.surgery_id, query.segmentation_id
     source = service.export_source(runtime.engine, query.token, surgery_id, segmentation_id)
     fmt = service.check_format(query.format)
-    encodings = service.source_encodings(runtime.sessions, runtime.storage, source, surgery_id, segmentation_id)
+    encodings = service.source_encodings(
+        runtime.sessions, runtime.storage, source, surgery_id, segmentation_id, build_missing=build_missing
+    )
     segmented = list(encodings.frames)
     video = source.video_info
     frame_count = int(video["frame_count"]) if video is not None else max(segmented, default=-1) + 1
@@ -168,7 +171,8 @@ def masks_response(runtime: Runtime, query: MasksQuery, base_url: str) -> Respon
         signer = runtime.link_signer()
         signed = SignedLinks(signer, source.organisation_id, signer.expiry())
     body = service.render(
-        fmt, encodings, wanted, surgery_id=surgery_id, base_url=base_url, links=signed, gzipped=query.gzipped
+        fmt, encodings, wanted, surgery_id=surgery_id, base_url=base_url, links=signed, gzipped=query.gzipped,
+        build_missing=build_missing,
     )
     name = f"surgery-{surgery_id}-v{encodings.version}-{service.FILE_NAMES[fmt]}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"', "Vary": "Accept-Encoding"}

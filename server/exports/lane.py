@@ -21,12 +21,14 @@ import uuid
 from urllib.parse import parse_qsl
 
 from starlette.requests import Request
+from starlette.responses import Response
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from ..errors import ProblemError, problem_response
 from ..limits import RequestSlots
+from ..runtime import Runtime
 from .endpoints import MasksQuery, masks_response
-from .service import accepts_gzip
+from .service import NotCached, accepts_gzip
 
 _UUID = r"[0-9a-fA-F]{8}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{4}-?[0-9a-fA-F]{12}"
 _PATH = re.compile(rf"/v1/surgeries/({_UUID})/masks")
@@ -48,12 +50,24 @@ class ExportLane:
         base_url = str(Request(scope).base_url)
         async with self.slots.held():
             try:
-                response = await asyncio.get_running_loop().run_in_executor(
-                    runtime.export_threads, masks_response, runtime, query, base_url
-                )
+                response = _answer_from_cache(runtime, query, base_url) if runtime.exports_inline else None
+                if response is None:
+                    response = await asyncio.get_running_loop().run_in_executor(
+                        runtime.export_threads, masks_response, runtime, query, base_url
+                    )
             except ProblemError as exc:
                 response = problem_response(exc)
         await response(scope, receive, send)
+
+
+def _answer_from_cache(runtime: Runtime, query: MasksQuery, base_url: str) -> Response | None:
+    """The export answered in the event loop, or None when its body is not cached yet. Only
+    where the database is SQLite (`Runtime.exports_inline`): its one query is a read of a local
+    file, shorter than the hop to a thread and back (measured in docs/benchmarks.md)."""
+    try:
+        return masks_response(runtime, query, base_url, build_missing=False)
+    except NotCached:
+        return None
 
 
 def _export_query(scope: Scope) -> MasksQuery | None:

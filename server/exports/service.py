@@ -19,7 +19,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import cv2
 import numpy as np
@@ -114,6 +114,14 @@ class EncodingCache:
 
 
 CACHE = EncodingCache()
+
+
+class NotCached(Exception):
+    """What an export needs is not in this process's cache, and the caller asked not to build it."""
+
+
+def _not_cached() -> NoReturn:
+    raise NotCached
 FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (video key, index)
 
 
@@ -201,10 +209,13 @@ def export_source(
 def source_encodings(
     sessions: SessionFactory, storage: Storage, source: ExportSource, surgery_id: uuid.UUID,
     segmentation_id: uuid.UUID | None,
+    *,
+    build_missing: bool = True,
 ) -> SegmentationEncodings:
     """The encodings of the source's segmentation (SurgeryNotFound, NoSegmentation or
     SegmentationNotFound as `get_surgery` and `latest_segmentation` raise them). Only a process
-    that has not cached them yet opens a session, to load or encode them."""
+    that has not cached them yet opens a session, to load or encode them; `build_missing=False`
+    raises NotCached instead."""
     if source.surgery_id is None:
         raise surgery_not_found(surgery_id, source.organisation_name)
     if source.segmentation_id is None:
@@ -219,7 +230,7 @@ def source_encodings(
                 raise segmentation_missing(surgery_id, segmentation_id)
             return _stored_or_encode(session, storage, segmentation, surgery.upload("video"))
 
-    return CACHE.encodings(found, build)
+    return CACHE.encodings(found, build if build_missing else _not_cached)
 
 
 def encodings_of(
@@ -314,15 +325,19 @@ def render(
     base_url: str,
     links: SignedLinks | None = None,
     gzipped: bool = False,
+    build_missing: bool = True,
 ) -> bytes:
     """The export body; cached per (segmentation, format, frames, base URL, links). `links`: sign
     the labelstudio image URLs (their expiry is rounded, so bodies of one hour share a key).
     `gzipped`: the body gzip-compressed, also cached, so a client that accepts gzip costs the
-    server no compression and moves 1.8 (png-zip) to 5 (labelstudio) times fewer bytes."""
+    server no compression and moves 1.8 (png-zip) to 5 (labelstudio) times fewer bytes.
+    `build_missing=False`: raise NotCached rather than render a body that is not cached."""
     if fmt == "labelstudio":
         key: tuple[Any, ...] = (enc.segmentation_id, fmt, tuple(frames), base_url, links)
     else:
         key = (enc.segmentation_id, fmt, tuple(frames), "")
+    if not build_missing:
+        return CACHE.body((*key, "gzip") if gzipped else key, _not_cached)
     if gzipped:
         return CACHE.body((*key, "gzip"), lambda: gzip.compress(
             render(fmt, enc, frames, surgery_id=surgery_id, base_url=base_url, links=links),

@@ -169,3 +169,34 @@ def test_an_export_sends_its_body_after_giving_its_slot_back(
 
     status, body = asyncio.run(run())
     assert status == 200 and json.loads(body)["images"] and passed_on == []
+
+
+def test_a_cached_export_is_answered_in_the_event_loop_only_on_sqlite(
+    client: TestClient, auth: Headers, segmented: Segmented, runtime: Runtime
+) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    class Counting(ThreadPoolExecutor):
+        submitted = 0
+
+        def submit(self, *args: Any, **kwargs: Any) -> Any:
+            Counting.submitted += 1
+            return super().submit(*args, **kwargs)
+
+    threads, runtime.export_threads = runtime.export_threads, Counting(2)
+    try:
+        url = f"/v1/surgeries/{segmented.surgery_id}/masks?format=cvat"
+        first = client.get(url, headers=auth)  # renders and caches the body on a thread
+        assert first.status_code == 200 and Counting.submitted == 1
+        again = client.get(url, headers=auth)
+        assert again.content == first.content
+        inline = runtime.engine.dialect.name == "sqlite"
+        assert runtime.exports_inline is inline
+        assert Counting.submitted == (1 if inline else 2)
+        # The inline answer still runs the query: an unknown token is refused there too.
+        refused = client.get(url, headers={"Authorization": "Bearer ssts_not-a-token"})
+        assert_problem(refused, 401, "token-invalid", "not known")
+        assert Counting.submitted == (1 if inline else 3)
+    finally:
+        runtime.export_threads.shutdown()
+        runtime.export_threads = threads
