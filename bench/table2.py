@@ -15,6 +15,9 @@ frames' pixels, for:
   overlaps are dropped ("arm regions");
 
 plus training and segmentation times and frames per second (the whole video, streamed).
+Where the surgery shows an instrument that its description leaves out (the in-vivo-like
+one), every row is also scored as the paper scored its Table II: that instrument's pixels
+left out of the metrics (its section V: "such parts of the GT images were not considered").
 `--paper-epochs N` adds SSTS trained with the paper's profile for N epochs (its 1000 take
 hours on a CPU). ROC curves and a grid of overlays are saved as PNG under `--out`.
 
@@ -112,7 +115,7 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         synth = generate(preset(name, seed=args.seed, frame_count=args.frame_count))  # type: ignore[arg-type]
-        write_synthetic_surgery(synth, folder)
+        files = write_synthetic_surgery(synth, folder)
         surgery = io.load_surgery(folder / "surgery.json")
         video = folder / "video.mp4"
         calib_frames = load_calibration_frames(video, folder / "joints.csv", surgery, None)
@@ -121,6 +124,12 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
 
         def truth(i: int) -> np.ndarray:
             return io.read_mask_png(folder / "ground_truth" / io.mask_filename(i))
+
+        def left_out(i: int) -> np.ndarray | None:
+            """The undescribed instrument's pixels, which the paper's protocol does not score."""
+            if files.distractor_dir is None:
+                return None
+            return io.read_mask_png(files.distractor_dir / io.mask_filename(i)).astype(bool)
 
         calibration = calibrate(surgery, calib_frames, CalibrationConfig(seed=args.seed))
         test_problem = Problem(surgery, tests)
@@ -152,37 +161,43 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
                    "SSTS + CRF (full res.)", "FSL", *reweighted, *regions,
                    *[k for k in variants if k.startswith("SSTS, paper")]]
         acc = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
+        paper_protocol = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
         seconds = {"GrabCut": 0.0, "SSTS + CRF": 0.0, "SSTS + CRF (full res.)": 0.0}
         pictures = []
         outputs = {k: {r.index: r for r in seg.segment((f.index, f.image) for f in tests)}
                    for k, seg in variants.items()}
         for k, f in enumerate(tests):
-            gt = truth(f.index)
-            acc["projection at guess"].add(gt, at_guess[f.index])
-            acc["projection at T*"].add(gt, at_tstar[f.index])
+            gt, ignore = truth(f.index), left_out(f.index)
+
+            def score(label: str, output: np.ndarray, gt: np.ndarray = gt, ignore: np.ndarray | None = ignore) -> None:
+                acc[label].add(gt, output)
+                paper_protocol[label].add(gt, output, ignore)
+
+            score("projection at guess", at_guess[f.index])
+            score("projection at T*", at_tstar[f.index])
             started = time.perf_counter()
             grabcut = grabcut_baseline(f.image, at_tstar[f.index])
             seconds["GrabCut"] += time.perf_counter() - started
-            acc["GrabCut"].add(gt, grabcut)
+            score("GrabCut", grabcut)
             prob = outputs["SSTS"][f.index].probability
-            acc["SSTS"].add(gt, prob)
+            score("SSTS", prob)
             for label, crf in (("SSTS + CRF", CRF_HALF), ("SSTS + CRF (full res.)", CRF_FULL)):
                 started = time.perf_counter()
                 refined = dense_crf(f.image, prob, crf)
                 seconds[label] += time.perf_counter() - started
-                acc[label].add(gt, refined)
+                score(label, refined)
                 if crf is CRF_HALF:
                     crf_mask = refined
             for label, out in outputs.items():
                 if label != "SSTS":
-                    acc[label].add(gt, out[f.index].probability)
+                    score(label, out[f.index].probability)
             for label, source in reweighted.items():
-                acc[label].add(gt, outputs[source][f.index].probability)
+                score(label, outputs[source][f.index].probability)
             for label, source in regions.items():
                 # The output as its row scored it, zero on the dropped regions (ROC included).
                 scored = crf_mask.astype(np.float32) if source == "SSTS + CRF" else outputs[source][f.index].probability
                 kept = labeller.label(scored > 0.5, f.joints, drop_unreached=True) != 0
-                acc[label].add(gt, np.where(kept, scored, 0.0))
+                score(label, np.where(kept, scored, 0.0))
             if k % 6 == 0:
                 pictures.append(draw_overlay(f.image, [
                     (gt, (255, 255, 255), f"frame {f.index}: ground truth"),
@@ -198,6 +213,9 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         "calibration": {"elapsed_s": calibration.elapsed_s, "frames": list(calibration.frames)},
         "test_frames": [f.index for f in tests],
         "methods": {m: row(r) for m, r in results.items()},
+        # Only where the surgery has an undescribed instrument; otherwise the same as "methods".
+        "methods_paper_protocol": (
+            {m: row(paper_protocol[m].result()) for m in methods} if files.distractor_dir is not None else None),
         "train_s": train_s,
         "segment_fps_whole_video": fps,
         "network_fps": ssts.stats.frames_per_second,
@@ -205,6 +223,24 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         "per_frame_s": {k: v / len(tests) for k, v in seconds.items()},
         "fast_profile": {"epochs": fast.epochs, "input_size": fast.input_size},
     }
+
+
+def print_table(methods: dict[str, dict[str, Any]]) -> None:
+    print("| method | Accuracy | IoU | mean frame IoU | Recall | Precision | ROC AUC |")
+    print("|---|---|---|---|---|---|---|")
+    for m, r in methods.items():
+        auc = f"{r['roc_auc']:.3f}" if r["roc_auc"] is not None else "-"
+        print(f"| {m} | {r['accuracy']:.3f} | {r['iou']:.3f} | {r['mean_iou']:.3f} | {r['recall']:.3f} "
+              f"| {r['precision']:.3f} | {auc} |", flush=True)
+    iou = {m: r["iou"] for m, r in methods.items()}
+    print(f"SSTS IoU / FSL IoU = {iou['SSTS'] / iou['FSL']:.3f} (target >= 0.95); "
+          f"SSTS + CRF / FSL = {iou['SSTS + CRF'] / iou['FSL']:.3f}; "
+          f"SSTS - GrabCut = {iou['SSTS'] - iou['GrabCut']:+.3f} IoU (target >= 0.15 in vivo)", flush=True)
+    arm, fsl_arm = iou["SSTS, arm regions"], iou["FSL, arm regions"]
+    print(f"with arm regions (the product's default): SSTS / FSL = {arm / fsl_arm:.3f}; "
+          f"SSTS - GrabCut = {arm - iou['GrabCut']:+.3f} IoU; SSTS + CRF / FSL = "
+          f"{iou['SSTS + CRF, arm regions'] / fsl_arm:.3f}, - GrabCut "
+          f"{iou['SSTS + CRF, arm regions'] - iou['GrabCut']:+.3f}", flush=True)
 
 
 def main() -> None:
@@ -226,22 +262,10 @@ def main() -> None:
               + f"; segmentation {entry['segment_fps_whole_video']:.1f} frames/s over the whole video "
               f"({entry['network_fps']:.1f} network only, {entry['input_size']} px input); per frame "
               + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in entry["per_frame_s"].items()), flush=True)
-        print("| method | Accuracy | IoU | mean frame IoU | Recall | Precision | ROC AUC |")
-        print("|---|---|---|---|---|---|---|")
-        for m, r in entry["methods"].items():
-            auc = f"{r['roc_auc']:.3f}" if r["roc_auc"] is not None else "-"
-            print(f"| {m} | {r['accuracy']:.3f} | {r['iou']:.3f} | {r['mean_iou']:.3f} | {r['recall']:.3f} "
-                  f"| {r['precision']:.3f} | {auc} |", flush=True)
-        m = entry["methods"]
-        print(f"SSTS IoU / FSL IoU = {m['SSTS']['iou'] / m['FSL']['iou']:.3f} (target >= 0.95); "
-              f"SSTS + CRF / FSL = {m['SSTS + CRF']['iou'] / m['FSL']['iou']:.3f}; "
-              f"SSTS - GrabCut = {m['SSTS']['iou'] - m['GrabCut']['iou']:+.3f} IoU (target >= 0.15 in vivo)",
-              flush=True)
-        arm, fsl_arm = m["SSTS, arm regions"]["iou"], m["FSL, arm regions"]["iou"]
-        print(f"with arm regions (the product's default): SSTS / FSL = {arm / fsl_arm:.3f}; "
-              f"SSTS - GrabCut = {arm - m['GrabCut']['iou']:+.3f} IoU; SSTS + CRF / FSL = "
-              f"{m['SSTS + CRF, arm regions']['iou'] / fsl_arm:.3f}, - GrabCut "
-              f"{m['SSTS + CRF, arm regions']['iou'] - m['GrabCut']['iou']:+.3f}", flush=True)
+        print_table(entry["methods"])
+        if entry["methods_paper_protocol"] is not None:
+            print("\nscored as the paper scored its Table II (the undescribed instrument's pixels left out):")
+            print_table(entry["methods_paper_protocol"])
     (args.out / "table2.json").write_text(json.dumps(report, indent=2))
 
 

@@ -35,14 +35,21 @@ class SyntheticSurgeryFiles:
     surgery: Path
     truth: Path
     ground_truth_dir: Path
+    # The visible pixels of arms the description leaves out (0/255 PNGs, as the truth); None
+    # when every arm is modelled. The paper leaves such an instrument out of its metrics.
+    distractor_dir: Path | None = None
 
 
 def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> SyntheticSurgeryFiles:
-    """Write video.mp4 (H.264, raw frames), joints.csv, surgery.json, truth.json and
-    ground_truth/NNNNN.png (0/255). Frames are streamed: one in memory at a time."""
+    """Write video.mp4 (H.264, raw frames), joints.csv, surgery.json, truth.json,
+    ground_truth/NNNNN.png (0/255) and, where some arm is not modelled, distractors/NNNNN.png
+    (0/255). Frames are streamed: one in memory at a time."""
     out_dir = Path(out_dir)
     gt_dir = out_dir / "ground_truth"
     gt_dir.mkdir(parents=True, exist_ok=True)
+    distractor_dir = out_dir / "distractors" if any(not a.modelled for a in surgery.spec.arms) else None
+    if distractor_dir is not None:
+        distractor_dir.mkdir(exist_ok=True)
     files = SyntheticSurgeryFiles(
         root=out_dir,
         video=out_dir / "video.mp4",
@@ -50,6 +57,7 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
         surgery=out_dir / "surgery.json",
         truth=out_dir / "truth.json",
         ground_truth_dir=gt_dir,
+        distractor_dir=distractor_dir,
     )
     files.joints.write_text(surgery.joint_log_csv())
     files.surgery.write_text(json.dumps(surgery_to_dict(surgery.surgery), indent=2) + "\n")
@@ -70,6 +78,8 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
             for packet in stream.encode(frame):
                 container.mux(packet)
             cv2.imwrite(str(gt_dir / f"{i:05d}.png"), f.ground_truth * np.uint8(255))
+            if distractor_dir is not None:
+                cv2.imwrite(str(distractor_dir / f"{i:05d}.png"), f.distractor * np.uint8(255))
             occlusion.append(f.occlusion_fraction)
         for packet in stream.encode():
             container.mux(packet)

@@ -324,6 +324,7 @@ def test_written_surgery_round_trips(tmp_path: Path) -> None:
             assert 10 * math.log10(255.0**2 / mse) > 30.0
             png = cv2.imread(str(files.ground_truth_dir / f"{i:05d}.png"), cv2.IMREAD_GRAYSCALE)
             assert np.array_equal(png, gt * 255)
+    assert files.distractor_dir is None and not (tmp_path / "colon" / "distractors").exists()
     assert files.joints.read_text() == s.joint_log_csv()
     surgery = parse_surgery(files.surgery.read_text())
     assert np.allclose(surgery.T_cam_robot_guess, s.surgery.T_cam_robot_guess, atol=1e-9)
@@ -342,3 +343,16 @@ def test_written_surgery_round_trips(tmp_path: Path) -> None:
     assert (math.radians(q["rotation_deg"]), q["insertion_mm"], math.radians(q["bending_deg"])) == (
         pytest.approx((true.rotation, true.insertion, true.bending))
     )
+
+
+def test_written_invivo_surgery_has_the_second_arm_s_masks(tmp_path: Path) -> None:
+    s = generate(preset("invivo", seed=0, frame_count=6))
+    files = write_synthetic_surgery(s, tmp_path / "invivo")
+    assert files.distractor_dir == tmp_path / "invivo" / "distractors"
+    seen = 0
+    for i in range(6):
+        png = cv2.imread(str(files.distractor_dir / f"{i:05d}.png"), cv2.IMREAD_GRAYSCALE)
+        frame = s.render(i)
+        assert np.array_equal(png, frame.distractor * 255)
+        seen += int(np.count_nonzero(png))
+    assert seen > 0
