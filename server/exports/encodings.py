@@ -66,8 +66,8 @@ def coco_rle(tool: NDArray[np.bool_]) -> CocoRle:
 def labelstudio_rle(mask255: NDArray[np.uint8]) -> list[int]:
     """The (H, W) 0/255 uint8 mask in Label Studio's brush RLE, as a list of plain ints: what
     `mask2rle` encodes (the RGBA-repeated pixels, row-major), with the run-length field sizes
-    chosen for this mask's runs (`_field_sizes`), 15-20% fewer bytes than the fixed 3, 4, 8, 16
-    on our masks; `decode_rle` and Label Studio's editor read them from the header."""
+    chosen for this mask's runs (`_field_sizes`): about 14% fewer bytes than the fixed 3, 4, 8,
+    16 on surgical masks; `decode_rle` and Label Studio's editor read them from the header."""
     flat = np.ascontiguousarray(mask255, dtype=np.uint8).ravel()
     lengths, values = _runs(flat)
     lengths = lengths * 4  # each pixel is four values: R, G, B, alpha

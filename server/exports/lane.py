@@ -63,7 +63,8 @@ class ExportLane:
 def _answer_from_cache(runtime: Runtime, query: MasksQuery, base_url: str) -> Response | None:
     """The export answered in the event loop, or None when its body is not cached yet. Only
     where the database is SQLite (`Runtime.exports_inline`): its one query is a read of a local
-    file, shorter than the hop to a thread and back (measured in docs/benchmarks.md)."""
+    file, shorter than the hop to a thread and back (measured in docs/benchmarks.md). On a miss
+    the thread runs the query again: once per body, the first time it is asked for."""
     try:
         return masks_response(runtime, query, base_url, build_missing=False)
     except NotCached:

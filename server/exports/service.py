@@ -114,6 +114,7 @@ class EncodingCache:
 
 
 CACHE = EncodingCache()
+FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (video key, index)
 
 
 class NotCached(Exception):
@@ -122,7 +123,6 @@ class NotCached(Exception):
 
 def _not_cached() -> NoReturn:
     raise NotCached
-FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (video key, index)
 
 
 def latest_segmentation(
