@@ -9,7 +9,10 @@ frames' pixels, for:
 - the projection at the guess and at T* (the kinematic labels themselves);
 - GrabCut on each frame seeded by the projection at T* (the paper's "Grabcut");
 - SSTS: the network trained (fast profile) on the labels at T*, with and without the CRF;
-- FSL: the same network trained on the ground-truth masks of the same 19 frames;
+  the fast profile refines those labels with GrabCut first, and "SSTS, projections as labels"
+  is the same training on the projections themselves (the paper's way);
+- FSL: the same network trained on the ground-truth masks of the same 19 frames (as they
+  are: no GrabCut refinement of hand-made masks);
 - each of SSTS, SSTS + CRF and FSL with the product's default step after the network: the
   regions of a frame's mask that no arm's projection at T* (from that frame's joints)
   overlaps are dropped ("arm regions");
@@ -65,6 +68,7 @@ from ssts_engine.synth import generate, preset, write_synthetic_surgery
 PRESETS = ("phantom", "colon", "invivo")
 CRF_HALF = CrfConfig(scale=0.5)  # what `ssts segment --crf` uses
 CRF_FULL = CrfConfig()
+PLAIN = "SSTS, projections as labels"
 
 
 def test_frames(frame_count: int, count: int = 30) -> list[int]:
@@ -140,10 +144,13 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         fast = dataclasses.replace(profile("fast"), seed=args.seed)
         if args.epochs is not None:
             fast = dataclasses.replace(fast, epochs=args.epochs)
-        ssts, ssts_train_s = trained_segmenter(calib_images, [calibration.labels[f.index] for f in calib_frames], fast)
-        fsl, fsl_train_s = trained_segmenter(calib_images, [truth(f.index) for f in calib_frames], fast)
-        variants = {"SSTS": ssts, "FSL": fsl}
-        train_s = {"SSTS": ssts_train_s, "FSL": fsl_train_s}
+        as_they_are = dataclasses.replace(fast, grabcut_labels=False)
+        projections = [calibration.labels[f.index] for f in calib_frames]
+        ssts, ssts_train_s = trained_segmenter(calib_images, projections, fast)
+        fsl, fsl_train_s = trained_segmenter(calib_images, [truth(f.index) for f in calib_frames], as_they_are)
+        plain, plain_train_s = trained_segmenter(calib_images, projections, as_they_are)
+        variants = {"SSTS": ssts, "FSL": fsl, PLAIN: plain}
+        train_s = {"SSTS": ssts_train_s, "FSL": fsl_train_s, PLAIN: plain_train_s}
         if args.paper_epochs:
             paper = dataclasses.replace(profile("paper"), seed=args.seed, epochs=args.paper_epochs)
             variants[f"SSTS, paper profile ({args.paper_epochs} epochs)"], train_s["SSTS, paper profile"] = (
@@ -156,9 +163,10 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         reweighted = {f"SSTS, threshold {unweighted:.2f}": "SSTS", f"FSL, threshold {unweighted:.2f}": "FSL"}
         # The product's default: regions that no arm's projection (at T*) overlaps are dropped.
         labeller = ArmLabeller(surgery, calibration.T_cam_robot)
-        regions = {"SSTS, arm regions": "SSTS", "SSTS + CRF, arm regions": "SSTS + CRF", "FSL, arm regions": "FSL"}
+        regions = {"SSTS, arm regions": "SSTS", "SSTS + CRF, arm regions": "SSTS + CRF", "FSL, arm regions": "FSL",
+                   f"{PLAIN}, arm regions": PLAIN}
         methods = ["projection at guess", "projection at T*", "GrabCut", "SSTS", "SSTS + CRF",
-                   "SSTS + CRF (full res.)", "FSL", *reweighted, *regions,
+                   "SSTS + CRF (full res.)", "FSL", PLAIN, *reweighted, *regions,
                    *[k for k in variants if k.startswith("SSTS, paper")]]
         acc = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
         paper_protocol = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}

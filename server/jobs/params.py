@@ -54,6 +54,11 @@ class CalibrateParams(_Params):
 class TrainParams(_Params):
     profile: Literal["fast", "paper"] = "fast"
     epochs: int | None = Field(default=None, ge=1, le=100_000, description="Override the profile's epoch count.")
+    grabcut_labels: bool | None = Field(
+        default=None,
+        description="Refine the calibration's labels with GrabCut (seeded by each label) before training; "
+        "default: the profile's (fast: on, paper: off).",
+    )
     seed: int = Field(default=0, ge=0)
     calibration_id: uuid.UUID | None = Field(
         default=None, description="The calibration whose labels to train on; default: the latest."

@@ -183,6 +183,8 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
     changes: dict[str, Any] = {"seed": params.seed, "device": ctx.device}
     if params.epochs is not None:
         changes["epochs"] = params.epochs
+    if params.grabcut_labels is not None:
+        changes["grabcut_labels"] = params.grabcut_labels
     config = dataclasses.replace(profile(params.profile), **changes)
     ctx.progress(0.0, f"training on {len(order)} labelled frames")
     trained = train(

@@ -36,8 +36,10 @@ from ._app import app, console
 CLI_CRF = CrfConfig(scale=0.5)
 
 
-def training_config(profile_name: str, epochs: int | None, seed: int, device: str) -> TrainingConfig:
-    """The named profile with the command line's overrides."""
+def training_config(
+    profile_name: str, epochs: int | None, seed: int, device: str, grabcut_labels: bool | None = None
+) -> TrainingConfig:
+    """The named profile with the command line's overrides (None keeps the profile's)."""
     if profile_name not in PROFILES:
         raise SstsError(f"--profile must be one of {', '.join(PROFILES)}, got '{profile_name}'")
     if epochs is not None and epochs < 1:
@@ -46,6 +48,8 @@ def training_config(profile_name: str, epochs: int | None, seed: int, device: st
     changes: dict[str, Any] = {"seed": seed, "device": device}
     if epochs is not None:
         changes["epochs"] = epochs
+    if grabcut_labels is not None:
+        changes["grabcut_labels"] = grabcut_labels
     return dataclasses.replace(base, **changes)
 
 
@@ -113,12 +117,19 @@ def train_command(
         Path | None, typer.Option(help="torchvision-format resnet18 state dict for the encoder")
     ] = None,
     epochs: Annotated[int | None, typer.Option(help="Override the profile's epoch count")] = None,
+    grabcut_labels: Annotated[
+        bool | None,
+        typer.Option(
+            "--grabcut-labels/--no-grabcut-labels",
+            help="Refine the labels with GrabCut before training (default: the profile's; fast: on, paper: off)",
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option()] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA, then MPS, then CPU), cpu, cuda or mps")] = "auto",
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Fine-tune the segmentation network on the calibration's labels; write a checkpoint."""
-    config = training_config(profile_name, epochs, seed, device)
+    config = training_config(profile_name, epochs, seed, device, grabcut_labels)
     images, masks = load_training_data(video, labels)
     trained = run_training(images, masks, config, pretrained, quiet)
     io.write_checkpoint(out, checkpoint_to_bytes(trained, calibration_facts(labels)))

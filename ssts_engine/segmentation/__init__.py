@@ -2,7 +2,7 @@
 CRF post-processing, metrics and the GrabCut baseline."""
 
 from ._augment import AugmentConfig
-from .baselines import grabcut_baseline
+from .baselines import grabcut_baseline, grabcut_labels
 from .checkpoint import Checkpoint, checkpoint_from_bytes, checkpoint_to_bytes
 from .crf import CrfConfig, dense_crf, refine_probability
 from .inference import InferenceStats, SegmentedFrame, Segmenter
@@ -41,6 +41,7 @@ __all__ = [
     "dense_crf",
     "evaluate",
     "grabcut_baseline",
+    "grabcut_labels",
     "load_resnet18_weights",
     "parameter_count",
     "profile",

@@ -4,9 +4,17 @@ The seed is the calibration cost's trimap (`grabcut_cost.trimap`: 7x7 erosion su
 projection probable tool, 24x24 dilation probable background, the rest sure background)
 and the answer is GrabCut's foreground. It shows what the network adds: where the
 projection lies off the tool, GrabCut has no way back to it.
+
+The same GrabCut, run on the calibration frames, also refines the training labels
+(`grabcut_labels`, beyond the paper): there the projection at T* lies close to the tool,
+and GrabCut snaps its edges to the image's (measured in docs/benchmarks.md).
 """
 
 from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -54,3 +62,22 @@ def grabcut_baseline(
         return segmentation
     full = cv2.resize(segmentation.astype(np.float32), (seed.shape[1], seed.shape[0]), interpolation=cv2.INTER_LINEAR)
     return (full >= 0.5).astype(np.uint8)
+
+
+def grabcut_labels(
+    images_rgb: Sequence[NDArray[np.uint8]], projections: Sequence[NDArray[np.uint8]], seed: int = 0
+) -> list[Mask]:
+    """`grabcut_baseline` (the paper's settings) of each frame, on all cores, reproducibly.
+
+    GrabCut initialises its colour models from OpenCV's random generator, which is per
+    thread and otherwise carries whatever ran before on that thread; each frame seeds it
+    with `seed`, so the labels do not depend on the order or the thread they ran on.
+    """
+
+    def one(pair: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> Mask:
+        cv2.setRNGSeed(seed)
+        return grabcut_baseline(pair[0], pair[1])
+
+    # cv2.grabCut releases the interpreter lock: threads run frames side by side.
+    with ThreadPoolExecutor(max_workers=max(1, min(len(images_rgb), os.cpu_count() or 1))) as pool:
+        return list(pool.map(one, zip(images_rgb, projections, strict=True)))

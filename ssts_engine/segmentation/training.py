@@ -6,8 +6,9 @@ over the pixels of the batch. Its L2 term (lambda / 2) ||w||^2 on all weights is
 gradient, the gradient of the paper's term, so the two are the same optimisation.
 
 Two profiles: `paper` (480 px, Adam at lr 0.01, 1000 epochs, one update per epoch with all
-frames in the batch, no held-out frames) and `fast` (the CPU default: 240 px, batches of
-4, lr 1e-3 with a cosine decay, early stopping on 3 held-out frames).
+frames in the batch, no held-out frames, the projections as labels) and `fast` (the CPU
+default: 240 px, batches of 4, lr 1e-3 with a cosine decay, early stopping on 3 held-out
+frames, labels refined by GrabCut).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from ._augment import AugmentConfig, augment
 from ._checks import check_binary_mask
 from ._device import resolve_device
 from ._preprocess import check_frame, images_to_tensor, masks_to_tensor
+from .baselines import grabcut_labels
 from .network import SstsFcn, load_resnet18_weights
 
 ProfileName = Literal["paper", "fast"]
@@ -56,6 +58,11 @@ class TrainingConfig:
         device: "auto" (CUDA, then MPS, then CPU), "cpu", "cuda", "cuda:N" or "mps".
         mixed_precision: float16 autocast with gradient scaling, used on CUDA only.
         threshold: probability from which a pixel is tool, for the held-out IoU.
+        grabcut_labels: replace each mask by GrabCut's segmentation seeded from it
+            (`grabcut_labels`, the paper's trimap and settings) before training. Beyond the
+            paper, which trains on the projections themselves; on in its `fast` profile,
+            where the benchmark measured it (docs/benchmarks.md). Meant for kinematic
+            labels: leave it off for hand-drawn masks.
     """
 
     input_size: int = 480
@@ -72,6 +79,7 @@ class TrainingConfig:
     device: str = "auto"
     mixed_precision: bool = True
     threshold: float = 0.5
+    grabcut_labels: bool = False
 
     def __post_init__(self) -> None:
         if self.input_size < 16 or self.input_size % 4:
@@ -116,8 +124,9 @@ def profile(name: str) -> TrainingConfig:
     fast (the CPU default) trains 19 frames in under 5 minutes on 2 CPU cores (measured
     4.4 s an epoch on 2 busy cores, ~3 s idle, so at most ~4.5 min for 60 epochs): 240 px
     input (a quarter of the paper's pixels), batches of 4 (four updates an epoch instead
-    of one), Adam at 1e-3 decayed by a cosine over 60 epochs, and early stopping after 15
-    epochs without progress on 3 held-out frames.
+    of one), Adam at 1e-3 decayed by a cosine over 60 epochs, early stopping after 15
+    epochs without progress on 3 held-out frames, and the labels refined by GrabCut
+    (`grabcut_labels`: about 5 s for 19 frames).
 
     Raises:
         SstsError: an unknown name.
@@ -133,6 +142,7 @@ def profile(name: str) -> TrainingConfig:
             batch_size=4,
             holdout_frames=3,
             patience=15,
+            grabcut_labels=True,
         )
     raise SstsError(f"unknown training profile {name!r}; expected one of {list(PROFILES)}")
 
@@ -229,6 +239,8 @@ def train(
     _check_data(images, masks)
     device = resolve_device(config.device)
     start = time.perf_counter()
+    if config.grabcut_labels:
+        masks = grabcut_labels(images, [np.asarray(m, dtype=np.uint8) for m in masks], config.seed)
 
     with torch.random.fork_rng(devices=[]):
         # Seeds only the initial weights; the caller's global RNG state is restored.

@@ -4,7 +4,8 @@ import pytest
 
 from ssts_engine.errors import SstsError
 from ssts_engine.grabcut_cost import GrabCutSettings
-from ssts_engine.segmentation import grabcut_baseline
+from ssts_engine.segmentation import grabcut_baseline, grabcut_labels
+from ssts_engine.synth import generate, preset
 
 from .scenes import SHAPE, bar, tool_image
 
@@ -73,6 +74,23 @@ def test_grabcut_baseline_is_deterministic():
     image = _image(np.random.default_rng(5))
     seed = _bar(rows=(55, 65), cols=(30, 150))
     assert np.array_equal(grabcut_baseline(image, seed), grabcut_baseline(image, seed))
+
+
+def test_grabcut_labels_are_each_frames_seeded_baseline_whatever_the_order():
+    # Generated frames with a projection too wide for the tool: there, unlike on the bar,
+    # GrabCut's answer depends on its random colour-model start.
+    surgery = generate(preset("phantom", seed=0, frame_count=8))
+    drawn = [surgery.frame(i) for i in (1, 5)]
+    images = [image for image, _ in drawn]
+    projections = [cv2.dilate(truth.astype(np.uint8), np.ones((9, 9), np.uint8)) for _, truth in drawn]
+    labels = grabcut_labels(images, projections)
+    for image, projection, label in zip(images, projections, labels, strict=True):
+        cv2.setRNGSeed(0)
+        assert np.array_equal(label, grabcut_baseline(image, projection))
+    backwards = grabcut_labels(images[::-1], projections[::-1])
+    assert all(np.array_equal(a, b) for a, b in zip(backwards, labels[::-1], strict=True))
+    other = grabcut_labels(images, projections, seed=1)
+    assert any(not np.array_equal(a, b) for a, b in zip(other, labels, strict=True))
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ from ssts_engine.segmentation import (
     TrainingProgress,
     checkpoint_from_bytes,
     checkpoint_to_bytes,
+    grabcut_labels,
     profile,
     train,
 )
@@ -166,6 +167,7 @@ def test_profiles() -> None:
     assert paper == TrainingConfig()
     fast = profile("fast")
     assert fast.input_size < 480 and fast.epochs < 1000 and fast.holdout_frames == 3 and fast.patience
+    assert fast.grabcut_labels and not paper.grabcut_labels
     with pytest.raises(SstsError, match=r"unknown training profile 'slow'.*paper.*fast"):
         profile("slow")
 
@@ -268,6 +270,18 @@ def test_same_seed_same_weights_other_seed_other_weights() -> None:
 
 
 @pytest.mark.slow
+def test_grabcut_labels_option_trains_on_grabcuts_segmentations() -> None:
+    images, truths = frames(4)
+    # Labels three pixels too wide on each side, as a projection beside the tool's edge is.
+    wide = [cv2.dilate(t, np.ones((1, 7), np.uint8)) for t in truths]
+    refined = dataclasses.replace(TINY, grabcut_labels=True)
+    weights = train(images, wide, refined).model.state_dict()
+    same = train(images, grabcut_labels(images, wide), TINY).model.state_dict()
+    plain = train(images, wide, TINY).model.state_dict()
+    assert all(torch.equal(weights[k], same[k]) for k in weights)
+    assert not all(torch.equal(weights[k], plain[k]) for k in weights)
+
+
 def test_training_on_a_synthetic_surgery_segments_unseen_frames() -> None:
     # Measured: mean IoU 0.846 (min 0.844) on the 8 unseen frames; 96 px gives 0.886 at twice the time.
     surgery = generate(preset("phantom", seed=0, frame_count=16))
