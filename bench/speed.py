@@ -5,7 +5,7 @@ profile, then segments the whole video streamed from disk, and runs the CRF on 3
 It prints each wall time and the segmentation throughput: network only, and end to end
 (decoding, network, resizing back and writing the mask PNGs, as `ssts segment` does).
 
-    .venv/bin/python bench/speed.py [--surgery invivo]
+    .venv/bin/python bench/speed.py [--surgery invivo] [--no-grabcut-labels]
 """
 
 from __future__ import annotations
@@ -42,6 +42,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--surgery", default="invivo", choices=("phantom", "colon", "invivo"))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-grabcut-labels", action="store_true",
+                   help="train on the projections as they are (the fast profile's former default)")
     args = p.parse_args()
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")
@@ -56,10 +58,13 @@ def main() -> None:
         print(f"calibration (19 frames, robust): {result.elapsed_s:.1f} s")
 
         config = dataclasses.replace(profile("fast"), seed=args.seed)
+        if args.no_grabcut_labels:
+            config = dataclasses.replace(config, grabcut_labels=False)
         started = time.perf_counter()
         trained = train([f.image for f in frames], [result.labels[f.index] for f in frames], config)
         h = trained.history
-        print(f"training (fast profile, {config.input_size} px, {len(trained.train_frames)} frames): "
+        labels = "GrabCut-refined labels" if config.grabcut_labels else "the projections as labels"
+        print(f"training (fast profile, {config.input_size} px, {len(trained.train_frames)} frames, {labels}): "
               f"{time.perf_counter() - started:.1f} s, {len(h.train_loss)} epochs (kept {h.best_epoch}), "
               f"{h.elapsed_s / len(h.train_loss):.2f} s per epoch")
 
