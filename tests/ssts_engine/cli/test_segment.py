@@ -36,8 +36,17 @@ def checkpoint(surgery_dir: Path, labels: Path) -> Path:
 def test_train_writes_a_checkpoint_that_records_its_training(checkpoint: Path) -> None:
     ckpt = io.read_checkpoint(checkpoint)
     assert ckpt.input_size == 240 and ckpt.training_config.epochs == 2
+    assert ckpt.training_config.grabcut_labels, "the fast profile refines the labels by default"
     assert ckpt.metadata["train_frames"] and ckpt.metadata["heldout_frames"]
     assert ckpt.calibration["labels"].endswith("labels")
+
+
+def test_train_can_keep_the_projections_as_labels(surgery_dir: Path, labels: Path, tmp_path: Path) -> None:
+    out = tmp_path / "plain.ckpt"
+    done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(labels), "--out", str(out),
+               "--epochs", "1", "--no-grabcut-labels", "--quiet")
+    assert done.returncode == 0, done.stderr
+    assert not io.read_checkpoint(out).training_config.grabcut_labels
 
 
 def test_segment_writes_raw_grid_masks_for_the_selected_frames(
