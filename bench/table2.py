@@ -165,11 +165,13 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         labeller = ArmLabeller(surgery, calibration.T_cam_robot)
         regions = {"SSTS, arm regions": "SSTS", "SSTS + CRF, arm regions": "SSTS + CRF", "FSL, arm regions": "FSL",
                    f"{PLAIN}, arm regions": PLAIN}
+        reweighted_regions = {f"{label}, arm regions": source for label, source in reweighted.items()}
         methods = ["projection at guess", "projection at T*", "GrabCut", "SSTS", "SSTS + CRF",
-                   "SSTS + CRF (full res.)", "FSL", PLAIN, *reweighted, *regions,
+                   "SSTS + CRF (full res.)", "FSL", PLAIN, *reweighted, *regions, *reweighted_regions,
                    *[k for k in variants if k.startswith("SSTS, paper")]]
-        acc = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
-        paper_protocol = {m: MetricsAccumulator(unweighted if m in reweighted else 0.5) for m in methods}
+        threshold = {m: unweighted if m in reweighted or m in reweighted_regions else 0.5 for m in methods}
+        acc = {m: MetricsAccumulator(threshold[m]) for m in methods}
+        paper_protocol = {m: MetricsAccumulator(threshold[m]) for m in methods}
         seconds = {"GrabCut": 0.0, "SSTS + CRF": 0.0, "SSTS + CRF (full res.)": 0.0}
         pictures = []
         outputs = {k: {r.index: r for r in seg.segment((f.index, f.image) for f in tests)}
@@ -201,10 +203,10 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
                     score(label, out[f.index].probability)
             for label, source in reweighted.items():
                 score(label, outputs[source][f.index].probability)
-            for label, source in regions.items():
+            for label, source in (regions | reweighted_regions).items():
                 # The output as its row scored it, zero on the dropped regions (ROC included).
                 scored = crf_mask.astype(np.float32) if source == "SSTS + CRF" else outputs[source][f.index].probability
-                kept = labeller.label(scored > 0.5, f.joints, drop_unreached=True) != 0
+                kept = labeller.label(scored > threshold[label], f.joints, drop_unreached=True) != 0
                 score(label, np.where(kept, scored, 0.0))
             if k % 6 == 0:
                 pictures.append(draw_overlay(f.image, [
@@ -249,6 +251,10 @@ def print_table(methods: dict[str, dict[str, Any]]) -> None:
           f"SSTS - GrabCut = {arm - iou['GrabCut']:+.3f} IoU; SSTS + CRF / FSL = "
           f"{iou['SSTS + CRF, arm regions'] / fsl_arm:.3f}, - GrabCut "
           f"{iou['SSTS + CRF, arm regions'] - iou['GrabCut']:+.3f}", flush=True)
+    ssts_075, fsl_075 = (next(iou[m] for m in iou if m.startswith(f"{k}, threshold") and m.endswith("arm regions"))
+                         for k in ("SSTS", "FSL"))
+    print(f"with arm regions, both thresholded at delta / (delta + 1): SSTS / FSL = {ssts_075 / fsl_075:.3f}; "
+          f"SSTS - GrabCut = {ssts_075 - iou['GrabCut']:+.3f} IoU", flush=True)
 
 
 def main() -> None:
