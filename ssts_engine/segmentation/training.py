@@ -125,8 +125,9 @@ def profile(name: str) -> TrainingConfig:
     4.4 s an epoch on 2 busy cores, ~3 s idle, so at most ~4.5 min for 60 epochs): 240 px
     input (a quarter of the paper's pixels), batches of 4 (four updates an epoch instead
     of one), Adam at 1e-3 decayed by a cosine over 60 epochs, early stopping after 15
-    epochs without progress on 3 held-out frames, and the labels refined by GrabCut
-    (`grabcut_labels`: about 5 s for 19 frames).
+    epochs without progress on 3 held-out frames, the labels refined by GrabCut
+    (`grabcut_labels`: about 5 s for 19 frames), and tool from probability 0.75, delta /
+    (delta + 1), the weighted loss's equivalent of an even posterior.
 
     Raises:
         SstsError: an unknown name.
@@ -142,6 +143,9 @@ def profile(name: str) -> TrainingConfig:
             batch_size=4,
             holdout_frames=3,
             patience=15,
+            # The loss weighs tool pixels delta = 3 times, so the network's 0.5 is a tool posterior
+            # of about 1/4; delta / (delta + 1) is the posterior's 1/2 (docs/segmentation.md).
+            threshold=0.75,
             grabcut_labels=True,
         )
     raise SstsError(f"unknown training profile {name!r}; expected one of {list(PROFILES)}")
