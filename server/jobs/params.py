@@ -70,7 +70,10 @@ class SegmentParams(_Params):
     crf: bool = Field(default=False, description="Dense-CRF post-processing with the frame as appearance term.")
     threshold: float | None = Field(
         default=None, gt=0, lt=1,
-        description="Tool probability from which a pixel is tool (without the CRF); default: the model's (0.75 for the fast profile, 0.5 for the paper's).",
+        description=(
+            "Tool probability from which a pixel is tool (without the CRF); "
+            "default: the model's (0.75 for the fast profile, 0.5 for the paper's)."
+        ),
     )
     only_arm_regions: bool = Field(
         default=True,

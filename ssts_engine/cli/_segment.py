@@ -193,7 +193,7 @@ def segment_command(
     device: Annotated[str, typer.Option(help="auto (CUDA, then MPS, then CPU), cpu, cuda or mps")] = "auto",
     threshold: Annotated[
         float | None,
-        typer.Option(help="Tool probability from which a pixel is tool, in (0, 1) (default: the checkpoint's: 0.75 fast profile, 0.5 paper)"),
+        typer.Option(help="Tool probability from which a pixel is tool, in (0, 1) (default: the checkpoint's)"),
     ] = None,
     joints: Annotated[
         Path | None,
