@@ -8,7 +8,7 @@ gradient, the gradient of the paper's term, so the two are the same optimisation
 Two profiles: `paper` (480 px, Adam at lr 0.01, 1000 epochs, one update per epoch with all
 frames in the batch, no held-out frames, the projections as labels) and `fast` (the CPU
 default: 240 px, batches of 4, lr 1e-3 with a cosine decay, early stopping on 3 held-out
-frames, labels refined by GrabCut).
+frames, labels refined by GrabCut, tool from probability 0.75).
 """
 
 from __future__ import annotations
@@ -57,7 +57,8 @@ class TrainingConfig:
         seed: seeds the initial weights, the held-out choice, the shuffling and the augmentation.
         device: "auto" (CUDA, then MPS, then CPU), "cpu", "cuda", "cuda:N" or "mps".
         mixed_precision: float16 autocast with gradient scaling, used on CUDA only.
-        threshold: probability from which a pixel is tool, for the held-out IoU.
+        threshold: probability from which a pixel is tool: the held-out IoU's, and the
+            checkpoint's, which segmentation uses.
         grabcut_labels: replace each mask by GrabCut's segmentation seeded from it
             (`grabcut_labels`, the paper's trimap and settings) before training. Beyond the
             paper, which trains on the projections themselves; on in its `fast` profile,
