@@ -68,16 +68,21 @@ def main() -> None:
               f"{time.perf_counter() - started:.1f} s, {len(h.train_loss)} epochs (kept {h.best_epoch}), "
               f"{h.elapsed_s / len(h.train_loss):.2f} s per epoch")
 
-        segmenter = Segmenter(checkpoint_from_bytes(checkpoint_to_bytes(trained)), batch_size=8)
-        started = time.perf_counter()
-        count = 0
-        for r in segmenter.segment(io.iter_frames(video)):
-            io.write_mask_png(folder / "masks" / io.mask_filename(r.index), r.mask)
-            count += 1
-        wall = time.perf_counter() - started
-        print(f"segmentation of {count} frames (760x570, {config.input_size} px input): "
-              f"{count / wall:.1f} frames/s end to end, {segmenter.stats.frames_per_second:.1f} frames/s network only")
+        checkpoint = checkpoint_from_bytes(checkpoint_to_bytes(trained))
+        for mixed_precision in (None, True):  # the default, then `--mixed-precision`
+            segmenter = Segmenter(checkpoint, batch_size=8, mixed_precision=mixed_precision)
+            started = time.perf_counter()
+            count = 0
+            for r in segmenter.segment(io.iter_frames(video)):
+                io.write_mask_png(folder / "masks" / io.mask_filename(r.index), r.mask)
+                count += 1
+            wall = time.perf_counter() - started
+            precision = str(segmenter.precision or torch.float32).removeprefix("torch.")
+            print(f"segmentation of {count} frames (760x570, {config.input_size} px input, "
+                  f"mixed_precision={mixed_precision}: {precision}): {count / wall:.1f} frames/s end to end, "
+                  f"{segmenter.stats.frames_per_second:.1f} frames/s network only")
 
+        segmenter = Segmenter(checkpoint, batch_size=8)
         tests = list(io.read_frames(video, range(90, 300, 7)).items())
         probabilities = {r.index: r.probability for r in segmenter.segment(tests)}
         for label, crf in (("half resolution", CrfConfig(scale=0.5)), ("full resolution", CrfConfig())):

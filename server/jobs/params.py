@@ -80,6 +80,11 @@ class SegmentParams(_Params):
         description="Drop the regions of a frame's segmentation that no arm's projection (at T*, from the "
         "frame's joints) overlaps: another instrument, a highlight. Needs the joint log.",
     )
+    mixed_precision: bool | None = Field(
+        default=None,
+        description="float16 on CUDA, bfloat16 on a CPU with AMX (about twice as fast; masks move by a few "
+        "pixels in ten thousand); false: float32 everywhere; default: on CUDA only.",
+    )
     model_id: uuid.UUID | None = Field(default=None, description="The model to segment with; default: the latest.")
 
     _frames = field_validator("frames")(_check_frames)

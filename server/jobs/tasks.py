@@ -264,7 +264,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
     arm_names = tuple(arm.name for arm in parsed.arms)
     segmenter = Segmenter(
         checkpoint_from_bytes(ctx.storage.read_bytes(checkpoint_key)), device=ctx.device, batch_size=SEGMENT_BATCH,
-        threshold=params.threshold,
+        threshold=params.threshold, mixed_precision=params.mixed_precision,
     )
     created: set[str] = set()
     masks: list[SegmentationMask] = []

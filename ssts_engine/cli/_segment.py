@@ -200,12 +200,21 @@ def segment_command(
         typer.Option(help="Joint log: with --surgery, drop regions no arm's projection (model's T*) overlaps"),
     ] = None,
     surgery: Annotated[Path | None, typer.Option(help="Surgery description JSON, with --joints")] = None,
+    mixed_precision: Annotated[
+        bool | None,
+        typer.Option(
+            "--mixed-precision/--no-mixed-precision",
+            help="float16 on CUDA, bfloat16 on a CPU with AMX, about twice as fast (default: CUDA only)",
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Segment the video with a trained network; write one 0/255 mask PNG per frame."""
     checkpoint = io.read_checkpoint(model)
     keep = arm_regions(checkpoint.calibration, video, joints, surgery, frames)
-    segmenter = Segmenter(checkpoint, device=device, batch_size=batch_size, threshold=threshold)
+    segmenter = Segmenter(
+        checkpoint, device=device, batch_size=batch_size, threshold=threshold, mixed_precision=mixed_precision
+    )
     stream, total = selected_frames(video, frames)
     images: dict[int, NDArray[np.uint8]] = {}
 
@@ -226,7 +235,8 @@ def segment_command(
             io.write_mask_png(out / io.mask_filename(result.index), keep(result.index, mask))
             written += 1
             bar.update(task, completed=written)
+    precision = f" in {str(segmenter.precision).removeprefix('torch.')}" if segmenter.precision else ""
     console.print(
         f"segmented {written} frames at {segmenter.stats.frames_per_second:.1f} frames/s (network only) "
-        f"on {segmenter.device}{' with CRF' if crf else ''}; wrote {out}"
+        f"on {segmenter.device}{precision}{' with CRF' if crf else ''}; wrote {out}"
     )

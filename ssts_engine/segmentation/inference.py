@@ -18,7 +18,7 @@ import torch.nn.functional as nnf
 from numpy.typing import NDArray
 
 from ..errors import SstsError
-from ._device import resolve_device
+from ._device import inference_precision, resolve_device
 from ._preprocess import check_frame, images_to_tensor
 from .checkpoint import Checkpoint
 
@@ -54,13 +54,21 @@ class Segmenter:
         device: "auto" (CUDA, then MPS, then CPU), "cpu", "cuda", "cuda:N" or "mps".
         batch_size: frames per forward pass; also how many frames are held at once.
         threshold: None takes the checkpoint's.
+        mixed_precision: None: float16 on CUDA, float32 elsewhere; True: bfloat16 too on a CPU
+            with AMX (about twice as fast); False: float32 everywhere (`inference_precision`).
 
     Attributes:
         stats: totals over every `segment` call, for throughput.
+        precision: the type the network runs in (torch.float16, torch.bfloat16), None for float32.
     """
 
     def __init__(
-        self, checkpoint: Checkpoint, device: str = "auto", batch_size: int = 4, threshold: float | None = None
+        self,
+        checkpoint: Checkpoint,
+        device: str = "auto",
+        batch_size: int = 4,
+        threshold: float | None = None,
+        mixed_precision: bool | None = None,
     ) -> None:
         if batch_size < 1:
             raise SstsError(f"batch_size must be at least 1, got {batch_size}")
@@ -71,7 +79,7 @@ class Segmenter:
         self.batch_size = batch_size
         self.input_size = checkpoint.input_size
         self.model = checkpoint.model.to(self.device).eval()
-        self._amp = self.device.type == "cuda"
+        self.precision = inference_precision(self.device, mixed_precision)
         self.stats = InferenceStats()
 
     def segment(self, frames: Iterable[tuple[int, NDArray[np.uint8]]]) -> Iterator[SegmentedFrame]:
@@ -99,7 +107,9 @@ class Segmenter:
             check_frame(image, f"frame {index}")
             images.append(image)
         x = images_to_tensor(images, self.input_size).to(self.device)
-        autocast = torch.autocast(device_type=self.device.type, dtype=torch.float16, enabled=self._amp)
+        autocast = torch.autocast(
+            device_type=self.device.type, dtype=self.precision or torch.float32, enabled=self.precision is not None
+        )
         with torch.inference_mode(), autocast:
             probability = torch.sigmoid(self.model(x).float())
             out = []

@@ -82,6 +82,7 @@ def test_train_with_an_unknown_calibration_is_404(client: TestClient, auth: Head
         ("train", {"profile": "slow"}, "params.profile", "'fast' or 'paper'"),
         ("train", {"epochs": -1}, "params.epochs", "greater than or equal to 1"),
         ("train", {"grabcut_labels": "perhaps"}, "params.grabcut_labels", "valid boolean"),
+        ("segment", {"mixed_precision": "fast"}, "params.mixed_precision", "valid boolean"),
         ("segment", {"crf": "sometimes"}, "params.crf", "valid boolean"),
         ("segment", {"threshold": 1.0}, "params.threshold", "less than 1"),
         ("segment", {"threshold": 0}, "params.threshold", "greater than 0"),

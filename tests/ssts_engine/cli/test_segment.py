@@ -7,8 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from ssts_engine import io
+from ssts_engine.segmentation._device import inference_precision
 
 from .conftest import one_line_error, run
 
@@ -85,6 +87,21 @@ def test_a_higher_threshold_keeps_a_subset_of_the_tool(surgery_dir: Path, checkp
     done = run("segment", "--video", video, "--model", str(checkpoint), "--threshold", "1.5",
                "--out", str(tmp_path / "bad"), "--quiet")
     assert "threshold" in one_line_error(done)
+
+
+def test_mixed_precision_gives_nearly_the_same_masks(surgery_dir: Path, checkpoint: Path, tmp_path: Path) -> None:
+    video = str(surgery_dir / "video.mp4")
+    masks, said = {}, {}
+    for flag in ("--mixed-precision", "--no-mixed-precision"):
+        out = tmp_path / flag
+        done = run("segment", "--video", video, "--model", str(checkpoint), "--frames", "10,20", flag,
+                   "--device", "cpu", "--out", str(out))
+        assert done.returncode == 0, done.stderr
+        masks[flag] = np.stack([io.read_mask_png(out / io.mask_filename(i)) for i in (10, 20)])
+        said[flag] = done.stderr  # the summary line goes with the progress bar, to stderr
+    bfloat16 = inference_precision(torch.device("cpu"), True) == torch.bfloat16  # where this CPU has AMX
+    assert ("in bfloat16" in said["--mixed-precision"]) == bfloat16 and "bfloat16" not in said["--no-mixed-precision"]
+    assert np.mean(masks["--mixed-precision"] != masks["--no-mixed-precision"]) < 0.005
 
 
 def test_bad_inputs_are_one_line(surgery_dir: Path, labels: Path, checkpoint: Path, tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ from ssts_engine.segmentation import (
     checkpoint_to_bytes,
     train,
 )
+from ssts_engine.segmentation._device import inference_precision
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +70,25 @@ def test_at_the_input_size_it_is_the_networks_sigmoid(checkpoint: Checkpoint) ->
     np.testing.assert_allclose(result.probability, expected, atol=1e-6)
     low = Segmenter(checkpoint, device="cpu", threshold=0.01)
     assert low.segment([(7, image)]).__next__().mask.sum() >= result.mask.sum()
+
+
+def test_mixed_precision_stays_close_to_float32(checkpoint: Checkpoint) -> None:
+    rng = np.random.default_rng(4)
+    frames = [(i, rng.integers(0, 255, (45, 61, 3), dtype=np.uint8)) for i in range(4)]
+    exact = Segmenter(checkpoint, device="cpu")
+    mixed = Segmenter(checkpoint, device="cpu", mixed_precision=True)
+    assert exact.precision is None and mixed.precision == inference_precision(torch.device("cpu"), True)
+    for a, b in zip(exact.segment(frames), mixed.segment(frames), strict=True):
+        np.testing.assert_allclose(b.probability, a.probability, atol=0.02)
+        np.testing.assert_array_equal(b.mask, (b.probability >= checkpoint.threshold).astype(np.uint8))
+
+
+def test_inference_precision_per_device_and_choice() -> None:
+    assert inference_precision(torch.device("cuda")) == torch.float16
+    assert inference_precision(torch.device("cuda"), False) is None
+    assert inference_precision(torch.device("cpu")) is None  # float32 unless asked
+    assert inference_precision(torch.device("cpu"), False) is None
+    assert inference_precision(torch.device("mps"), True) is None
 
 
 def test_bad_frames_and_settings_are_refused(checkpoint: Checkpoint) -> None:
