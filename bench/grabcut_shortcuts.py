@@ -18,11 +18,17 @@ on the mean over the seeds (one seed's comparison is a near-tie's coin flip, see
 docs/benchmarks.md).
 
     .venv/bin/python bench/grabcut_shortcuts.py --judge --seeds 0 1 2 3 4 --judges "crop + half, 3 it (default)"
+
+`--results FILE` keeps each calibration's IoU and wall there and reads back the runs it holds
+(by surgery, judge and seed) instead of running them again, so another shortcut is compared
+with the same full-cost runs. Calibration is deterministic on the CPU; the file is only valid
+for the code that wrote it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -55,6 +61,8 @@ JUDGES = {
     "crop + half, 3 it (default)": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3),
     "crop + half, 1 it": PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=1),
     "crop + quarter, 3 it": PaperCostConfig(scale=0.25, crop_margin_px=24, grabcut_iterations=3),
+    "half, 5 it": PaperCostConfig(scale=0.5),
+    "crop, 5 it": PaperCostConfig(crop_margin_px=24),
 }
 
 
@@ -74,28 +82,46 @@ def judge_comparison(args: argparse.Namespace) -> None:
     judge's GrabCut noise, so the 0.01 criterion is read on the mean over seeds."""
     print("| surgery | judge | seed | IoU at T* | IoU at T* with the full-cost judge | wall (s) | kept |")
     print("|---|---|---|---|---|---|---|")
+    kept_runs = json.loads(args.results.read_text()) if args.results is not None and args.results.exists() else {}
     reference = next(iter(JUDGES))
-    judges = {k: v for k, v in JUDGES.items() if k == reference or not args.judges or k in args.judges}
+    judges = {k: v for k, v in JUDGES.items()
+              if (k == reference and args.reference) or (k != reference and (not args.judges or k in args.judges))}
     for name in args.surgeries:
         _, surgery, frames, truth = load(name, 0)
         ious: dict[str, list[float]] = {label: [] for label in judges}
         for seed in args.seeds:
             for label, judge in judges.items():
-                result = calibrate(surgery, frames, CalibrationConfig(seed=seed, judge_cost=judge))
-                ious[label].append(mean_iou(result.labels, truth))
-                full = ious[reference][-1]
-                print(f"| {name} | {label} | {seed} | {ious[label][-1]:.3f} | {full:.3f} | "
-                      f"{result.elapsed_s:.1f} | {_kept(label, ious[label][-1], full)} |", flush=True)
+                key = f"{name}/{label}/{seed}"
+                if key in kept_runs:
+                    kept_wall = kept_runs[key].get("wall_s")
+                    iou = kept_runs[key]["iou"]
+                    wall = (f"{kept_wall:.1f}" if kept_wall is not None else "-") + " (kept)"
+                else:
+                    result = calibrate(surgery, frames, CalibrationConfig(seed=seed, judge_cost=judge))
+                    iou, wall = mean_iou(result.labels, truth), f"{result.elapsed_s:.1f}"
+                    if args.results is not None:
+                        kept_runs[key] = {"iou": iou, "wall_s": result.elapsed_s}
+                        args.results.write_text(json.dumps(kept_runs, indent=1, sort_keys=True))
+                ious[label].append(iou)
+                full = ious[reference][-1] if args.reference else None
+                print(f"| {name} | {label} | {seed} | {iou:.3f} | {_value(full)} | {wall} | "
+                      f"{_kept(label, iou, full)} |", flush=True)
         if len(args.seeds) > 1:
-            full_mean = float(np.mean(ious[reference]))
+            full_mean = float(np.mean(ious[reference])) if args.reference else None
             for label, values in ious.items():
                 mean = float(np.mean(values))
-                print(f"| {name} | {label} | mean of {len(values)} | {mean:.4f} | {full_mean:.4f} | - | "
+                print(f"| {name} | {label} | mean of {len(values)} | {mean:.4f} | {_value(full_mean, 4)} | - | "
                       f"{_kept(label, mean, full_mean)} |", flush=True)
 
 
-def _kept(label: str, iou: float, full: float) -> str:
-    return "reference" if label.startswith("paper") else ("yes" if iou >= full - 0.01 else "no")
+def _kept(label: str, iou: float, full: float | None) -> str:
+    if label.startswith("paper"):
+        return "reference"
+    return "-" if full is None else ("yes" if iou >= full - 0.01 else "no")
+
+
+def _value(iou: float | None, digits: int = 3) -> str:
+    return "-" if iou is None else f"{iou:.{digits}f}"
 
 
 def main() -> None:
@@ -106,6 +132,9 @@ def main() -> None:
     p.add_argument("--judge", action="store_true", help="compare the judges of the robust calibration instead")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="--judge: the calibration seeds")
     p.add_argument("--judges", nargs="+", choices=list(JUDGES)[1:], help="--judge: only these shortcuts")
+    p.add_argument("--reference", action=argparse.BooleanOptionalAction, default=True,
+                   help="--judge: also run the full-cost judge (--no-reference: the shortcuts alone)")
+    p.add_argument("--results", type=Path, help="--judge: JSON of the runs, read back instead of run again")
     args = p.parse_args()
     if args.judge:
         judge_comparison(args)

@@ -9,11 +9,13 @@
   `/healthz` is polled every 50 ms and its latency reported per phase (idle first).
 - export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
   clients (a bare HTTP/1.1 client, kept-alive connections); latency p50 and p99 per format
-  (after one warm-up request each, whose time is printed as the cold figure), once as clients
+  (after one untimed request on every connection, the first one's time printed as the cold
+  figure: with `--processes N` each API process has its own cache), once as clients
   that accept gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and
   Label Studio send) and once as clients that do not (curl without `--compressed`).
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
+    .venv/bin/python bench/service.py --parts pipeline,export --processes 2   # `ssts serve --processes 2`
 """
 
 from __future__ import annotations
@@ -56,15 +58,18 @@ def main() -> None:
     p.add_argument("--surgery", default="colon", choices=("phantom", "colon", "invivo"))
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--requests", type=int, default=10, help="requests per client and format")
+    p.add_argument("--processes", type=int, default=1, help="API processes of `ssts serve --processes`")
     args = p.parse_args()
     parts = set(args.parts.split(","))
+    if args.processes > 1 and "upload" in parts:
+        p.error("the upload's memory is one API process's: run --parts upload with --processes 1")
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         files = write_synthetic_surgery(generate(preset(args.surgery, seed=0, frame_count=300)), folder / "surgery")
         description = json.loads(files.surgery.read_text())
-        with serve(folder / "data") as (base, pid, token):
+        with serve(folder / "data", args.processes) as (base, pid, token):
             http = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=600)
             if "upload" in parts:
                 long = folder / "long.mp4"
@@ -79,7 +84,7 @@ def main() -> None:
 
 
 @contextlib.contextmanager
-def serve(data_dir: Path) -> Iterator[tuple[str, int, str]]:
+def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
     """`ssts serve` (embedded defaults: SQLite, local storage, an in-process worker) on a free port."""
     env = {**os.environ, "SSTS_DATA_DIR": str(data_dir)}
     token = subprocess.run(
@@ -90,7 +95,8 @@ def serve(data_dir: Path) -> Iterator[tuple[str, int, str]]:
         port = s.getsockname()[1]
     log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
     server = subprocess.Popen(
-        [BIN / "ssts", "serve", "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT
+        [BIN / "ssts", "serve", "--port", str(port), "--processes", str(processes)], env=env, stdout=log,
+        stderr=subprocess.STDOUT,
     )
     base = f"http://127.0.0.1:{port}"
     try:
@@ -309,6 +315,9 @@ def bench_export(base: str, token: str, surgery_id: str, clients: int, requests:
             t0 = time.perf_counter()
             size = await connections[0].get()
             cold = time.perf_counter() - t0
+            # One untimed request on every other connection too: with several API processes, each
+            # has a cache of its own, and a connection stays with the process that accepted it.
+            await asyncio.gather(*(c.get() for c in connections[1:]))
             times: list[float] = []
 
             async def client(connection: _KeptAliveGet) -> None:

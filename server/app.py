@@ -16,7 +16,6 @@ from .exports.endpoints import router as exports_router
 from .exports.lane import ExportLane
 from .health.endpoints import router as health_router
 from .jobs.endpoints import router as jobs_router
-from .jobs.worker import InProcessWorker
 from .labelstudio.endpoints import router as labelstudio_router
 from .limits import ConcurrencyLimit, RequestSlots
 from .runtime import Runtime
@@ -49,8 +48,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         limiter.total_tokens = max(limiter.total_tokens, settings.max_concurrent_requests + 8)
         if settings.migrate_on_startup:
             await run_in_threadpool(runtime.migrate)
-        worker = InProcessWorker(runtime, settings.workers) if settings.worker_in_process else None
-        if worker is not None:
+        worker = None
+        if settings.worker_in_process:
+            # Imported here: the worker brings the engine (torch), which an API-only process never needs.
+            from .jobs.worker import InProcessWorker
+
+            worker = InProcessWorker(runtime, settings.workers)
             worker.start()
         try:
             yield

@@ -137,8 +137,24 @@ def db_upgrade() -> None:
 def serve(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port to listen on.")] = 8000,
+    processes: Annotated[
+        int,
+        typer.Option(
+            "--processes", min=1, max=64,
+            help="API processes sharing the port, about one a core (jobs still run in this one, or in `ssts worker`).",
+        ),
+    ] = 1,
 ) -> None:
     """Run the API server with an in-process job worker (SSTS_WORKER_IN_PROCESS=false: the API alone)."""
+    if processes > 1:
+        from .processes import serve_processes
+
+        runtime = _runtime()
+        try:
+            serve_processes(runtime, host, port, processes)
+        finally:
+            runtime.close()
+        return
     import uvicorn
 
     from .app import create_app

@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 from sqlalchemy import func, select
@@ -28,7 +33,7 @@ from ssts_engine.segmentation import checkpoint_from_bytes
 
 from ..helpers import Inputs
 from ..testclient import TestClient
-from .workers import CALIBRATE, PIPELINE, wait_for, worker_pid, worker_process
+from .workers import CALIBRATE, PIPELINE, settings_env, wait_for, worker_pid, worker_process
 
 REDIS_URL = os.environ.get("SSTS_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
 Headers = dict[str, str]
@@ -197,3 +202,56 @@ def test_the_api_runs_jobs_in_process_by_default(
         job = wait_for(api, post_job(api, uploaded, auth, "calibrate", {**CALIBRATE, "frames": "0-2"}), auth)
     assert job["status"] == "succeeded", job
     assert rows(runtime, Calibration) == 1
+
+
+def _api_processes(supervisor: int) -> list[int]:
+    """The API processes that uvicorn's supervisor spawned (not multiprocessing's resource tracker)."""
+    children = []
+    for task in Path(f"/proc/{supervisor}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            command = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            if b"from multiprocessing.spawn import spawn_main" in b" ".join(command):
+                children.append(int(child))
+    return children
+
+
+def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
+    auth: Headers, uploaded: str, settings: Settings, runtime: Runtime, tmp_path: Path
+) -> None:
+    """`ssts serve --processes 2`: two API processes answer on one port; the command's own process
+    migrated the database before they started and is the one queue consumer that runs the jobs."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "serve.log"
+    env = settings_env(settings.model_copy(update={"worker_in_process": True}))
+    with log.open("ab") as out:
+        server = subprocess.Popen(
+            [sys.executable, "-m", "server", "serve", "--port", str(port), "--processes", "2"],
+            env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as api:
+            deadline = time.monotonic() + 120
+            while len(_api_processes(server.pid)) < 2 or not _ready(api):
+                assert server.poll() is None, log.read_text()[-3000:]
+                assert time.monotonic() < deadline, f"not serving after 120 s\n{log.read_text()[-3000:]}"
+                time.sleep(0.2)
+            job_id = post_job(api, uploaded, auth, "calibrate", {**CALIBRATE, "frames": "0-2"})
+            job = wait_for(api, job_id, auth, log=log)
+            assert job["status"] == "succeeded", job
+            assert worker_pid(job) == server.pid
+            assert api.get(f"/v1/surgeries/{uploaded}/calibration", headers=auth).json()["items"][0]["version"] == 1
+        assert len(_api_processes(server.pid)) == 2
+        assert rows(runtime, Calibration) == 1
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)
+    assert "Stopping parent process" in log.read_text()
+
+
+def _ready(api: httpx.Client) -> bool:
+    try:
+        return api.get("/readyz").status_code == 200
+    except httpx.TransportError:
+        return False
