@@ -13,7 +13,7 @@ A shortcut is kept only if that IoU drops by at most 0.01.
 With `--judge` it measures the shortcuts where they are used, on the benchmark itself: the
 robust calibration of each surgery with its F'1 judge at the paper's full cost, and with
 each shortcut judge, from the same seed; the label IoU at T* of each is compared with the
-full cost's. A shortcut is kept only if it drops by at most 0.01; with `--seeds 0 1 2 3 4`
+full cost's. A shortcut is kept only if it drops by at most 0.01; with `--seeds 0 1 ... 9`
 on the mean over the seeds (one seed's comparison is a near-tie's coin flip, see
 docs/benchmarks.md).
 

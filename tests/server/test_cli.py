@@ -177,3 +177,21 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
     finally:
         process.terminate()
         process.wait(timeout=30)
+
+
+def test_an_api_process_without_the_worker_does_not_import_torch(tmp_path: Path) -> None:
+    """The API processes of `ssts serve --processes N` start without the engine's torch, which
+    only the job worker needs (it doubles their start-up)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SSTS_")} | {
+        "SSTS_DATA_DIR": str(tmp_path), "SSTS_WORKER_IN_PROCESS": "false"}
+    probe = (
+        "import sys\n"
+        "from starlette.testclient import TestClient\n"
+        "from server.app import create_app\n"
+        "with TestClient(create_app()) as client:\n"
+        "    assert client.get('/readyz').status_code == 200\n"
+        "print(sorted(m for m in ('torch', 'ssts_engine.segmentation') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
