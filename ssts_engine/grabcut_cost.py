@@ -29,10 +29,16 @@ class GrabCutSettings:
 
     `crop_margin_px` (full-resolution pixels) crops GrabCut to the probable region plus a
     margin; None runs it on the whole frame as the paper did.
+
+    `rng_seed`: GrabCut starts its colour models (k-means++) from OpenCV's random
+    generator, which is per thread and otherwise carries whatever last ran on that thread.
+    Each call seeds it with this, so a frame's result depends on its inputs alone, not on
+    the thread, the order or the number of workers.
     """
 
     iterations: int = 5
     crop_margin_px: int | None = None
+    rng_seed: int = 0
 
 
 def scaled_kernel(size_px: int, scale: float) -> int:
@@ -103,6 +109,7 @@ def grabcut_score(
     bgd_model = np.zeros((1, 65), np.float64)
     fgd_model = np.zeros((1, 65), np.float64)
     crop = np.ascontiguousarray(image_bgr[y0:y1, x0:x1])
+    cv2.setRNGSeed(settings.rng_seed)  # the calling thread's generator only
     cv2.grabCut(crop, gc_mask, None, bgd_model, fgd_model, settings.iterations, cv2.GC_INIT_WITH_MASK)
     segmentation = empty.copy()
     segmentation[y0:y1, x0:x1] = np.isin(gc_mask, (cv2.GC_FGD, cv2.GC_PR_FGD))

@@ -69,14 +69,13 @@ def grabcut_labels(
 ) -> list[Mask]:
     """`grabcut_baseline` (the paper's settings) of each frame, on all cores, reproducibly.
 
-    GrabCut initialises its colour models from OpenCV's random generator, which is per
-    thread and otherwise carries whatever ran before on that thread; each frame seeds it
-    with `seed`, so the labels do not depend on the order or the thread they ran on.
+    `seed` starts GrabCut's colour models in every frame (`GrabCutSettings.rng_seed`), so
+    the labels do not depend on the order or the thread they ran on.
     """
+    settings = GrabCutSettings(rng_seed=seed)
 
     def one(pair: tuple[NDArray[np.uint8], NDArray[np.uint8]]) -> Mask:
-        cv2.setRNGSeed(seed)
-        return grabcut_baseline(pair[0], pair[1])
+        return grabcut_baseline(pair[0], pair[1], settings)
 
     # cv2.grabCut releases the interpreter lock: threads run frames side by side.
     with ThreadPoolExecutor(max_workers=max(1, min(len(images_rgb), os.cpu_count() or 1))) as pool:

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from ssts_engine.grabcut_cost import GrabCutSettings, f1_prime, grabcut_score, scaled_kernel, trimap
+from ssts_engine.synth import generate, preset
 
 
 def _bar(shape=(120, 160), rows=(50, 70), cols=(20, 140)) -> np.ndarray:
@@ -86,3 +87,20 @@ def test_reduced_resolution_scores_like_full_resolution():
     half = cv2.resize(image, (80, 60), interpolation=cv2.INTER_AREA)
     proj = cv2.resize(_bar(), (80, 60), interpolation=cv2.INTER_NEAREST)
     assert grabcut_score(half, proj, scale=0.5).score == pytest.approx(grabcut_score(image, _bar()).score, abs=0.05)
+
+
+def test_a_frames_score_does_not_depend_on_what_ran_before_on_its_thread():
+    # A projection wider than the tool on a generated frame: there GrabCut's answer
+    # depends on where its random colour-model start lands.
+    surgery = generate(preset("phantom", seed=0, frame_count=8))
+    image_rgb, truth = surgery.frame(5)
+    image = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)
+    projection = cv2.dilate(truth.astype(np.uint8), np.ones((9, 9), np.uint8))
+    first = grabcut_score(image, projection)
+    cv2.setRNGSeed(12345)  # what another frame or library left on this thread
+    cv2.randu(np.empty(1000, np.float32), 0, 1)
+    again = grabcut_score(image, projection)
+    assert again.score == first.score
+    assert np.array_equal(again.segmentation, first.segmentation)
+    seeds = [grabcut_score(image, projection, GrabCutSettings(rng_seed=s)) for s in range(1, 4)]
+    assert any(not np.array_equal(s.segmentation, first.segmentation) for s in seeds), "the seed must matter here"

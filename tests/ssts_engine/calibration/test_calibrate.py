@@ -51,11 +51,27 @@ def test_same_seed_same_answer_other_seed_other_search(invivo_case: Case) -> Non
 
 
 def test_workers_do_not_change_the_answer(invivo_case: Case) -> None:
+    # One worker runs the frames' GrabCuts one after another on one thread, two share them
+    # out as the scheduler likes: the answer, trace included, must not see the difference.
     surgery = invivo_case.synth.surgery
     frames = invivo_case.frames[:8]
     serial = calibrate(surgery, frames, QUICK)
     parallel = calibrate(surgery, frames, replace(QUICK, workers=2))
-    assert np.allclose(serial.T_cam_robot, parallel.T_cam_robot)
+    assert np.array_equal(serial.T_cam_robot, parallel.T_cam_robot)
+    assert [t.score for t in serial.trace] == [t.score for t in parallel.trace]
+
+
+def test_the_paper_search_is_deterministic_whatever_the_workers(invivo_case: Case) -> None:
+    surgery = invivo_case.synth.surgery
+    frames = invivo_case.frames[:6]
+    config = CalibrationConfig(
+        method="paper", iterations=4, refine=False, workers=1,
+        paper_cost=PaperCostConfig(scale=0.5, grabcut_iterations=2),
+    )
+    serial = calibrate(surgery, frames, config)
+    parallel = calibrate(surgery, frames, replace(config, workers=2))
+    assert [t.score for t in serial.trace] == [t.score for t in parallel.trace]
+    assert np.array_equal(serial.T_cam_robot, parallel.T_cam_robot)
 
 
 def test_labels_lie_on_the_raw_grid_of_a_distorted_camera(colon_case: Case) -> None:

@@ -85,7 +85,7 @@ def test_grabcut_labels_are_each_frames_seeded_baseline_whatever_the_order():
     projections = [cv2.dilate(truth.astype(np.uint8), np.ones((9, 9), np.uint8)) for _, truth in drawn]
     labels = grabcut_labels(images, projections)
     for image, projection, label in zip(images, projections, labels, strict=True):
-        cv2.setRNGSeed(0)
+        cv2.setRNGSeed(12345)  # whatever ran before on this thread does not matter
         assert np.array_equal(label, grabcut_baseline(image, projection))
     backwards = grabcut_labels(images[::-1], projections[::-1])
     assert all(np.array_equal(a, b) for a, b in zip(backwards, labels[::-1], strict=True))
