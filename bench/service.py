@@ -12,10 +12,16 @@
   (after one untimed request on every connection, the first one's time printed as the cold
   figure: with `--processes N` each API process has its own cache), once as clients
   that accept gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and
-  Label Studio send) and once as clients that do not (curl without `--compressed`).
+  Label Studio send) and once as clients that do not (curl without `--compressed`). With the
+  latencies, the CPU time of a request: the server's (its process tree, from /proc) and the
+  load generator's own, which shares the two cores.
+- floor: the same load against uvicorn (as `ssts serve` runs it) serving a fixed body of
+  `--floor-kb` kB (the Label Studio export's size) from a bare ASGI app, with and without its
+  access log: what the HTTP server and the kernel's loopback cost before any of ours.
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
     .venv/bin/python bench/service.py --parts pipeline,export --processes 2   # `ssts serve --processes 2`
+    .venv/bin/python bench/service.py --parts floor
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -59,12 +66,22 @@ def main() -> None:
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--requests", type=int, default=10, help="requests per client and format")
     p.add_argument("--processes", type=int, default=1, help="API processes of `ssts serve --processes`")
+    p.add_argument("--floor-kb", type=int, default=2840, help="floor: the fixed body's size")
+    p.add_argument("--floor-server", nargs=3, metavar=("PORT", "BYTES", "ACCESS_LOG"), help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.floor_server:
+        port, size, access_log = args.floor_server
+        serve_fixed_body(int(port), int(size), access_log == "on")
+        return
     parts = set(args.parts.split(","))
     if args.processes > 1 and "upload" in parts:
         p.error("the upload's memory is one API process's: run --parts upload with --processes 1")
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}")
+    if "floor" in parts:
+        bench_floor(args.floor_kb * 1000, args.clients, args.requests)
+    if not parts & {"upload", "pipeline", "export"}:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         files = write_synthetic_surgery(generate(preset(args.surgery, seed=0, frame_count=300)), folder / "surgery")
@@ -80,7 +97,7 @@ def main() -> None:
             if "pipeline" in parts or "export" in parts:
                 surgery_id = bench_pipeline(http, base, description, files.video, files.joints)
             if "export" in parts and surgery_id is not None:
-                bench_export(base, token, surgery_id, args.clients, args.requests)
+                bench_export(base, pid, token, surgery_id, args.clients, args.requests)
 
 
 @contextlib.contextmanager
@@ -90,9 +107,7 @@ def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
     token = subprocess.run(
         [BIN / "ssts", "token", "create", "--org", "bench"], env=env, check=True, capture_output=True, text=True
     ).stdout.strip().splitlines()[-1]
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
     server = subprocess.Popen(
         [BIN / "ssts", "serve", "--port", str(port), "--processes", str(processes)], env=env, stdout=log,
@@ -113,6 +128,30 @@ def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
         server.terminate()
         server.wait(30)
         log.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def cpu_seconds(pid: int) -> float:
+    """User and system CPU time of `pid` and every process below it (the API processes of
+    `--processes N`), from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    stats: dict[int, tuple[int, float]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError):
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                stats[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+    tree, total = {pid}, 0.0
+    for _ in range(4):  # the supervisor, its API processes, and what those start
+        tree |= {p for p, (parent, _) in stats.items() if parent in tree}
+    for p in tree:
+        total += stats.get(p, (0, 0.0))[1]
+    return total
 
 
 def repeat_video(clip: Path, out: Path, target_bytes: int) -> None:
@@ -302,41 +341,106 @@ class _KeptAliveGet(asyncio.Protocol):
             self._answer.set_exception(SystemExit(f"the server closed the connection: {exc}"))
 
 
-def bench_export(base: str, token: str, surgery_id: str, clients: int, requests: int) -> None:
+@dataclass(frozen=True)
+class Load:
+    """One format's run: the first (cold) request, the timed ones, and CPU per timed request."""
+
+    cold_s: float
+    times_s: list[float]
+    size: int
+    server_cpu_ms: float  # the server's process tree
+    client_cpu_ms: float  # this load generator
+
+    def line(self, clients: int, requests: int) -> str:
+        ms = sorted(t * 1000 for t in self.times_s)
+        return (f"{self.size / 1e3:.0f} kB, cold {self.cold_s * 1000:.0f} ms; {clients} clients x {requests}: "
+                f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms; CPU a request: server "
+                f"{self.server_cpu_ms:.2f} ms, load generator {self.client_cpu_ms:.2f} ms")
+
+
+def load(host: str, port: int, server_pid: int, request: bytes, clients: int, requests: int) -> Load:
+    """`clients` kept-alive connections sending `request` `requests` times each, side by side."""
+
+    async def run() -> Load:
+        loop = asyncio.get_running_loop()
+        connections = [(await loop.create_connection(lambda: _KeptAliveGet(request), host, port))[1]
+                       for _ in range(clients)]
+        t0 = time.perf_counter()
+        size = await connections[0].get()
+        cold = time.perf_counter() - t0
+        # One untimed request on every other connection too: with several API processes, each
+        # has a cache of its own, and a connection stays with the process that accepted it.
+        await asyncio.gather(*(c.get() for c in connections[1:]))
+        times: list[float] = []
+
+        async def client(connection: _KeptAliveGet) -> None:
+            for _ in range(requests):
+                t = time.perf_counter()
+                await connection.get()
+                times.append(time.perf_counter() - t)
+
+        server_before, client_before = cpu_seconds(server_pid), time.process_time()
+        await asyncio.gather(*(client(c) for c in connections))
+        server_ms = 1000 * (cpu_seconds(server_pid) - server_before) / len(times)
+        client_ms = 1000 * (time.process_time() - client_before) / len(times)
+        for c in connections:
+            assert c.transport is not None
+            c.transport.close()
+        return Load(cold, times, size, server_ms, client_ms)
+
+    return asyncio.run(run())
+
+
+def bench_export(base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int) -> None:
     host, port = base.removeprefix("http://").split(":")
     for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
         request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
                    f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
+        result = load(host, int(port), server_pid, request, clients, requests)
+        print(f"export {fmt} ({accept.split(',')[0]}): {result.line(clients, requests)}", flush=True)
 
-        async def run(request: bytes) -> tuple[float, list[float], int]:
-            loop = asyncio.get_running_loop()
-            connections = [(await loop.create_connection(lambda: _KeptAliveGet(request), host, int(port)))[1]
-                           for _ in range(clients)]
-            t0 = time.perf_counter()
-            size = await connections[0].get()
-            cold = time.perf_counter() - t0
-            # One untimed request on every other connection too: with several API processes, each
-            # has a cache of its own, and a connection stays with the process that accepted it.
-            await asyncio.gather(*(c.get() for c in connections[1:]))
-            times: list[float] = []
 
-            async def client(connection: _KeptAliveGet) -> None:
-                for _ in range(requests):
-                    t = time.perf_counter()
-                    await connection.get()
-                    times.append(time.perf_counter() - t)
+def bench_floor(size: int, clients: int, requests: int) -> None:
+    """The load against uvicorn serving a fixed `size`-byte body (`serve_fixed_body`), its access
+    log on (as `ssts serve` runs it) and off."""
+    for access_log in ("on", "off"):
+        port = free_port()
+        server = subprocess.Popen(
+            [sys.executable, __file__, "--floor-server", str(port), str(size), access_log],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        try:
+            deadline = time.monotonic() + 30
+            while True:
+                with contextlib.suppress(httpx.TransportError):
+                    if httpx.get(f"http://127.0.0.1:{port}/", timeout=5).status_code == 200:
+                        break
+                if time.monotonic() > deadline or server.poll() is not None:
+                    raise SystemExit("the floor server did not start")
+                time.sleep(0.2)
+            request = f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
+            result = load("127.0.0.1", port, server.pid, request, clients, requests)
+            print(f"floor: uvicorn, a fixed body, access log {access_log}: {result.line(clients, requests)}",
+                  flush=True)
+        finally:
+            server.terminate()
+            server.wait(30)
 
-            await asyncio.gather(*(client(c) for c in connections))
-            for c in connections:
-                assert c.transport is not None
-                c.transport.close()
-            return cold, times, size
 
-        cold, times, size = asyncio.run(run(request))
-        ms = sorted(t * 1000 for t in times)
-        print(f"export {fmt} ({accept.split(',')[0]}): {size / 1e3:.0f} kB, cold {cold * 1000:.0f} ms; "
-              f"{clients} clients x {requests}: "
-              f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms", flush=True)
+def serve_fixed_body(port: int, size: int, access_log: bool) -> None:
+    """uvicorn with `ssts serve`'s settings, every request answered with the same `size` bytes."""
+    import uvicorn
+
+    body = b"x" * size
+    head = [(b"content-type", b"application/json"), (b"content-length", str(size).encode())]
+
+    async def app(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] == "http":
+            await send({"type": "http.response.start", "status": 200, "headers": head})
+            await send({"type": "http.response.body", "body": body})
+
+    uvicorn.run(app, host="127.0.0.1", port=port, log_level="info", access_log=access_log)
+
 
 if __name__ == "__main__":
     main()
