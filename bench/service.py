@@ -115,19 +115,24 @@ def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
     )
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            with contextlib.suppress(httpx.TransportError):
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            if time.monotonic() > deadline or server.poll() is not None:
-                raise SystemExit(f"the server did not start; see {data_dir / 'server.log'}")
-            time.sleep(0.2)
+        wait_until_up(f"{base}/healthz", server, f"the server did not start; see {data_dir / 'server.log'}")
         yield base, server.pid, token
     finally:
         server.terminate()
         server.wait(30)
         log.close()
+
+
+def wait_until_up(url: str, server: subprocess.Popen[Any], failure: str) -> None:
+    """Until `url` answers 200; SystemExit(failure) if `server` exits or a minute passes."""
+    deadline = time.monotonic() + 60
+    while True:
+        with contextlib.suppress(httpx.TransportError):
+            if httpx.get(url, timeout=5).status_code == 200:
+                return
+        if time.monotonic() > deadline or server.poll() is not None:
+            raise SystemExit(failure)
+        time.sleep(0.2)
 
 
 def free_port() -> int:
@@ -410,14 +415,7 @@ def bench_floor(size: int, clients: int, requests: int) -> None:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )
         try:
-            deadline = time.monotonic() + 30
-            while True:
-                with contextlib.suppress(httpx.TransportError):
-                    if httpx.get(f"http://127.0.0.1:{port}/", timeout=5).status_code == 200:
-                        break
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise SystemExit("the floor server did not start")
-                time.sleep(0.2)
+            wait_until_up(f"http://127.0.0.1:{port}/", server, "the floor server did not start")
             request = f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
             result = load("127.0.0.1", port, server.pid, request, clients, requests)
             print(f"floor: uvicorn, a fixed body, access log {access_log}: {result.line(clients, requests)}",
