@@ -151,12 +151,12 @@ def cpu_seconds(pid: int) -> float:
             with contextlib.suppress(OSError):
                 fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
                 stats[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
-    tree, total = {pid}, 0.0
-    for _ in range(4):  # the supervisor, its API processes, and what those start
-        tree |= {p for p, (parent, _) in stats.items() if parent in tree}
-    for p in tree:
-        total += stats.get(p, (0, 0.0))[1]
-    return total
+    tree: set[int] = set()
+    grown = {pid}
+    while grown != tree:  # down to the last descendant
+        tree = grown
+        grown = tree | {p for p, (parent, _) in stats.items() if parent in tree}
+    return sum(stats[p][1] for p in tree if p in stats)
 
 
 def repeat_video(clip: Path, out: Path, target_bytes: int) -> None:
