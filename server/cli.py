@@ -158,8 +158,9 @@ def serve(
     import uvicorn
 
     from .app import create_app
+    from .logs import LOG_CONFIG
 
-    uvicorn.run(create_app(_settings()), host=host, port=port, log_level="info")
+    uvicorn.run(create_app(_settings()), host=host, port=port, log_config=LOG_CONFIG)
 
 
 @app.command("worker")
@@ -169,11 +170,10 @@ def worker(
     ] = None,
 ) -> None:
     """Run job workers alone (one per GPU), on the queue of SSTS_QUEUE_URL; stop with Ctrl-C."""
-    import logging
-
     from .jobs.worker import run_workers
+    from .logs import configure_logging
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging()
     settings = _settings()
     run_workers(settings, workers or settings.workers)
 

@@ -15,6 +15,7 @@ import os
 
 from .config import Settings
 from .jobs.worker import InProcessWorker
+from .logs import LOG_CONFIG
 from .runtime import Runtime
 
 # What every API process is told: the supervisor migrated and runs the jobs.
@@ -35,7 +36,7 @@ def serve_processes(runtime: Runtime, host: str, port: int, processes: int) -> N
         worker.start()
     try:
         uvicorn.run(
-            "server.app:create_app", factory=True, host=host, port=port, workers=processes, log_level="info",
+            "server.app:create_app", factory=True, host=host, port=port, workers=processes, log_config=LOG_CONFIG,
             # A process that is still importing on a loaded machine is not hung.
             timeout_worker_healthcheck=30,
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -177,6 +178,12 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
     finally:
         process.terminate()
         process.wait(timeout=30)
+    # One format for every line, the service's own INFO lines included (server/logs.py).
+    lines = process.stdout.read().decode().splitlines() if process.stdout else []
+    stamp = r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} INFO "
+    assert any(re.fullmatch(stamp + r'uvicorn\.access: 127\.0\.0\.1:\d+ - "GET /readyz HTTP/1\.1" 200', line)
+               for line in lines), lines
+    assert any(re.fullmatch(stamp + r"ssts\.jobs: in-process worker started .*", line) for line in lines), lines
 
 
 def test_an_api_process_without_the_worker_does_not_import_torch(tmp_path: Path) -> None:
