@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from httpx import Response
@@ -49,3 +50,15 @@ def upload_count(runtime: Runtime) -> int:
 def stored_files(storage: LocalStorage) -> list[str]:
     """Every file under the storage folder, staging files included."""
     return storage.files()
+
+
+def api_processes(supervisor: int) -> list[int]:
+    """The API processes that `ssts serve --processes N` (pid `supervisor`) spawned, not
+    multiprocessing's resource tracker."""
+    children = []
+    for task in Path(f"/proc/{supervisor}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            command = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            if b"from multiprocessing.spawn import spawn_main" in b" ".join(command):
+                children.append(int(child))
+    return children

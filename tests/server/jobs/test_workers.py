@@ -31,7 +31,7 @@ from server.segmentations.models import Segmentation
 from server.trained_models.models import TrainedModel
 from ssts_engine.segmentation import checkpoint_from_bytes
 
-from ..helpers import Inputs
+from ..helpers import Inputs, api_processes
 from ..testclient import TestClient
 from .workers import CALIBRATE, PIPELINE, settings_env, wait_for, worker_pid, worker_process
 
@@ -204,17 +204,6 @@ def test_the_api_runs_jobs_in_process_by_default(
     assert rows(runtime, Calibration) == 1
 
 
-def _api_processes(supervisor: int) -> list[int]:
-    """The API processes that uvicorn's supervisor spawned (not multiprocessing's resource tracker)."""
-    children = []
-    for task in Path(f"/proc/{supervisor}/task").iterdir():
-        for child in (task / "children").read_text().split():
-            command = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
-            if b"from multiprocessing.spawn import spawn_main" in b" ".join(command):
-                children.append(int(child))
-    return children
-
-
 def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
     auth: Headers, uploaded: str, settings: Settings, runtime: Runtime, tmp_path: Path
 ) -> None:
@@ -233,7 +222,7 @@ def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as api:
             deadline = time.monotonic() + 120
-            while len(_api_processes(server.pid)) < 2 or not _ready(api):
+            while len(api_processes(server.pid)) < 2 or not _ready(api):
                 assert server.poll() is None, log.read_text()[-3000:]
                 assert time.monotonic() < deadline, f"not serving after 120 s\n{log.read_text()[-3000:]}"
                 time.sleep(0.2)
@@ -242,12 +231,12 @@ def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
             assert job["status"] == "succeeded", job
             assert worker_pid(job) == server.pid
             assert api.get(f"/v1/surgeries/{uploaded}/calibration", headers=auth).json()["items"][0]["version"] == 1
-        assert len(_api_processes(server.pid)) == 2
+        assert len(api_processes(server.pid)) == 2
         assert rows(runtime, Calibration) == 1
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
-    assert "Stopping parent process" in log.read_text()
+    assert "stopping the API processes" in log.read_text()
 
 
 def _ready(api: httpx.Client) -> bool:
