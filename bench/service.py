@@ -14,7 +14,9 @@
   that accept gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and
   Label Studio send) and once as clients that do not (curl without `--compressed`). With the
   latencies, the CPU time of a request: the server's (its process tree, from /proc) and the
-  load generator's own, which shares the two cores.
+  load generator's own, which shares the two cores (it runs on uvloop and reads every answer
+  into one reused buffer, the least a client can spend). Each load runs `--repeats` times and
+  the median of its p50s and p99s is printed: on these two cores, runs differ by up to 10 ms.
 - floor: the same load against uvicorn (as `ssts serve` runs it) serving a fixed body of
   `--floor-kb` kB (the Label Studio export's size) from a bare ASGI app, with and without its
   access log: what the HTTP server and the kernel's loopback cost before any of ours.
@@ -44,10 +46,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import av
 import httpx
+import uvloop
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -65,6 +68,8 @@ def main() -> None:
     p.add_argument("--surgery", default="colon", choices=("phantom", "colon", "invivo"))
     p.add_argument("--clients", type=int, default=50)
     p.add_argument("--requests", type=int, default=10, help="requests per client and format")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="export, floor: runs of each load (their p50s differ by up to 10 ms here), and their median")
     p.add_argument("--processes", type=int, default=1, help="API processes of `ssts serve --processes`")
     p.add_argument("--floor-kb", type=int, default=2840, help="floor: the fixed body's size")
     p.add_argument("--floor-server", nargs=3, metavar=("PORT", "BYTES", "ACCESS_LOG"), help=argparse.SUPPRESS)
@@ -77,9 +82,9 @@ def main() -> None:
     if args.processes > 1 and "upload" in parts:
         p.error("the upload's memory is one API process's: run --parts upload with --processes 1")
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+          f"Python {platform.python_version()}; {machine_speed()}")
     if "floor" in parts:
-        bench_floor(args.floor_kb * 1000, args.clients, args.requests)
+        bench_floor(args.floor_kb * 1000, args.clients, args.requests, args.repeats)
     if not parts & {"upload", "pipeline", "export"}:
         return
     with tempfile.TemporaryDirectory() as tmp:
@@ -97,7 +102,7 @@ def main() -> None:
             if "pipeline" in parts or "export" in parts:
                 surgery_id = bench_pipeline(http, base, description, files.video, files.joints)
             if "export" in parts and surgery_id is not None:
-                bench_export(base, pid, token, surgery_id, args.clients, args.requests)
+                bench_export(base, pid, token, surgery_id, args.clients, args.requests, args.repeats)
 
 
 @contextlib.contextmanager
@@ -133,6 +138,19 @@ def wait_until_up(url: str, server: subprocess.Popen[Any], failure: str) -> None
         if time.monotonic() > deadline or server.poll() is not None:
             raise SystemExit(failure)
         time.sleep(0.2)
+
+
+def machine_speed() -> str:
+    """Two probes to compare runs by: this machine's speed has been seen to change within a session."""
+    started = time.perf_counter()
+    sum(i * i for i in range(10**7))
+    python_s = time.perf_counter() - started
+    block = bytearray(2_840_000)
+    started = time.perf_counter()
+    for _ in range(200):
+        bytes(block)
+    copy = 200 * len(block) / (time.perf_counter() - started)
+    return f"probes: 10^7 squares summed in Python {python_s:.2f} s, a 2.84 MB copy at {copy / 1e9:.1f} GB/s"
 
 
 def free_port() -> int:
@@ -200,11 +218,14 @@ def bench_upload(http: httpx.Client, pid: int, description: dict[str, Any], vide
     before = rss_kib(pid)
     Path(f"/proc/{pid}/clear_refs").write_text("5")  # resets the peak (VmHWM) to now
     sent_at: list[float] = []
+    # Read before the clock starts: the figure is the server's, not this client's disk (a machine
+    # that pages cold file pages out, as DAMON's pageout does on some, reads the file back at the
+    # disk's speed: 105 MB/s here once).
+    data = memoryview(video.read_bytes())
 
     def body() -> Iterator[bytes]:
-        with video.open("rb") as f:
-            while chunk := f.read(1 << 20):
-                yield chunk
+        for start in range(0, size, 1 << 20):
+            yield bytes(data[start:start + (1 << 20)])
         sent_at.append(time.perf_counter())
 
     started = time.perf_counter()
@@ -290,17 +311,21 @@ def percentile(sorted_values: list[float], q: float) -> float:
     return statistics.quantiles(sorted_values, n=100, method="inclusive")[int(q) - 1] if q < 100 else sorted_values[-1]
 
 
-class _KeptAliveGet(asyncio.Protocol):
+class _KeptAliveGet(asyncio.BufferedProtocol):
     """One kept-alive HTTP/1.1 connection that sends the same GET again and again, and counts
     each answer's body bytes as they arrive instead of collecting them: a load generator on the
     server's own two cores must cost far less per request than the server, or it is what the
     benchmark measures (httpx costs more than our handler; asyncio streams that assemble a
-    1 MB body, about as much)."""
+    1 MB body, about as much). The kernel copies each answer into `buffer`, which every
+    connection shares (each chunk is counted before the next is read), so no bytes object is
+    made per chunk."""
 
-    def __init__(self, request: bytes) -> None:
+    def __init__(self, request: bytes, buffer: bytearray) -> None:
         self.request = request
+        self.buffer = buffer
+        self.view = memoryview(buffer)
         self.transport: asyncio.Transport | None = None
-        self._head = bytearray()
+        self._head = bytearray()  # a head that a read ended inside
         self._remaining = -1  # body bytes still to come; -1 while reading the head
         self._status = 0
         self._size = 0
@@ -308,8 +333,7 @@ class _KeptAliveGet(asyncio.Protocol):
         self._answer: asyncio.Future[int] | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        self.transport = cast(asyncio.Transport, transport)  # uvloop's is one, not a subclass
 
     async def get(self) -> int:
         """Send the request; the body's size once it has all arrived."""
@@ -318,22 +342,36 @@ class _KeptAliveGet(asyncio.Protocol):
         self.transport.write(self.request)
         return await self._answer
 
-    def data_received(self, data: bytes) -> None:
+    def get_buffer(self, sizehint: int) -> memoryview:
+        return self.view
+
+    def buffer_updated(self, nbytes: int) -> None:
         if self._remaining < 0:
-            self._head += data
-            end = self._head.find(b"\r\n\r\n")
-            if end < 0:
-                return
-            head, data = bytes(self._head[:end]), bytes(self._head[end + 4:])
-            self._head.clear()
-            self._status = int(head.split(b" ", 2)[1])
-            self._size = self._remaining = next(
-                int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
-                if line.lower().startswith(b"content-length:"))
-            self._error = b""
+            self._read_head(nbytes)
+        else:
+            self._count(self.view[:nbytes])
+
+    def _read_head(self, nbytes: int) -> None:
+        """The head is looked for in place; it is copied only where a read ends inside it."""
+        read = self._head + self.view[:nbytes] if self._head else self.buffer
+        size = len(read) if self._head else nbytes
+        end = read.find(b"\r\n\r\n", 0, size)
+        if end < 0:
+            self._head = bytearray(read[:size])
+            return
+        self._head = bytearray()
+        head = bytes(read[:end])
+        self._status = int(head.split(b" ", 2)[1])
+        self._size = self._remaining = next(
+            int(line.split(b":", 1)[1]) for line in head.split(b"\r\n")
+            if line.lower().startswith(b"content-length:"))
+        self._error = b""
+        self._count(memoryview(read)[end + 4:size])
+
+    def _count(self, chunk: memoryview) -> None:
         if self._status != 200 and len(self._error) < 300:
-            self._error += data[:300]
-        self._remaining -= len(data)
+            self._error += chunk[:300]
+        self._remaining -= len(chunk)
         if self._remaining == 0 and self._answer is not None:
             self._remaining = -1
             if self._status != 200:
@@ -368,7 +406,8 @@ def load(host: str, port: int, server_pid: int, request: bytes, clients: int, re
 
     async def run() -> Load:
         loop = asyncio.get_running_loop()
-        connections = [(await loop.create_connection(lambda: _KeptAliveGet(request), host, port))[1]
+        buffer = bytearray(1 << 20)
+        connections = [(await loop.create_connection(lambda: _KeptAliveGet(request, buffer), host, port))[1]
                        for _ in range(clients)]
         t0 = time.perf_counter()
         size = await connections[0].get()
@@ -393,19 +432,21 @@ def load(host: str, port: int, server_pid: int, request: bytes, clients: int, re
             c.transport.close()
         return Load(cold, times, size, server_ms, client_ms)
 
-    return asyncio.run(run())
+    return uvloop.run(run())  # the loop `ssts serve` runs on: C, not the selector loop's Python
 
 
-def bench_export(base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int) -> None:
+def bench_export(
+    base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int, repeats: int
+) -> None:
     host, port = base.removeprefix("http://").split(":")
     for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
         request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
                    f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
-        result = load(host, int(port), server_pid, request, clients, requests)
-        print(f"export {fmt} ({accept.split(',')[0]}): {result.line(clients, requests)}", flush=True)
+        runs = [load(host, int(port), server_pid, request, clients, requests) for _ in range(repeats)]
+        report(f"export {fmt} ({accept.split(',')[0]})", runs, clients, requests)
 
 
-def bench_floor(size: int, clients: int, requests: int) -> None:
+def bench_floor(size: int, clients: int, requests: int, repeats: int) -> None:
     """The load against uvicorn serving a fixed `size`-byte body (`serve_fixed_body`), its access
     log on (as `ssts serve` runs it) and off."""
     for access_log in ("on", "off"):
@@ -417,17 +458,29 @@ def bench_floor(size: int, clients: int, requests: int) -> None:
         try:
             wait_until_up(f"http://127.0.0.1:{port}/", server, "the floor server did not start")
             request = f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
-            result = load("127.0.0.1", port, server.pid, request, clients, requests)
-            print(f"floor: uvicorn, a fixed body, access log {access_log}: {result.line(clients, requests)}",
-                  flush=True)
+            runs = [load("127.0.0.1", port, server.pid, request, clients, requests) for _ in range(repeats)]
+            report(f"floor: uvicorn, a fixed body, access log {access_log}", runs, clients, requests)
         finally:
             server.terminate()
             server.wait(30)
 
 
+def report(name: str, runs: list[Load], clients: int, requests: int) -> None:
+    """Each run's line, then the median of their p50s and p99s."""
+    for run in runs:
+        print(f"{name}: {run.line(clients, requests)}", flush=True)
+    if len(runs) > 1:
+        p50s = [percentile(sorted(t * 1000 for t in run.times_s), 50) for run in runs]
+        p99s = [percentile(sorted(t * 1000 for t in run.times_s), 99) for run in runs]
+        print(f"{name}: median of {len(runs)} runs: p50 {statistics.median(p50s):.1f} ms, "
+              f"p99 {statistics.median(p99s):.1f} ms", flush=True)
+
+
 def serve_fixed_body(port: int, size: int, access_log: bool) -> None:
     """uvicorn with `ssts serve`'s settings, every request answered with the same `size` bytes."""
     import uvicorn
+
+    from server.logs import LOG_CONFIG
 
     body = b"x" * size
     head = [(b"content-type", b"application/json"), (b"content-length", str(size).encode())]
@@ -437,7 +490,7 @@ def serve_fixed_body(port: int, size: int, access_log: bool) -> None:
             await send({"type": "http.response.start", "status": 200, "headers": head})
             await send({"type": "http.response.body", "body": body})
 
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="info", access_log=access_log)
+    uvicorn.run(app, host="127.0.0.1", port=port, log_config=LOG_CONFIG, access_log=access_log)
 
 
 if __name__ == "__main__":
