@@ -124,6 +124,28 @@ def test_an_api_process_that_dies_is_replaced(served: Served) -> None:
     assert httpx.get(f"http://127.0.0.1:{served.port}/readyz", timeout=10).status_code == 200
 
 
+def test_api_processes_that_keep_exiting_as_they_start_stop_the_command(served: Served) -> None:
+    """Three API processes that die within START_UP_S of their start, one after another: the
+    supervisor stops starting more and exits with one error line (exit status 2)."""
+    killed: set[int] = set()
+    seen: set[int] = set()
+    deadline = time.monotonic() + 120
+    while len(killed) < 3 and served.process.poll() is None:
+        assert time.monotonic() < deadline, served.log.read_text()[-3000:]
+        seen.update(api_processes(served.process.pid))
+        fresh = sorted(seen - killed)
+        if fresh:
+            os.kill(fresh[0], signal.SIGKILL)
+            killed.add(fresh[0])
+        time.sleep(0.1)
+    assert served.process.wait(timeout=60) == 2
+    log = served.log.read_text()
+    assert log.rstrip().splitlines()[-1] == (
+        "error: the API processes exit as they start (exit code -9); their log lines above say why"), log[-3000:]
+    assert len(seen) >= 3
+    assert not [pid for pid in seen if Path(f"/proc/{pid}").exists()]  # the one not killed was stopped
+
+
 def test_a_port_in_use_is_one_error_line(tmp_path: Path) -> None:
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
