@@ -8,6 +8,8 @@ Starlette's spooled temporary files), so a file is written once.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -248,13 +250,26 @@ async def read_small_body(request: Request, limit: int, what: str) -> bytes:
 
 
 async def stage(storage: Storage, body: UploadBody) -> StagedObject:
-    """Write the upload's bytes to a staging file of `storage` (discarded if anything fails)."""
+    """Write the upload's bytes to a staging file of `storage` (discarded if anything fails).
+
+    The next chunk is received while a thread writes (and hashes) the one before: awaiting each
+    write before reading on would leave the socket unread meanwhile (uvicorn stops reading past
+    64 kB buffered), so receiving and writing took turns on one core (docs/benchmarks.md).
+    One write at a time: the staged object is not written by two threads at once."""
     body.check_declared_length()
     staged = await run_in_threadpool(storage.stage)
+    writing: asyncio.Future[None] | None = None
     try:
         async for chunk in body.chunks():
-            await run_in_threadpool(staged.write, chunk)
+            if writing is not None:
+                await writing
+            writing = asyncio.ensure_future(run_in_threadpool(staged.write, chunk))
+        if writing is not None:
+            await writing
     except BaseException:
+        if writing is not None and not writing.done():
+            with contextlib.suppress(BaseException):
+                await asyncio.shield(writing)  # the thread finishes before the file is discarded
         staged.discard()
         raise
     return staged
