@@ -394,10 +394,12 @@ class Load:
     server_cpu_ms: float  # the server's process tree
     client_cpu_ms: float  # this load generator
 
+    def percentile_ms(self, q: float) -> float:
+        return percentile(sorted(t * 1000 for t in self.times_s), q)
+
     def line(self, clients: int, requests: int) -> str:
-        ms = sorted(t * 1000 for t in self.times_s)
         return (f"{self.size / 1e3:.0f} kB, cold {self.cold_s * 1000:.0f} ms; {clients} clients x {requests}: "
-                f"p50 {percentile(ms, 50):.1f} ms, p99 {percentile(ms, 99):.1f} ms; CPU a request: server "
+                f"p50 {self.percentile_ms(50):.1f} ms, p99 {self.percentile_ms(99):.1f} ms; CPU a request: server "
                 f"{self.server_cpu_ms:.2f} ms, load generator {self.client_cpu_ms:.2f} ms")
 
 
@@ -470,10 +472,9 @@ def report(name: str, runs: list[Load], clients: int, requests: int) -> None:
     for run in runs:
         print(f"{name}: {run.line(clients, requests)}", flush=True)
     if len(runs) > 1:
-        p50s = [percentile(sorted(t * 1000 for t in run.times_s), 50) for run in runs]
-        p99s = [percentile(sorted(t * 1000 for t in run.times_s), 99) for run in runs]
-        print(f"{name}: median of {len(runs)} runs: p50 {statistics.median(p50s):.1f} ms, "
-              f"p99 {statistics.median(p99s):.1f} ms", flush=True)
+        p50 = statistics.median(run.percentile_ms(50) for run in runs)
+        p99 = statistics.median(run.percentile_ms(99) for run in runs)
+        print(f"{name}: median of {len(runs)} runs: p50 {p50:.1f} ms, p99 {p99:.1f} ms", flush=True)
 
 
 def serve_fixed_body(port: int, size: int, access_log: bool) -> None:

@@ -1,9 +1,9 @@
 """One log format for every line the service prints: ours (`ssts.*`), uvicorn's and its access log.
 
 uvicorn's own configuration prints no time, colours its lines for a terminal, and configures
-no root handler, so the service's INFO lines (a job started, a worker's lease renewed) went
-nowhere under `ssts serve`. Its access formatter also copies each record twice and looks up
-the status phrase: about half the cost of a request's access line (docs/benchmarks.md).
+no root handler, so the service's INFO lines (a job started, the in-process worker started)
+went nowhere under `ssts serve`. Its access formatter also copies each record twice and looks
+up the status phrase, about 60 us a line (docs/benchmarks.md).
 `LOG_CONFIG` is handed to uvicorn (`log_config=`), which applies it in every API process;
 `ssts worker` applies it itself.
 """
