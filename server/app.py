@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 import anyio.to_thread
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from starlette.concurrency import run_in_threadpool
 
 from .calibrations.endpoints import router as calibrations_router
@@ -73,7 +74,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # The lane runs ahead of the limit and takes a slot only while it builds an export.
     slots = RequestSlots(settings.max_concurrent_requests)
     app.add_middleware(ConcurrencyLimit, slots=slots)
-    app.add_middleware(ExportLane, slots=slots)  # added last: outermost
+    app.add_middleware(ExportLane, slots=slots)
+    if settings.cors_origins:
+        # Outermost, so that every answer carries it, the export lane's and errors included:
+        # labelling tools' editors fetch frames and masks with crossorigin="anonymous".
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_credentials=False,
+            allow_methods=["GET", "HEAD", "POST", "PUT", "PATCH", "DELETE"],
+            allow_headers=["*"],
+            expose_headers=["Content-Disposition", "Content-Length", "Content-Encoding", "Retry-After"],
+            max_age=600,
+        )
     app.include_router(health_router)
     app.include_router(surgeries_router)
     app.include_router(jobs_router)

@@ -160,7 +160,12 @@ def serve(
     from .app import create_app
     from .logs import LOG_CONFIG
 
-    uvicorn.run(create_app(_settings()), host=host, port=port, log_config=LOG_CONFIG)
+    settings = _settings()
+    # Behind a reverse proxy, X-Forwarded-Proto/-For from its address make the links https.
+    uvicorn.run(
+        create_app(settings), host=host, port=port, log_config=LOG_CONFIG, proxy_headers=True,
+        forwarded_allow_ips=settings.forwarded_allow_ips,
+    )
 
 
 @app.command("worker")

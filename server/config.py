@@ -8,10 +8,11 @@ The embedded defaults need nothing set: a SQLite file and a storage folder under
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, SecretStr, field_validator, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 MiB = 1024 * 1024
 GiB = 1024 * MiB
@@ -113,6 +114,62 @@ class Settings(BaseSettings):
         le=366 * DAY_S,
         description="How long a signed link (in the labelstudio export, or POST .../link) stays valid, in seconds.",
     )
+
+    public_url: str | None = Field(
+        default=None,
+        description=(
+            "The address labellers' browsers and labelling tools use for this server (behind a proxy, with TLS, "
+            "another host name), e.g. https://ssts.example.org/api. Every link written into an export or returned "
+            "by .../link starts with it. Unset: links start with the address the request came to."
+        ),
+    )
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default=["*"],
+        description=(
+            "Origins whose browser pages may read this server's answers (CORS), comma-separated: the labelling "
+            "tools' addresses, e.g. https://label.example.org. `*` (the default) lets any page read them: no "
+            "route uses cookies, so a page still needs a token or a signed link. Empty: no CORS headers."
+        ),
+    )
+    forwarded_allow_ips: str = Field(
+        default="127.0.0.1",
+        description=(
+            "Addresses of the reverse proxies whose X-Forwarded-Proto and X-Forwarded-For `ssts serve` trusts "
+            "(uvicorn's --forwarded-allow-ips), comma-separated; `*` trusts any."
+        ),
+    )
+
+    @field_validator("public_url")
+    @classmethod
+    def _absolute_url(cls, url: str | None) -> str | None:
+        if not url:
+            return None
+        parts = urlsplit(url)
+        if parts.scheme not in ("http", "https") or not parts.netloc or parts.query or parts.fragment:
+            raise ValueError(
+                f"public_url must be an absolute http(s) URL without query or fragment, such as "
+                f"https://ssts.example.org or http://10.0.0.5:8000/ssts; got {url!r}"
+            )
+        return url.rstrip("/")
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _origin_list(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return [item.strip() for item in value.split(",") if item.strip()]
+        return value
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _origins(cls, origins: list[str]) -> list[str]:
+        for origin in origins:
+            parts = urlsplit(origin)
+            if origin != "*" and (parts.scheme not in ("http", "https") or not parts.netloc or parts.path.strip("/")):
+                raise ValueError(
+                    f"cors_origins: {origin!r} is not an origin; give scheme://host[:port] such as "
+                    "https://label.example.org (no path), or *"
+                )
+        return [origin.rstrip("/") for origin in origins]
 
     @model_validator(mode="after")
     def _heartbeat_within_lease(self) -> Settings:

@@ -38,6 +38,13 @@ def get_session(runtime: RuntimeDep) -> Iterator[Session]:
         yield session
 
 
+def public_base_url(request: Request) -> str:
+    """The base of every link the server writes: `SSTS_PUBLIC_URL` when set, else the address the
+    request came to (after uvicorn's proxy headers)."""
+    runtime: Runtime = request.app.state.runtime
+    return runtime.settings.public_url or str(request.base_url).rstrip("/")
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StorageDep = Annotated[Storage, Depends(get_storage)]
 # scope="function": the commit happens before the response is sent, so a client that got

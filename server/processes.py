@@ -128,7 +128,12 @@ def serve_api_process(host: str, port: int) -> None:
     """One API process (the spawned target): uvicorn on a socket of its own."""
     import uvicorn
 
-    config = uvicorn.Config("server.app:create_app", factory=True, log_config=LOG_CONFIG)
+    from .config import Settings
+
+    config = uvicorn.Config(
+        "server.app:create_app", factory=True, log_config=LOG_CONFIG, proxy_headers=True,
+        forwarded_allow_ips=Settings().forwarded_allow_ips,
+    )
     uvicorn.Server(config).run(sockets=[reuseport_socket(host, port)])  # uvicorn makes it listen
 
 

@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from ..auth.deps import BearerToken, CurrentOrg, FrameReader
 from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
 from ..auth.links import SignedLinks
-from ..deps import RuntimeDep, SessionDep, StorageDep
+from ..deps import RuntimeDep, SessionDep, StorageDep, public_base_url
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
 from ..runtime import Runtime
@@ -98,7 +98,7 @@ def post_frame_link(
     surgery_id: uuid.UUID, frame: int, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
 ) -> FrameLinks:
     surgery = get_surgery(session, org, surgery_id)
-    return frame_links(surgery, frame, runtime.link_signer(), str(request.base_url))
+    return frame_links(surgery, frame, runtime.link_signer(), public_base_url(request))
 
 
 @router.get(
@@ -136,7 +136,7 @@ async def get_masks(
     # Well-formed requests rarely get here: `ExportLane` answers them through `masks_response`.
     gzipped = service.accepts_gzip(", ".join(request.headers.getlist("accept-encoding")))
     query = MasksQuery(token, surgery_id, format, frames, segmentation_id, links, gzipped)
-    return await run_in_threadpool(masks_response, runtime, query, str(request.base_url))
+    return await run_in_threadpool(masks_response, runtime, query, public_base_url(request))
 
 
 @dataclass(frozen=True)

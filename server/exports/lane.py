@@ -24,6 +24,7 @@ from starlette.requests import Request
 from starlette.responses import Response
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from ..deps import public_base_url
 from ..errors import ProblemError, problem_response
 from ..limits import RequestSlots
 from ..runtime import Runtime
@@ -47,7 +48,7 @@ class ExportLane:
             await self.app(scope, receive, send)
             return
         runtime = scope["app"].state.runtime
-        base_url = str(Request(scope).base_url)
+        base_url = public_base_url(Request(scope))
         async with self.slots.held():
             try:
                 response = _answer_from_cache(runtime, query, base_url) if runtime.exports_inline else None

@@ -174,6 +174,10 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
         assert response.status_code == 200
         assert response.json()["checks"] == {"database": "ok", "storage": "ok", "queue": "ok"}
         assert httpx.get(f"http://127.0.0.1:{port}/v1/surgeries", timeout=5).status_code == 401
+        # A reverse proxy on this host that terminates TLS: the URLs the server builds say https.
+        proxied = httpx.get(f"http://127.0.0.1:{port}/v1/surgeries/", headers={"X-Forwarded-Proto": "https"}, timeout=5)
+        assert proxied.status_code == 307
+        assert proxied.headers["location"] == f"https://127.0.0.1:{port}/v1/surgeries"
         assert (tmp_path / "ssts.sqlite3").is_file()  # migrated on start-up
     finally:
         process.terminate()
