@@ -44,7 +44,7 @@ segmentations_app = typer.Typer(no_args_is_help=True, help="A surgery's segmenta
 masks_app = typer.Typer(no_args_is_help=True, help="A segmentation's masks as pre-annotations.")
 frames_app = typer.Typer(no_args_is_help=True, help="Frame images of a surgery's video.")
 labelstudio_app = typer.Typer(no_args_is_help=True, help="Push masks into a Label Studio project as predictions.")
-cvat_app = typer.Typer(no_args_is_help=True, help="Write masks as a file CVAT imports (CVAT for images 1.1).")
+cvat_app = typer.Typer(no_args_is_help=True, help="Write masks as a file CVAT imports, or push them into a CVAT task.")
 for sub, name in (
     (surgeries_app, "surgeries"),
     (jobs_app, "jobs"),
@@ -575,6 +575,43 @@ def cvat_export(
     with _settings(ctx).client() as client:
         written = cvat.export(client, surgery_id, path, frames=frames, segmentation_id=segmentation)
     _report_file(as_json, written)
+
+
+@cvat_app.command("push")
+def cvat_push(
+    ctx: typer.Context,
+    surgery_id: SurgeryId,
+    cvat_url: Annotated[str, typer.Option("--cvat-url", envvar="CVAT_URL", help="CVAT's address.", show_default=False)],
+    task: Annotated[int, typer.Option("--task", help="The CVAT task's id.", show_default=False)],
+    cvat_token: Annotated[
+        str | None,
+        typer.Option(
+            "--cvat-token", envvar="CVAT_ACCESS_TOKEN", help="A CVAT personal access token.", show_default=False
+        ),
+    ] = None,
+    cvat_user: Annotated[str | None, typer.Option("--cvat-user", envvar="CVAT_USER", help="Or a CVAT user...")] = None,
+    cvat_password: Annotated[
+        str | None, typer.Option("--cvat-password", envvar="CVAT_PASSWORD", help="...and password.", show_default=False)
+    ] = None,
+    frames: FramesOpt = None,
+    segmentation: SegmentationOpt = None,
+    as_json: AsJson = False,
+) -> None:
+    """Put the masks into a CVAT task made from the video, replacing those of an earlier push."""
+    with _settings(ctx).client() as client:
+        result = cvat.push(
+            client, surgery_id, cvat_url=cvat_url, task_id=task, access_token=cvat_token, user=cvat_user,
+            password=cvat_password, frames=frames, segmentation_id=segmentation,
+        )
+    _render(
+        as_json,
+        result.to_json(),
+        lambda: err.print(
+            f"CVAT task {task}: {result.shapes_created} masks on {result.frames} frames, "
+            f"{result.shapes_removed} earlier ones removed"
+            + (f", labels created: {', '.join(result.labels_created)}" if result.labels_created else "")
+        ),
+    )
 
 
 @labelstudio_app.command("push")

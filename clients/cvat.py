@@ -1,20 +1,36 @@
-"""A CVAT-importable file of a surgery's masks: CVAT for images 1.1 XML, bare or zipped.
+"""CVAT: a file of a surgery's masks that CVAT imports, or the masks pushed into a CVAT task.
 
-CVAT's "CVAT 1.1" importer takes an XML file, or a zip holding `annotations.xml` at its root
-(CVAT's docs, "CVAT for images": "Uploaded file: an XML file or a ZIP file"). Import it into a
-CVAT task made from the same frames (`frame_NNNNNN.jpg`, 0-based: CVAT matches images by name).
+`export`: CVAT for images 1.1 XML, bare or zipped. CVAT's "CVAT 1.1" importer takes an XML
+file, or a zip holding `annotations.xml` at its root (CVAT's docs, "CVAT for images":
+"Uploaded file: an XML file or a ZIP file"). Import it into a CVAT task made from the same
+frames (`frame_NNNNNN.jpg`, 0-based: CVAT matches images by name).
+
+`push`: the masks as shapes of type "mask" in a task made from the surgery's video (or from
+its frames as `frame_NNNNNN` images), through CVAT's REST API with the official `cvat-sdk`
+(`pip install 'ssts-client[cvat]'`). Frame n of the video is the task's frame n. The push
+checks the task first (its frame count and size must be the video's), creates the arms'
+mask labels the task lacks, adds the new shapes and then deletes the ones it replaces: on
+each frame it pushes, the masks of the arms' labels whose source is "auto" (what a push or
+`cvat-cli task auto-annotate` left). A shape a labeller drew is "manual", and CVAT marks an
+"auto" shape that a labeller reshaped "semi-auto": both are kept.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from ._cvat_masks import MaskShape, frame_index, frame_name, read_export
 from ._http import atomic_file
 from .client import Client
+from .errors import ClientError
 from .exports import Frames
 
 ANNOTATIONS_NAME = "annotations.xml"
@@ -43,3 +59,236 @@ def export(
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
     return out
+
+
+# The colours of labelstudio.label_config's labels, so that an arm looks the same in both tools.
+ARM_COLOURS = ("#ff0000", "#0000ff", "#00c000", "#ff9900", "#cc00cc", "#00cccc")
+# Shapes per PATCH: a shape of a 760x570 frame carries a few hundred to a few thousand numbers.
+BATCH_SHAPES = 500
+OUR_SOURCE = "auto"
+
+
+class CvatError(ClientError):
+    """CVAT refused a call or cannot be reached, or the task cannot take the surgery's masks."""
+
+
+@dataclass(frozen=True)
+class PushResult:
+    """What a push changed in the task."""
+
+    task_id: int
+    frames: int
+    shapes_created: int
+    shapes_removed: int
+    labels_created: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "task_id": self.task_id,
+            "frames": self.frames,
+            "shapes_created": self.shapes_created,
+            "shapes_removed": self.shapes_removed,
+            "labels_created": self.labels_created,
+        }
+
+
+def push(
+    client: Client,
+    surgery_id: str,
+    *,
+    cvat_url: str,
+    task_id: int,
+    access_token: str | None = None,
+    user: str | None = None,
+    password: str | None = None,
+    frames: Frames = None,
+    segmentation_id: str | None = None,
+    batch_shapes: int = BATCH_SHAPES,
+) -> PushResult:
+    """Put the surgery's masks (the newest segmentation, or `segmentation_id`) into CVAT task
+    `task_id` as shapes of type "mask", one per frame and arm, replacing the shapes of an
+    earlier push on those frames (see the module's docstring).
+
+    Credentials: a personal access token (`access_token`), or `user` and `password`.
+
+    Raises:
+        CvatError: CVAT refused or cannot be reached, `cvat-sdk` is not installed, or the
+            task's frames are not the video's (then nothing is changed in CVAT).
+        ApiError: the SSTS server refused (no segmentation, bad frames, ...).
+    """
+    surgery = client.surgeries.get(surgery_id)
+    if surgery.video is None:
+        raise CvatError(f"surgery {surgery_id} has no video: upload it, segment it, then push")
+    with _connect(cvat_url, access_token, user, password) as cvat:
+        with _cvat_errors(cvat_url, f"task {task_id}"):
+            task = cvat.tasks.retrieve(task_id)
+            check_task_frames(task, task.get_meta(), surgery.video.info, surgery_id)
+        with tempfile.TemporaryDirectory(prefix="ssts-cvat-") as tmp:
+            xml = client.masks.download(
+                surgery_id, "cvat", Path(tmp) / "cvat.xml", frames=frames, segmentation_id=segmentation_id
+            )
+            exported = read_export(xml)
+        with _cvat_errors(cvat_url, f"task {task_id}"):
+            label_ids, created_labels = ensure_mask_labels(cvat, task, exported.labels)
+            replaced = replaced_shapes(task.get_annotations().shapes, set(label_ids.values()), exported.frames)
+            shapes = [_shape_request(m, label_ids[m.label]) for m in exported.masks]
+            _create_shapes(task, shapes, batch_shapes)
+            _delete_shapes(task, replaced)
+    return PushResult(task_id, len(exported.frames), len(shapes), len(replaced), created_labels)
+
+
+def check_task_frames(task: Any, meta: Any, video: dict[str, Any], surgery_id: str) -> None:
+    """Refuse a task whose frames are not the video's: another count, another size, or (a
+    task of images) images not named `frame_NNNNNN` in order."""
+    count, width, height = int(video["frame_count"]), int(video["width"]), int(video["height"])
+    fix = "make the task from the surgery's video as uploaded (every frame: no start, stop or step)"
+    if int(task.size) != count:
+        raise CvatError(
+            f"CVAT task {task.id} has {task.size} frames but surgery {surgery_id}'s video has {count}: {fix}"
+        )
+    images = task.data_original_chunk_type == "imageset"
+    for k, frame in enumerate(meta.frames if images else meta.frames[:1]):
+        if (int(frame.width), int(frame.height)) != (width, height):
+            raise CvatError(
+                f"CVAT task {task.id}'s frame {k} is {frame.width}x{frame.height} but the video's frames are "
+                f"{width}x{height}: {fix}"
+            )
+        if images and frame_index(frame.name) != k:
+            raise CvatError(
+                f"CVAT task {task.id}'s frame {k} is the image {frame.name!r}, not {frame_name(k)}: make the task "
+                "from the video, or from its frames named frame_NNNNNN.jpg (0-based) and sorted by name"
+            )
+
+
+def ensure_mask_labels(cvat: Any, task: Any, names: list[str]) -> tuple[dict[str, int], list[str]]:
+    """The task's label id of each name, after creating the mask labels it lacks (in the
+    task's project when it has one: a task of a project has the project's labels)."""
+    from cvat_sdk import models
+
+    have = {label.name: label for label in task.get_labels() if not getattr(label, "parent_id", None)}
+    for name in names:
+        kind = str(getattr(have[name], "type", "any")) if name in have else "mask"
+        if kind not in ("mask", "any"):
+            raise CvatError(
+                f"CVAT task {task.id}'s label {name!r} is of type {kind!r}; the masks need a label of type "
+                f"mask (or any): rename that label, or remove it so that the push creates a mask label"
+            )
+    missing = [name for name in names if name not in have]
+    if missing:
+        new = [
+            models.PatchedLabelRequest(name=name, type="mask", color=ARM_COLOURS[names.index(name) % len(ARM_COLOURS)])
+            for name in missing
+        ]
+        if task.project_id is not None:
+            cvat.projects.retrieve(task.project_id).update(models.PatchedProjectWriteRequest(labels=new))
+        else:
+            task.update(models.PatchedTaskWriteRequest(labels=new))
+        have = {label.name: label for label in task.get_labels() if not getattr(label, "parent_id", None)}
+    return {name: int(have[name].id) for name in names}, missing
+
+
+def replaced_shapes(shapes: Iterable[Any], label_ids: set[int], frames: Iterable[int]) -> list[Any]:
+    """The shapes a push replaces: masks of our labels with source "auto" on the pushed frames."""
+    pushed = set(frames)
+    return [
+        s for s in shapes
+        if s.label_id in label_ids and str(s.type) == "mask" and s.source == OUR_SOURCE and s.frame in pushed
+    ]
+
+
+def _shape_request(mask: MaskShape, label_id: int) -> Any:
+    from cvat_sdk import models
+
+    return models.LabeledShapeRequest(
+        type="mask", frame=mask.frame, label_id=label_id, points=mask.points(), source=OUR_SOURCE,
+        occluded=False, z_order=0, attributes=[],
+    )
+
+
+def _create_shapes(task: Any, shapes: Sequence[Any], batch: int) -> None:
+    """Add the shapes in batches; if a batch is refused, delete the batches already added."""
+    from cvat_sdk import models
+
+    added: list[Any] = []
+    try:
+        for i in range(0, len(shapes), batch):
+            data, _ = task.api.partial_update_annotations(
+                "create", task.id, patched_labeled_data_request=models.PatchedLabeledDataRequest(
+                    shapes=list(shapes[i : i + batch]), tags=[], tracks=[]
+                ),
+            )
+            added.extend(data.shapes)
+    except BaseException:
+        if added:
+            _delete_shapes(task, added)
+        raise
+
+
+def _delete_shapes(task: Any, shapes: Sequence[Any]) -> None:
+    """Delete shapes as `Task.remove_annotations` does: PATCH ?action=delete with the shapes."""
+    from cvat_sdk import models
+
+    if not shapes:
+        return
+    task.api.partial_update_annotations(
+        "delete", task.id, patched_labeled_data_request=models.PatchedLabeledDataRequest(
+            shapes=[models.LabeledShapeRequest(**s.to_dict()) for s in shapes], tags=[], tracks=[]
+        ),
+    )
+
+
+@contextlib.contextmanager
+def _connect(url: str, access_token: str | None, user: str | None, password: str | None) -> Iterator[Any]:
+    """A logged-in cvat_sdk Client (closed, and a password session logged out, at the end)."""
+    try:
+        from cvat_sdk import Client as CvatClient
+        from cvat_sdk.core.client import AccessTokenCredentials, PasswordCredentials
+    except ImportError as exc:
+        raise CvatError(f"pushing to CVAT needs cvat-sdk ({exc}): pip install 'ssts-client[cvat]'") from exc
+    if access_token:
+        credentials: Any = AccessTokenCredentials(access_token)
+    elif user and password:
+        credentials = PasswordCredentials(user, password)
+    else:
+        raise CvatError(
+            "no CVAT credentials: give a personal access token (--cvat-token or CVAT_ACCESS_TOKEN), "
+            "or a user and password (CVAT_USER and CVAT_PASSWORD)"
+        )
+    with _cvat_errors(url, "the login"):
+        cvat = CvatClient(url, check_server_version=False)
+    try:
+        with _cvat_errors(url, "the login"):
+            cvat.login(credentials)
+        yield cvat
+    finally:
+        with contextlib.suppress(Exception):
+            cvat.logout()
+        cvat.close()
+
+
+@contextlib.contextmanager
+def _cvat_errors(url: str, what: str) -> Iterator[None]:
+    """cvat_sdk's and urllib3's errors as one-line CvatErrors."""
+    import urllib3
+    from cvat_sdk.api_client import exceptions
+
+    try:
+        yield
+    except exceptions.ApiException as exc:
+        raise CvatError(f"CVAT at {url} answered {exc.status} ({what}): {_error_text(exc.body, exc.reason)}") from exc
+    except exceptions.OpenApiException as exc:
+        raise CvatError(
+            f"CVAT at {url} gave an answer ({what}) that cvat-sdk cannot read ({' '.join(str(exc).split())[:300]}); "
+            "use a cvat-sdk of the server's version"
+        ) from exc
+    except urllib3.exceptions.HTTPError as exc:
+        raise CvatError(f"cannot reach CVAT at {url} ({exc}); check --cvat-url") from exc
+
+
+def _error_text(body: Any, reason: Any) -> str:
+    """CVAT's error (DRF's `detail`, or its field errors), in one line."""
+    text = body.decode("utf-8", "replace") if isinstance(body, bytes) else str(body or "")
+    with contextlib.suppress(ValueError):
+        doc = json.loads(text)
+        text = str(doc.get("detail") or doc) if isinstance(doc, dict) else str(doc)
+    return " ".join(text.split())[:300] or str(reason)
