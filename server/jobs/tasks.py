@@ -33,6 +33,7 @@ from ssts_engine.segmentation import (
     checkpoint_from_bytes,
     checkpoint_to_bytes,
     dense_crf,
+    frame_confidence,
     profile,
     train,
 )
@@ -291,7 +292,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 tool = labels != 0
             else:  # one arm and no joint log: every tool pixel is its
                 labels = tool.astype(np.uint8)
-            score = _mean_probability(result.probability, tool)
+            score = frame_confidence(result.probability, tool)
             parts = split_labels(labels, len(arm_names))
             key = _put(ctx.storage, encode_label_png(labels), created)
             masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))

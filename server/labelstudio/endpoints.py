@@ -16,7 +16,9 @@ from ..auth.deps import LabelStudioOrg
 from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
 from ..deps import SessionDep, StorageDep
 from ..errors import InvalidRequest, problem_responses
+from ..surgeries.errors import SurgeryNotFound
 from . import service
+from .errors import ExtraParamsInvalid
 from .schemas import HealthResponse, Prediction, PredictRequest, PredictResponse, SetupRequest, SetupResponse
 
 router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
@@ -29,22 +31,36 @@ def health(_: LabelStudioOrg) -> HealthResponse:
     return HealthResponse(status="UP", model_class=service.MODEL_CLASS)
 
 
-@router.post("/setup", summary="Label Studio's connection of a project: the model version", responses=_ERRORS)
-def setup(body: SetupRequest, _: LabelStudioOrg) -> SetupResponse:
-    return SetupResponse(model_version=service.MODEL_FAMILY)
+@router.post(
+    "/setup",
+    summary="Label Studio's connection of a project: its extra_params kept, the model version answered",
+    description=(
+        "Label Studio calls it when a model is connected and before every batch of predictions. The answer is "
+        "the version `/predict` gives the project's tasks, so that Label Studio skips tasks already holding it."
+    ),
+    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, ExtraParamsInvalid,
+                                SurgeryNotFound),
+)
+def setup(body: SetupRequest, org: LabelStudioOrg, session: SessionDep) -> SetupResponse:
+    project = str(body.project) if body.project is not None else None
+    return SetupResponse(
+        model_version=service.setup(session, org, project, body.extra_params, body.label_schema)
+    )
 
 
 @router.post(
     "/predict",
     summary="Predictions of tasks from a labelstudio export, from the stored masks",
     description=(
-        "One prediction per task, in order. A task whose `data.surgery` / `data.frame` the token's "
+        "One prediction per task, in order. A task's surgery is the connection's `extra_params.surgery` or its "
+        "`data.surgery`; its frame `data.frame` or the one its image's file name gives. A task the token's "
         "organisation has no stored mask for gets an empty prediction (`result: []`), not an error."
     ),
     responses=_ERRORS,
 )
 def predict(body: PredictRequest, org: LabelStudioOrg, session: SessionDep, storage: StorageDep) -> PredictResponse:
-    predictions = service.predict(session, storage, org, body.tasks, body.label_config)
+    project = str(body.project) if body.project is not None else None
+    predictions = service.predict(session, storage, org, body.tasks, body.label_config, project)
     return PredictResponse(results=[Prediction.model_validate(p) for p in predictions])
 
 

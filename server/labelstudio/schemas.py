@@ -28,8 +28,15 @@ class PredictRequest(BaseModel):
 class Prediction(BaseModel):
     """One task's prediction, as in a task's `predictions` list (and the labelstudio export's)."""
 
-    model_version: str = Field(description="`ssts-segmentation-v{version}`; `ssts-segmentation` for no answer.")
-    score: float = Field(description="The frame's mean tool probability over its tool pixels; 0 for no answer.")
+    model_version: str = Field(
+        description="`ssts-segmentation-v{N}`, N the surgery's segmentation version; `ssts-segmentation` for no answer."
+    )
+    score: float | None = Field(
+        description=(
+            "The network's confidence in the frame's masks, 0..1, tool or no tool (Label Studio lists the lowest "
+            "first: the frames most worth a labeller's look); null for no answer."
+        )
+    )
     result: list[dict[str, Any]] = Field(description="Brush regions (brushlabels, RLE); empty for no answer.")
 
 
@@ -44,7 +51,15 @@ class SetupRequest(BaseModel):
 
     model_config = ConfigDict(extra="allow")
 
-    project: str | int | None = None
+    project: str | int | None = Field(default=None, description="Label Studio's `{project id}.{created timestamp}`.")
+    label_schema: str | None = Field(default=None, alias="schema", description="The project's labelling config.")
+    extra_params: Any = Field(
+        default=None,
+        description=(
+            'The connection\'s Extra params: `{"surgery": "<id>", "labels": {"<arm>": "<Label value>"}, '
+            '"frame_base": 0}`, each optional (docs/api.md, Label Studio ML backend).'
+        ),
+    )
 
 
 class SetupResponse(BaseModel):

@@ -1,20 +1,26 @@
 """Predictions for Label Studio tasks, read from stored masks: no model runs in a request.
 
-A task made by the labelstudio export names its frame in `data.surgery` and `data.frame`.
-Its prediction is the export's own (`exports.service.labelstudio_prediction`) from the
-newest segmentation of that surgery, through the same per-process encodings cache, so a
-batch costs a few queries per surgery and no PNG decoding once the encodings are cached.
+A task's surgery is the connection's (`extra_params.surgery`, kept from `/setup`) or the task's
+`data.surgery`; its frame is `data.frame` or the one its image names (`matching.frame_number`).
+Its prediction is the export's own (`exports.service.labelstudio_prediction`) from the newest
+segmentation of that surgery, through the same per-process encodings cache, so a batch costs a
+few queries per surgery and no PNG decoding once the encodings are cached. Each arm's region
+takes the project's Label for that arm (`BrushTarget.label_for`).
 
-A task this backend cannot answer (no such keys, a surgery that does not exist or is another
-organisation's, no segmentation yet, a frame not segmented) gets an empty prediction rather
-than an error: Label Studio drops the whole batch when a backend fails.
+`/setup` answers the model version the backend will answer with (`ssts-segmentation-v{N}` of the
+project's surgery), so Label Studio's "Retrieve predictions" skips tasks that already hold it.
+
+A task this backend cannot answer (no surgery or frame to be told, a surgery that does not exist
+or is another organisation's, no segmentation yet, a frame not segmented) gets an empty prediction
+of the model family's name rather than an error: Label Studio drops the whole batch when a
+backend fails, and asks again once a segmentation exists.
 """
 
 from __future__ import annotations
 
 import logging
 import uuid
-import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -26,55 +32,55 @@ from ..exports.store import SegmentationEncodings
 from ..storage import Storage
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import get_surgery
+from .matching import BrushTarget, ConnectionParams, brush_target, check_labels, connection_params, task_reference
+from .models import LabelStudioProject
+from .repository import LabelStudioProjectRepository
 
 MODEL_CLASS = "SstsStoredMasks"
-# The model version of /setup and of an empty prediction; a real one is `ssts-segmentation-v{n}`.
+# The model version of an unanswered task, and of /setup before any surgery is known.
 MODEL_FAMILY = "ssts-segmentation"
+DEFAULT_TARGET = BrushTarget(exports.LS_FROM_NAME, exports.LS_TO_NAME, "image", ())
 
 log = logging.getLogger("ssts.server.labelstudio")
 
 
 def empty_prediction() -> dict[str, Any]:
-    return {"model_version": MODEL_FAMILY, "score": 0.0, "result": []}
+    # No score: "no answer" is neither confident nor doubtful, and Label Studio sorts by score.
+    return {"model_version": MODEL_FAMILY, "score": None, "result": []}
 
 
-def task_frame(task: dict[str, Any]) -> tuple[uuid.UUID, int] | None:
-    """The (surgery, 0-based frame) a task names in `data.surgery` and `data.frame`, or None."""
-    data = task.get("data")
-    if not isinstance(data, dict):
-        return None
-    surgery, frame = data.get("surgery"), data.get("frame")
-    if isinstance(frame, str) and frame.isdigit():
-        frame = int(frame)
-    if not isinstance(surgery, str) or isinstance(frame, bool) or not isinstance(frame, int):
-        return None
+def setup(
+    session: Session, organisation: Organisation, project: str | None, extra_params: Any, label_config: str | None
+) -> str:
+    """Keep the connection's `extra_params` for the project; the model version `/predict` will answer.
+
+    Raises:
+        ExtraParamsInvalid: `extra_params` cannot be used (see `matching.connection_params`).
+        SurgeryNotFound: they name a surgery the organisation does not have.
+    """
+    params = connection_params(extra_params)
+    arms: Sequence[str] = ()
+    if params.surgery is not None:
+        surgery = get_surgery(session, organisation, params.surgery)
+        arms = [str(arm["name"]) for arm in surgery.description["robot"]["arms"]]
+    check_labels(brush_target(label_config, DEFAULT_TARGET), params, arms)
+    if project is None:
+        return model_version(session, organisation, params.surgery)
+    row = LabelStudioProjectRepository(session).get_or_add(organisation.id, project)
+    row.params = params.to_json()
+    row.surgery_id = params.surgery
+    return model_version(session, organisation, row.surgery_id or row.seen_surgery_id)
+
+
+def model_version(session: Session, organisation: Organisation, surgery_id: uuid.UUID | None) -> str:
+    """`ssts-segmentation-v{N}` of the surgery's newest segmentation; the family name without one."""
+    if surgery_id is None:
+        return MODEL_FAMILY
     try:
-        return uuid.UUID(surgery), frame
-    except ValueError:
-        return None
-
-
-def brush_names(label_config: str | None) -> tuple[str, str]:
-    """(from_name, to_name) of the project's first BrushLabels tag; the export's when there is none."""
-    default = (exports.LS_FROM_NAME, exports.LS_TO_NAME)
-    if not label_config:
-        return default
-    try:
-        root = ET.fromstring(label_config)  # expat does not fetch external entities
-    except ET.ParseError:
-        return default
-    for tag in root.iter("BrushLabels"):
-        name, to_name = tag.get("name"), tag.get("toName")
-        if name and to_name:
-            return name, to_name
-    return default
-
-
-def _renamed(prediction: dict[str, Any], names: tuple[str, str]) -> dict[str, Any]:
-    if names == (exports.LS_FROM_NAME, exports.LS_TO_NAME):
-        return prediction
-    result = [{**region, "from_name": names[0], "to_name": names[1]} for region in prediction["result"]]
-    return {**prediction, "result": result}
+        surgery = get_surgery(session, organisation, surgery_id)
+        return exports.labelstudio_model_version(exports.latest_segmentation(session, surgery, None).version)
+    except (SurgeryNotFound, NoSegmentation):
+        return MODEL_FAMILY
 
 
 def predict(
@@ -83,18 +89,21 @@ def predict(
     organisation: Organisation,
     tasks: list[dict[str, Any]],
     label_config: str | None = None,
+    project: str | None = None,
 ) -> list[dict[str, Any]]:
     """One prediction per task, in order: from the stored masks, or empty (see the module's doc).
 
-    The regions name the project's BrushLabels tag and its image (`label_config`), so a project
-    whose config names them otherwise than the export's shows them too.
+    The regions name the project's BrushLabels tag, its image and its Labels (`label_config`), so
+    a project whose config names them otherwise than the export's shows them too.
     """
-    names = brush_names(label_config)
+    target = brush_target(label_config, DEFAULT_TARGET)
+    row = LabelStudioProjectRepository(session).get(organisation.id, project) if project else None
+    params = connection_params(row.params) if row is not None else ConnectionParams()
     surgeries: dict[uuid.UUID, SegmentationEncodings | None] = {}
     predictions = []
     unanswered = 0
     for task in tasks:
-        ref = task_frame(task)
+        ref = task_reference(task, target.image_key, params)
         enc = None
         if ref is not None:
             if ref[0] not in surgeries:
@@ -104,11 +113,39 @@ def predict(
             unanswered += 1
             predictions.append(empty_prediction())
             continue
-        predictions.append(_renamed(exports.labelstudio_prediction(enc, ref[1]), names))
+        predictions.append(_for_project(exports.labelstudio_prediction(enc, ref[1]), target, params))
     if unanswered:
         log.info("labelstudio predict: %d of %d tasks without a stored mask got an empty prediction",
                  unanswered, len(tasks))
+    _remember_surgery(session, organisation, project, row, [s for s, enc in surgeries.items() if enc is not None])
     return predictions
+
+
+def _for_project(prediction: dict[str, Any], target: BrushTarget, params: ConnectionParams) -> dict[str, Any]:
+    """The export's prediction with the project's tag names and Labels; arms without a Label are left out."""
+    result = []
+    for region in prediction["result"]:
+        arm = region["value"]["brushlabels"][0]
+        label = target.label_for(arm, params.labels) if target.labels else arm
+        if label is None:
+            continue
+        result.append({
+            **region, "from_name": target.from_name, "to_name": target.to_name,
+            "value": {**region["value"], "brushlabels": [label]},
+        })
+    return {**prediction, "result": result}
+
+
+def _remember_surgery(
+    session: Session, organisation: Organisation, project: str | None, row: LabelStudioProject | None,
+    answered: list[uuid.UUID],
+) -> None:
+    """Keep the surgery a project's tasks named (when they named one), for `/setup`'s model version."""
+    if project is None or len(answered) != 1:
+        return
+    row = row or LabelStudioProjectRepository(session).get_or_add(organisation.id, project)
+    if row.seen_surgery_id != answered[0]:
+        row.seen_surgery_id = answered[0]
 
 
 def newest_encodings(

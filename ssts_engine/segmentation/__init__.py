@@ -5,7 +5,7 @@ from ._augment import AugmentConfig
 from .baselines import grabcut_baseline, grabcut_labels
 from .checkpoint import Checkpoint, checkpoint_from_bytes, checkpoint_to_bytes
 from .crf import CrfConfig, dense_crf, refine_probability
-from .inference import InferenceStats, SegmentedFrame, Segmenter
+from .inference import InferenceStats, SegmentedFrame, Segmenter, frame_confidence
 from .metrics import ConfusionCounts, MetricsAccumulator, RocCurve, SegmentationMetrics, confusion_counts, evaluate
 from .network import SstsFcn, load_resnet18_weights, parameter_count
 from .training import (
@@ -40,6 +40,7 @@ __all__ = [
     "confusion_counts",
     "dense_crf",
     "evaluate",
+    "frame_confidence",
     "grabcut_baseline",
     "grabcut_labels",
     "load_resnet18_weights",

@@ -33,6 +33,26 @@ class SegmentedFrame:
     mask: NDArray[np.uint8]
 
 
+# Pixels below this tool probability, and outside the mask, count as plainly background.
+CONTESTED_PROBABILITY = 0.05
+
+
+def frame_confidence(probability: NDArray[np.float32], tool: NDArray[np.bool_]) -> float:
+    """How sure the network is of a frame's mask, in 0..1 (1: certain), whether or not it shows a tool.
+
+    The mean of 2 max(p, 1 - p) - 1 over the contested pixels: those of the mask and those with some
+    tool probability. The plain background of a frame is left out, so it does not drown an
+    uncertain region; a frame where no pixel is contested is certain (1.0), tool or no tool.
+    """
+    if probability.shape != tool.shape:
+        raise SstsError(f"probability {probability.shape} and mask {tool.shape} must have one shape")
+    contested = tool | (probability >= CONTESTED_PROBABILITY)
+    if not contested.any():
+        return 1.0
+    p = probability[contested].astype(np.float64)
+    return float(np.clip(np.abs(2.0 * p - 1.0).mean(), 0.0, 1.0))
+
+
 @dataclass
 class InferenceStats:
     """Frames segmented so far and the seconds spent on them in the segmenter (resizing,

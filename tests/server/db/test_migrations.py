@@ -63,7 +63,8 @@ def test_downgrade_removes_everything_and_upgrade_rebuilds_it(empty_url: str) ->
 def test_the_revision_file_is_dated() -> None:
     names = sorted(p.name for p in (migrate.MIGRATIONS_DIR / "versions").glob("*.py"))
     assert names[:2] == ["2026_12_14_0001_initial.py", "2026_12_14_0002_segmentation_encodings.py"]
-    assert migrate.head_revision() == "0002"
+    # Files sort by date and number, and the newest is the head.
+    assert migrate.head_revision() == names[-1].split("_")[3]
 
 
 def test_server_start_up_migrates(empty_url: str, tmp_path: Path) -> None:

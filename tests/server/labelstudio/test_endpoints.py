@@ -24,7 +24,7 @@ from ..testclient import TestClient
 Headers = dict[str, str]
 ROUTES = [("get", "/labelstudio/health"), ("post", "/labelstudio/setup"), ("post", "/labelstudio/predict"),
           ("post", "/labelstudio/webhook")]
-EMPTY = {"model_version": "ssts-segmentation", "score": 0.0, "result": []}
+EMPTY = {"model_version": "ssts-segmentation", "score": None, "result": []}
 
 
 def token_of(headers: Headers) -> str:

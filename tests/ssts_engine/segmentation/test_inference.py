@@ -15,6 +15,7 @@ from ssts_engine.segmentation import (
     TrainingConfig,
     checkpoint_from_bytes,
     checkpoint_to_bytes,
+    frame_confidence,
     train,
 )
 from ssts_engine.segmentation._device import inference_precision
@@ -99,3 +100,27 @@ def test_bad_frames_and_settings_are_refused(checkpoint: Checkpoint) -> None:
         Segmenter(checkpoint, batch_size=0)
     with pytest.raises(SstsError, match="threshold"):
         Segmenter(checkpoint, threshold=1.5)
+
+
+def test_frame_confidence_is_high_for_a_clear_frame_with_or_without_a_tool() -> None:
+
+
+    empty = np.full((40, 50), 0.01, np.float32)
+    assert frame_confidence(empty, empty >= 0.5) == 1.0  # no tool, and sure of it: not the least certain
+    crisp = empty.copy()
+    crisp[10:20, 10:30] = 0.99
+    assert frame_confidence(crisp, crisp >= 0.5) == pytest.approx(0.98)
+    doubtful = empty.copy()
+    doubtful[10:20, 10:30] = 0.55  # a blob the network half believes, below the threshold
+    assert frame_confidence(doubtful, doubtful >= 0.75) == pytest.approx(0.10)
+    # Independent of how much plain background the frame has around the contested region.
+    wide = np.full((400, 500), 0.01, np.float32)
+    wide[10:20, 10:30] = 0.55
+    assert frame_confidence(wide, wide >= 0.75) == pytest.approx(0.10)
+
+
+def test_frame_confidence_checks_shapes() -> None:
+
+
+    with pytest.raises(SstsError, match="one shape"):
+        frame_confidence(np.zeros((4, 5), np.float32), np.zeros((5, 4), bool))

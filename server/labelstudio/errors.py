@@ -1,0 +1,19 @@
+"""Errors of the Label Studio ML backend."""
+
+from __future__ import annotations
+
+from ..errors import BadRequest
+
+
+class ExtraParamsInvalid(BadRequest):
+    """The model connection's `extra_params` cannot be used; Label Studio shows the detail."""
+
+    slug = "labelstudio-extra-params-invalid"
+    title = "The Label Studio connection's extra_params are invalid"
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(
+            f"{detail}. In Label Studio, the project's Settings -> Model -> the connection's Extra params take "
+            '{"surgery": "<surgery id>", "labels": {"<arm>": "<Label value>"}, "frame_base": 0}; every key is '
+            "optional"
+        )
