@@ -24,6 +24,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import cv2
 import numpy as np
@@ -44,7 +45,10 @@ def main() -> int:
     p.add_argument("--surgery", default="colon", choices=("phantom", "colon", "invivo"))
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--public-url", default="http://127.0.0.1:8000",
+                   help="the address the exports' links use: where the restarted server answers (default %(default)s)")
     args = p.parse_args()
+    public = urlsplit(args.public_url)
     out: Path = args.out.resolve()
     data, surgery_dir, exports, overlays = out / "data", out / "surgery", out / "exports", out / "overlays"
     for folder in (data, exports, overlays):
@@ -53,7 +57,9 @@ def main() -> int:
     step(f"generating a {args.surgery}-like surgery ({args.frames} frames) in {surgery_dir}")
     run("synth", "--preset", args.surgery, "--seed", str(args.seed), "--frames", str(args.frames),
         "--out", str(surgery_dir))
-    env = {**os.environ, "SSTS_DATA_DIR": str(data)}
+    # The demo's own server listens on a free port, but the exports' links name the address that
+    # `ssts serve` answers on after the demo, so that labelstudio.json keeps working.
+    env = {**os.environ, "SSTS_DATA_DIR": str(data), "SSTS_PUBLIC_URL": args.public_url.rstrip("/")}
     token = run("token", "create", "--org", "demo", "--name", "service-demo", env=env).strip().splitlines()[-1]
     with serve(env, data / "server.log") as url:
         step(f"server at {url} (SQLite, storage and job queue in {data})")
@@ -80,8 +86,13 @@ def main() -> int:
     for fmt, path in written.items():
         print(f"  {fmt:12s} {path}")
     print(f"overlays:        {overlays} ({len(drawn)} frames: {', '.join(p.name for p in drawn)})")
-    print(f"server data:     {data} (restart with: SSTS_DATA_DIR={data} {BIN / 'ssts'} serve)")
+    restart = (f"SSTS_DATA_DIR={data} SSTS_PUBLIC_URL={args.public_url.rstrip('/')} {BIN / 'ssts'} serve "
+               f"--host {public.hostname} --port {public.port or 80}")
+    print(f"server data:     {data}")
     print(f"token:           {token}")
+    print()
+    print(f"The images of labelstudio.json link to {args.public_url} (signed, valid for 7 days): they open while")
+    print(f"the server runs there. Start it on the demo's data with:\n  {restart}")
     return 0
 
 
