@@ -1,13 +1,16 @@
-"""Frames and masks for labelling tools: `/v1/surgeries/{id}/frames/...` and `/v1/surgeries/{id}/masks`."""
+"""Frames and masks for labelling tools: `/v1/surgeries/{id}/frames/...`, `.../frames.zip` and
+`/v1/surgeries/{id}/masks`."""
 
 from __future__ import annotations
 
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
+from starlette.responses import StreamingResponse
 
 from ..auth.deps import BearerToken, CurrentOrg, FrameReader
 from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
@@ -20,8 +23,17 @@ from ..segmentations.endpoints import SegmentationNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import frame_timestamps, get_surgery
 from . import service
-from .errors import ExportFormatUnknown, FrameSelectionInvalid, FramesNotSegmented, NoSegmentation, VideoMissing
-from .frames import encode_jpeg, read_frame
+from .archives import StagedFileResponse, stream_zip
+from .errors import (
+    ExportFormatUnknown,
+    FrameSelectionInvalid,
+    FramesNotSegmented,
+    NoSegmentation,
+    VideoMissing,
+    video_missing,
+)
+from .frames import encode_jpeg, iter_frames, read_frame
+from .labels import index_width
 from .links import frame_links, video_frame
 from .schemas import FrameLinks
 
@@ -30,6 +42,7 @@ router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["exports"])
 SegmentationQuery = Annotated[
     uuid.UUID | None, Query(description="A segmentation of the surgery; the newest when absent.")
 ]
+FRAMES_ZIP_DIGITS = 6  # frames.zip's names: `frame_000123.jpg`, as CVAT names a video's frames
 
 
 def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
@@ -57,6 +70,44 @@ def get_frame(
 
     body = service.FRAME_CACHE.body(("jpg", key, frame), build)
     return Response(body, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
+
+
+@router.get(
+    "/frames.zip",
+    summary="Frames of the video as JPEGs in a zip (0-based), streamed",
+    description="`frame_NNNNNN.jpg` per frame (quality 90; more digits when the video has a million frames "
+    "or more, so that names sort). A bearer token.",
+    responses={200: {"content": {"application/zip": {}}}, **_errors(VideoMissing, FrameSelectionInvalid)},
+    response_class=Response,
+)
+def get_frames_zip(
+    surgery_id: uuid.UUID,
+    org: CurrentOrg,
+    session: SessionDep,
+    storage: StorageDep,
+    frames: Annotated[
+        str | None, Query(description="0-based frames: 'a-b' (inclusive), '1,5,9', or absent for every frame.")
+    ] = None,
+) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    video = surgery.upload("video")
+    if video is None:
+        raise video_missing(surgery_id)
+    frame_count = int(video.info["frame_count"])
+    wanted = service.parse_selection(frames, frame_count) if frames is not None else list(range(frame_count))
+    timestamps = frame_timestamps(storage, video)
+    key, width = video.storage_key, index_width(frame_count, FRAMES_ZIP_DIGITS)
+
+    def members() -> Iterator[tuple[str, bytes]]:
+        with storage.local_path(key) as path:
+            for i, rgb in iter_frames(path, wanted, timestamps):
+                yield f"frame_{i:0{width}d}.jpg", encode_jpeg(rgb)
+
+    name = f"surgery-{surgery_id}-frames.zip"
+    return StreamingResponse(
+        stream_zip(members()), media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.get(
@@ -103,7 +154,7 @@ def post_frame_link(
 
 @router.get(
     "/masks",
-    summary="The masks as pre-annotations: png-zip, coco, labelstudio or cvat",
+    summary="The masks as pre-annotations: " + ", ".join(service.FORMATS),
     responses={
         200: {
             "content": {
@@ -112,7 +163,10 @@ def post_frame_link(
                 "application/xml": {},
             }
         },
-        **_errors(ExportFormatUnknown, FrameSelectionInvalid, NoSegmentation, SegmentationNotFound, FramesNotSegmented),
+        **_errors(
+            ExportFormatUnknown, FrameSelectionInvalid, NoSegmentation, SegmentationNotFound, FramesNotSegmented,
+            VideoMissing,
+        ),
     },
     response_class=Response,
 )
@@ -121,7 +175,7 @@ async def get_masks(
     request: Request,
     token: BearerToken,
     runtime: RuntimeDep,
-    format: Annotated[str, Query(description="png-zip, coco, labelstudio or cvat.")],
+    format: Annotated[str, Query(description=", ".join(service.FORMATS) + " (docs/api.md).")],
     frames: Annotated[
         str | None, Query(description="0-based frames: 'a-b' (inclusive), '1,5,9', or absent for all segmented.")
     ] = None,
@@ -155,10 +209,14 @@ class MasksQuery:
 def masks_response(runtime: Runtime, query: MasksQuery, base_url: str, *, build_missing: bool = True) -> Response:
     """The export (raises the route's ProblemErrors). Its one query reads no ORM object; a
     process that has not cached the segmentation's encodings loads them once.
-    `build_missing=False`: raise service.NotCached rather than load encodings or render a body."""
+    `build_missing=False`: raise service.NotCached rather than load encodings or render a body
+    (always for `dataset`, which decodes the video: never in the event loop)."""
     surgery_id, segmentation_id = query.surgery_id, query.segmentation_id
     source = service.export_source(runtime.engine, query.token, surgery_id, segmentation_id)
     fmt = service.check_format(query.format)
+    spec = service.FORMATS[fmt]
+    if spec.render is None and not build_missing:
+        raise service.NotCached
     encodings = service.source_encodings(
         runtime.sessions, runtime.storage, source, surgery_id, segmentation_id, build_missing=build_missing
     )
@@ -170,12 +228,15 @@ def masks_response(runtime: Runtime, query: MasksQuery, base_url: str, *, build_
     if fmt == "labelstudio" and query.links == "signed":
         signer = runtime.link_signer()
         signed = SignedLinks(signer, source.organisation_id, signer.expiry())
-    body = service.render(
-        fmt, encodings, wanted, surgery_id=surgery_id, base_url=base_url, links=signed, gzipped=query.gzipped,
-        build_missing=build_missing,
-    )
-    name = f"surgery-{surgery_id}-v{encodings.version}-{service.FILE_NAMES[fmt]}"
+    rendering = service.Rendering(encodings, wanted, surgery_id, base_url, signed, frame_count)
+    name = f"surgery-{surgery_id}-v{encodings.version}-{spec.file_name}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"', "Vary": "Accept-Encoding"}
+    if spec.render is None:
+        if video is None:
+            raise video_missing(surgery_id)
+        staged = service.write_dataset_file(runtime.sessions, runtime.storage, rendering)
+        return StagedFileResponse(staged, media_type=spec.media_type, headers=headers)  # PNGs: no gzip
+    body = service.render(fmt, rendering, gzipped=query.gzipped, build_missing=build_missing)
     if query.gzipped:
         headers["Content-Encoding"] = "gzip"
-    return Response(body, media_type=service.MEDIA_TYPES[fmt], headers=headers)
+    return Response(body, media_type=spec.media_type, headers=headers)

@@ -1,10 +1,12 @@
 """What the export and frame routes refuse, each with a detail that says what to fix."""
 
+import uuid
+
 from ..errors import BadRequest, Conflict
 
 
 class ExportFormatUnknown(BadRequest):
-    """`format` is not one of png-zip, coco, labelstudio, cvat."""
+    """`format` is not one of the export formats (`service.FORMATS`)."""
 
     slug = "export-format-unknown"
     title = "Unknown export format"
@@ -36,3 +38,7 @@ class VideoMissing(Conflict):
 
     slug = "video-missing"
     title = "The surgery has no video"
+
+
+def video_missing(surgery_id: uuid.UUID) -> VideoMissing:
+    return VideoMissing(f"surgery {surgery_id} has no video: upload one with PUT /v1/surgeries/{surgery_id}/video")

@@ -1,14 +1,17 @@
-"""One frame of a stored video, decoded by seeking to the keyframe before it.
+"""Frames of a stored video, decoded, and the image encodings of the exports.
 
 Frame `n` (0-based) is the n-th frame in presentation order, as `ssts_engine.io` numbers them;
-its timestamp is the one stored at upload. The decoder seeks to the keyframe at or before that
-timestamp and decodes forward to the frame whose timestamp matches, so one frame costs at most
-a GOP of decoding, not the whole video. Should the container not seek (or the frame not be found
-after the seek), the engine's streaming reader is the fallback.
+its timestamp is the one stored at upload. One frame: the decoder seeks to the keyframe at or
+before that timestamp and decodes forward to the frame whose timestamp matches, so one frame
+costs at most a GOP of decoding, not the whole video. Should the container not seek (or the
+frame not be found after the seek), the engine's streaming reader is the fallback. Many frames
+(`iter_frames`): one pass of the engine's streaming reader, unless they lie so far apart that
+seeking to each costs less.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import av
@@ -16,9 +19,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ssts_engine import io
+from ssts_engine import VideoError, io
 
 JPEG_QUALITY = 90
+# Frames decoded by one seek (up to a GOP; encoders default to 12-250): where the frames asked
+# for lie further apart on average, seeking to each decodes fewer frames than one pass.
+SEEK_COST_FRAMES = 60
 
 
 def read_frame(path: Path, index: int, timestamps: NDArray[np.float64]) -> NDArray[np.uint8]:
@@ -27,6 +33,40 @@ def read_frame(path: Path, index: int, timestamps: NDArray[np.float64]) -> NDArr
     if frame is None:
         frame = io.read_frames(path, [index])[index]
     return frame
+
+
+def iter_frames(
+    path: Path, indices: Sequence[int], timestamps: NDArray[np.float64]
+) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+    """(index, RGB uint8 (H, W, 3)) for each of `indices`, in ascending order, one frame in
+    memory at a time.
+
+    Raises:
+        VideoError: the video has fewer frames than asked for, or does not decode.
+    """
+    wanted = sorted(set(indices))
+    if not wanted:
+        return
+    if wanted[-1] + 1 > len(wanted) * SEEK_COST_FRAMES:
+        for index in wanted:
+            yield index, read_frame(path, index, timestamps)
+        return
+    pending = set(wanted)
+    for index, frame in io.iter_frames(path, wanted[0], wanted[-1] + 1):
+        if index in pending:
+            pending.discard(index)
+            yield index, np.asarray(frame, dtype=np.uint8)
+    if pending:
+        raise VideoError(f"{path}: frames {sorted(pending)[:10]} not found: the video has fewer frames")
+
+
+def encode_png(image: NDArray[np.uint8]) -> bytes:
+    """A lossless PNG of an (H, W) grey or (H, W, 3) RGB uint8 image."""
+    pixels = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+    ok, png = cv2.imencode(".png", pixels)
+    if not ok:
+        raise ValueError("PNG encoding of an image failed")
+    return bytes(png.tobytes())
 
 
 def encode_jpeg(rgb: NDArray[np.uint8]) -> bytes:

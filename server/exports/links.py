@@ -7,7 +7,7 @@ import datetime as dt
 from ..auth.links import LinkSigner, SignedLinks
 from ..jobs.errors import FrameNotFound
 from ..surgeries import models as surgery_models
-from .errors import VideoMissing
+from .errors import video_missing
 from .schemas import FrameLinks
 from .service import frame_path
 
@@ -21,7 +21,7 @@ def video_frame(surgery: surgery_models.Surgery, frame: int) -> surgery_models.U
     """
     video = surgery.upload("video")
     if video is None:
-        raise VideoMissing(f"surgery {surgery.id} has no video: upload one with PUT /v1/surgeries/{surgery.id}/video")
+        raise video_missing(surgery.id)
     frame_count = int(video.info["frame_count"])
     if not 0 <= frame < frame_count:
         raise FrameNotFound(f"the video has frames 0-{frame_count - 1} (0-based); there is no frame {frame}")

@@ -1,11 +1,13 @@
-"""The rules of the exports: which segmentation and frames, the per-frame encodings, the four formats.
+"""The rules of the exports: which segmentation and frames, the per-frame encodings, the formats.
 
 Performance: a segmentation never changes once saved (a re-run of its job makes a new row
 with a new id), so its per-frame encodings (the 0/255 PNG bytes, COCO, Label Studio and CVAT
 RLEs, the frame's score and timestamp) are computed once per process and kept in a small LRU
 cache keyed by the segmentation's id (`EncodingCache`); the rendered export bodies are cached
 too, keyed by (segmentation, format, frames, base URL). A request after the first for a
-segmentation decodes no PNG: it assembles (or returns) the body from the cache.
+segmentation decodes no PNG: it assembles (or returns) the body from the cache. The one format
+that carries the video's frames (`dataset`, hundreds of MB) is written to a staging file per
+request instead, never cached (`FORMATS`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, NoReturn
 
 import cv2
@@ -38,33 +41,53 @@ from ..errors import ProblemError
 from ..segmentations.endpoints import SegmentationNotFound
 from ..segmentations.models import Segmentation
 from ..segmentations.repository import SegmentationRepository
-from ..storage import Storage
+from ..storage import StagedObject, Storage
 from ..surgeries import models as surgery_models
 from ..surgeries.service import frame_timestamps, surgery_not_found
 from . import store
-from .errors import ExportFormatUnknown, FrameSelectionInvalid, FramesNotSegmented, NoSegmentation
+from .archives import zip_info
+from .cvat_formats import cvat_mask_zip, cvat_video_xml
+from .dataset import write_dataset
+from .errors import (
+    ExportFormatUnknown,
+    FrameSelectionInvalid,
+    FramesNotSegmented,
+    NoSegmentation,
+    video_missing,
+)
+from .labels import frame_name, index_width
 from .repository import ExportRepository, ExportSource
 from .store import FrameEncoding, SegmentationEncodings
-
-FORMATS = ("png-zip", "coco", "labelstudio", "cvat")
-MEDIA_TYPES = {
-    "png-zip": "application/zip",
-    "coco": "application/json",
-    "labelstudio": "application/json",
-    "cvat": "application/xml",
-}
-FILE_NAMES = {"png-zip": "masks.zip", "coco": "coco.json", "labelstudio": "labelstudio.json", "cvat": "cvat.xml"}
 
 # Label Studio: the names of the labelling config's tags (docs/api.md gives the config).
 LS_FROM_NAME = "tool"
 LS_TO_NAME = "image"
 TOOL_LABEL = "tool"  # the one category of a binary segmentation (saved before arms were told apart)
 ARM_LABELS = "arms"  # a segmentation's encoding: mask PNGs hold 0 background, i + 1 for arm i
+PNG_ZIP_DIGITS = 5  # png-zip's names: at least 5 digits, more when the video has more frames
 
 
-def frame_name(index: int) -> str:
-    """The name of a 0-based frame in every export: `frame_000123`."""
-    return f"frame_{index:06d}"
+@dataclass(frozen=True)
+class Rendering:
+    """What an export body is made of."""
+
+    enc: SegmentationEncodings
+    frames: list[int]  # 0-based, ascending
+    surgery_id: uuid.UUID
+    base_url: str
+    links: SignedLinks | None
+    frame_count: int  # the video's (file names and CVAT's task span it)
+
+
+@dataclass(frozen=True)
+class ExportFormat:
+    """A `format=` of GET .../masks. `render`: the body, cached (with its gzip form) by
+    `render`; None for the one format too large for the cache, which `write_dataset_file`
+    writes to a staging file per request and which needs the video."""
+
+    media_type: str
+    file_name: str
+    render: Callable[[Rendering], bytes] | None
 
 
 class EncodingCache:
@@ -169,10 +192,8 @@ def check_format(fmt: str) -> str:
     return fmt
 
 
-def select_frames(frames: str | None, segmented: Sequence[int], frame_count: int) -> list[int]:
-    """The 0-based frames an export covers: all segmented ones when `frames` is None."""
-    if frames is None:
-        return sorted(segmented)
+def parse_selection(frames: str, frame_count: int) -> list[int]:
+    """The 0-based frames of a `frames=` selection of a video of `frame_count` frames, ascending."""
     try:
         wanted = parse_frame_selection(frames, frame_count)
     except SstsError as exc:
@@ -183,6 +204,14 @@ def select_frames(frames: str | None, segmented: Sequence[int], frame_count: int
         ) from exc
     if not wanted:
         raise FrameSelectionInvalid(f"frames={frames!r} selects no frame", field="frames")
+    return sorted(set(wanted))
+
+
+def select_frames(frames: str | None, segmented: Sequence[int], frame_count: int) -> list[int]:
+    """The 0-based frames an export covers: all segmented ones when `frames` is None."""
+    if frames is None:
+        return sorted(segmented)
+    wanted = parse_selection(frames, frame_count)
     missing = sorted(set(wanted) - set(segmented))
     if missing:
         shown = ", ".join(str(i) for i in missing[:20]) + (", ..." if len(missing) > 20 else "")
@@ -191,7 +220,7 @@ def select_frames(frames: str | None, segmented: Sequence[int], frame_count: int
             "with a segment job whose params.frames include them, or choose segmented frames",
             missing=missing,
         )
-    return sorted(wanted)
+    return wanted
 
 
 def export_source(
@@ -316,64 +345,67 @@ def _png(mask255: NDArray[np.uint8]) -> bytes:
     return bytes(png.tobytes())
 
 
-def render(
-    fmt: str,
-    enc: SegmentationEncodings,
-    frames: list[int],
-    *,
-    surgery_id: uuid.UUID,
-    base_url: str,
-    links: SignedLinks | None = None,
-    gzipped: bool = False,
-    build_missing: bool = True,
-) -> bytes:
-    """The export body; cached per (segmentation, format, frames, base URL, links). `links`: sign
-    the labelstudio image URLs (their expiry is rounded, so bodies of one hour share a key).
+def render(fmt: str, rendering: Rendering, *, gzipped: bool = False, build_missing: bool = True) -> bytes:
+    """The export body of a format with a `render`; cached per (segmentation, format, frames,
+    the video's frame count, and for labelstudio the base URL and links). `links`: sign the
+    labelstudio image URLs (their expiry is rounded, so bodies of one hour share a key).
     `gzipped`: the body gzip-compressed, also cached, so a client that accepts gzip costs the
     server no compression and moves 1.8 (png-zip) to 5 (labelstudio) times fewer bytes.
     `build_missing=False`: raise NotCached rather than render a body that is not cached."""
-    if fmt == "labelstudio":
-        key: tuple[Any, ...] = (enc.segmentation_id, fmt, tuple(frames), base_url, links)
-    else:
-        key = (enc.segmentation_id, fmt, tuple(frames), "")
+    r = rendering
+    key: tuple[Any, ...] = (r.enc.segmentation_id, fmt, tuple(r.frames), r.frame_count)
+    key += (r.base_url, r.links) if fmt == "labelstudio" else ("",)
     if not build_missing:
         return CACHE.body((*key, "gzip") if gzipped else key, _not_cached)
     if gzipped:
-        return CACHE.body((*key, "gzip"), lambda: gzip.compress(
-            render(fmt, enc, frames, surgery_id=surgery_id, base_url=base_url, links=links),
-            compresslevel=6, mtime=0,
-        ))
-    builders: dict[str, Callable[[], bytes]] = {
-        "png-zip": lambda: _png_zip(enc, frames),
-        "coco": lambda: _coco(enc, frames, surgery_id),
-        "labelstudio": lambda: _labelstudio(enc, frames, surgery_id, base_url, links),
-        "cvat": lambda: _cvat(enc, frames, surgery_id),
-    }
-    return CACHE.body(key, builders[fmt])
+        return CACHE.body((*key, "gzip"), lambda: gzip.compress(render(fmt, r), compresslevel=6, mtime=0))
+    build = FORMATS[fmt].render
+    if build is None:
+        raise ValueError(f"format {fmt} is written to a file (write_dataset_file), not rendered")
+    return CACHE.body(key, lambda: build(r))
+
+
+def write_dataset_file(
+    sessions: SessionFactory, storage: Storage, rendering: Rendering
+) -> StagedObject:
+    """The `dataset` export written to a staging file, which the caller sends and discards
+    (VideoMissing when the surgery has no video). Nothing is left behind when it fails."""
+    with transaction(sessions) as session:
+        surgery = session.get(surgery_models.Surgery, rendering.surgery_id)
+        video = surgery.upload("video") if surgery is not None else None
+        if video is None:
+            raise video_missing(rendering.surgery_id)
+        key, timestamps = video.storage_key, frame_timestamps(storage, video)
+    staged = storage.stage()
+    try:
+        with storage.local_path(key) as path:
+            write_dataset(
+                staged.write, rendering.enc, rendering.frames, surgery_id=rendering.surgery_id, video=path,
+                timestamps=timestamps, frame_count=rendering.frame_count,
+            )
+    except BaseException:
+        staged.discard()
+        raise
+    return staged
 
 
 def _timestamps(enc: SegmentationEncodings, frames: list[int]) -> dict[str, float]:
     return {str(i): enc.frames[i].timestamp_s for i in frames}
 
 
-def _png_zip(enc: SegmentationEncodings, frames: list[int]) -> bytes:
+def _png_zip(enc: SegmentationEncodings, frames: list[int], frame_count: int) -> bytes:
+    width = index_width(frame_count, PNG_ZIP_DIGITS)
     buffer = _io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:  # PNGs are compressed
         for i in frames:
-            archive.writestr(_zip_info(f"{i:05d}.png"), enc.frames[i].png)
+            archive.writestr(zip_info(f"{i:0{width}d}.png"), enc.frames[i].png)
         index = {
             "segmentation_id": str(enc.segmentation_id),
             "frame_numbering": "0-based",
             "timestamps_s": _timestamps(enc, frames),
         }
-        archive.writestr(_zip_info("frames.json"), json.dumps(index, indent=1))
+        archive.writestr(zip_info("frames.json"), json.dumps(index, indent=1))
     return buffer.getvalue()
-
-
-def _zip_info(name: str) -> zipfile.ZipInfo:
-    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-    info.external_attr = 0o100644 << 16
-    return info
 
 
 def _coco(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) -> bytes:
@@ -433,8 +465,9 @@ def labelstudio_result(enc: SegmentationEncodings, index: int) -> list[dict[str,
     ]
 
 
-def labelstudio_model_version(enc: SegmentationEncodings) -> str:
-    return f"ssts-segmentation-v{enc.version}"
+def labelstudio_model_version(version: int) -> str:
+    """The model version of a segmentation version's predictions: the export's, the push's and the ML backend's."""
+    return f"ssts-segmentation-v{version}"
 
 
 def labelstudio_prediction(enc: SegmentationEncodings, index: int) -> dict[str, Any]:
@@ -442,8 +475,8 @@ def labelstudio_prediction(enc: SegmentationEncodings, index: int) -> dict[str, 
     export's and the ML backend's (server/labelstudio)."""
     score = enc.frames[index].score
     return {
-        "model_version": labelstudio_model_version(enc),
-        "score": score if score is not None else 0.0,
+        "model_version": labelstudio_model_version(enc.version),
+        "score": score,  # the network's confidence in the frame's mask (lowest: the first to check)
         "result": labelstudio_result(enc, index),
     }
 
@@ -509,3 +542,20 @@ def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
             })
     return bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True))
 
+
+# Every format, in one place: GET .../masks?format= takes these names (docs/api.md).
+FORMATS: dict[str, ExportFormat] = {
+    "png-zip": ExportFormat("application/zip", "masks.zip", lambda r: _png_zip(r.enc, r.frames, r.frame_count)),
+    "coco": ExportFormat("application/json", "coco.json", lambda r: _coco(r.enc, r.frames, r.surgery_id)),
+    "labelstudio": ExportFormat(
+        "application/json", "labelstudio.json",
+        lambda r: _labelstudio(r.enc, r.frames, r.surgery_id, r.base_url, r.links),
+    ),
+    "cvat": ExportFormat("application/xml", "cvat.xml", lambda r: _cvat(r.enc, r.frames, r.surgery_id)),
+    "cvat-mask": ExportFormat("application/zip", "cvat-mask.zip", lambda r: cvat_mask_zip(r.enc, r.frames)),
+    "cvat-video": ExportFormat(
+        "application/xml", "cvat-video.xml",
+        lambda r: cvat_video_xml(r.enc, r.frames, r.surgery_id, r.frame_count),
+    ),
+    "dataset": ExportFormat("application/zip", "dataset.zip", None),
+}

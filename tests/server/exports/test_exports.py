@@ -267,10 +267,10 @@ def _mask_keys(runtime: Runtime, segmentation_id: str) -> list[str]:
 def test_gzip_for_clients_that_accept_it(client: TestClient, auth: Headers, segmented: Segmented, fmt: str) -> None:
     url = f"/v1/surgeries/{segmented.surgery_id}/masks"
     identity = client.get(url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "identity"})
-    assert "content-encoding" not in identity.headers and identity.headers["vary"] == "Accept-Encoding"
+    assert "content-encoding" not in identity.headers and "Accept-Encoding" in identity.headers["vary"]
     with client.stream("GET", url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "gzip"}) as r:
         raw = b"".join(r.iter_raw())
-        assert r.headers["content-encoding"] == "gzip" and r.headers["vary"] == "Accept-Encoding"
+        assert r.headers["content-encoding"] == "gzip" and "Accept-Encoding" in r.headers["vary"]
         assert int(r.headers["content-length"]) == len(raw) < len(identity.content)
     assert gzip.decompress(raw) == identity.content
     refused = client.get(url, params={"format": fmt}, headers={**auth, "Accept-Encoding": "*, gzip;q=0"})
