@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import uvicorn
+from numpy.typing import NDArray
 from rich.console import Console
 
 from clients import Client, Job
@@ -182,3 +183,42 @@ def segmented(server: LiveServer, synthetic: SyntheticSurgeryFiles, description:
 def segmented_client(server: LiveServer, segmented: Segmented) -> Iterator[Client]:
     with Client(server.url, segmented.token) as c:
         yield c
+
+
+@dataclass
+class TwoArms:
+    """A surgery of two arms (the synthetic one's `left` and a copy, `right`) whose video is
+    uploaded, and a segmentation of frames 0-4 saved as label maps (0 background, 1 left,
+    2 right; `right` absent from frame 3), kept here as the truth to compare with."""
+
+    token: str
+    surgery_id: str
+    segmentation_id: str
+    labels: list[str]
+    label_maps: dict[int, NDArray[np.uint8]]
+    width: int
+    height: int
+    frame_count: int
+
+
+@pytest.fixture(scope="session")
+def two_arms(server: LiveServer, synthetic: SyntheticSurgeryFiles, description: dict[str, Any]) -> TwoArms:
+    left = description["robot"]["arms"][0]
+    right = {**left, "name": "right", "joints": {k: f"right.{k}" for k in left["joints"]}}
+    doc = {**description, "robot": {**description["robot"], "arms": [left, right]}}
+    token = server.token()
+    with Client(server.url, token) as client:
+        surgery = client.surgeries.create(doc)
+        video = client.surgeries.upload_video(surgery.id, synthetic.video)
+    height, width = int(video.info["height"]), int(video.info["width"])
+    maps = {}
+    for i in range(5):
+        label_map = build_mask(i, height, width).astype(np.uint8)
+        if i != 3:
+            top = 3 * height // 4
+            band = np.zeros((height, width), dtype=bool)
+            band[top : top + 20, 10 + 5 * i : 60 + 5 * i] = True
+            label_map[band & (label_map == 0)] = 2
+        maps[i] = label_map
+    sid = save_segmentation(server.runtime, surgery.id, maps, encoding="arms")
+    return TwoArms(token, surgery.id, sid, ["left", "right"], maps, width, height, int(video.info["frame_count"]))

@@ -1,4 +1,4 @@
-"""Small real HTTP servers standing in for services that cannot run here (Label Studio) or for
+"""Small real HTTP servers standing in for services that cannot run here (Label Studio, CVAT) or for
 a connection that breaks mid-answer: a stdlib ThreadingHTTPServer that records each request
 and answers what a handler returns."""
 
@@ -83,7 +83,7 @@ class StubServer:
                     out += self.rfile.read(size)
                     self.rfile.readline()
 
-            do_GET = do_POST = do_PUT = do_DELETE = _serve  # noqa: N815 (http.server's names)
+            do_GET = do_POST = do_PUT = do_PATCH = do_DELETE = _serve  # noqa: N815 (http.server's names)
 
             def log_message(self, format: str, *args: Any) -> None:
                 pass
