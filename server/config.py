@@ -115,6 +115,13 @@ class Settings(BaseSettings):
         description="How long a signed link (in the labelstudio export, or POST .../link) stays valid, in seconds.",
     )
 
+    labelstudio_max_tasks: int = Field(
+        default=5000, ge=1, le=100_000,
+        description=(
+            "Tasks one Label Studio ML backend /predict call may hold (its answer streams, tens of kB a task); "
+            "more is refused with 413."
+        ),
+    )
     public_url: str | None = Field(
         default=None,
         description=(

@@ -8,18 +8,21 @@ the database and the encodings cache only.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import APIRouter
+from fastapi.responses import StreamingResponse
 
 from ..auth.deps import LabelStudioOrg
 from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
-from ..deps import SessionDep, StorageDep
+from ..deps import SessionDep, SettingsDep, StorageDep
 from ..errors import InvalidRequest, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
-from .errors import ExtraParamsInvalid
-from .schemas import HealthResponse, Prediction, PredictRequest, PredictResponse, SetupRequest, SetupResponse
+from .errors import ExtraParamsInvalid, TooManyTasks
+from .schemas import HealthResponse, PredictRequest, PredictResponse, SetupRequest, SetupResponse
 
 router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
 
@@ -56,12 +59,31 @@ def setup(body: SetupRequest, org: LabelStudioOrg, session: SessionDep) -> Setup
         "`data.surgery`; its frame `data.frame` or the one its image's file name gives. A task the token's "
         "organisation has no stored mask for gets an empty prediction (`result: []`), not an error."
     ),
-    responses=_ERRORS,
+    response_model=PredictResponse,
+    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, TooManyTasks),
 )
-def predict(body: PredictRequest, org: LabelStudioOrg, session: SessionDep, storage: StorageDep) -> PredictResponse:
+def predict(
+    body: PredictRequest, org: LabelStudioOrg, session: SessionDep, storage: StorageDep, settings: SettingsDep
+) -> StreamingResponse:
+    limit = settings.labelstudio_max_tasks
+    if len(body.tasks) > limit:
+        raise TooManyTasks(
+            f"{len(body.tasks)} tasks in one request; this server answers at most {limit} "
+            "(SSTS_LABELSTUDIO_MAX_TASKS): select fewer tasks in Label Studio's Data Manager before "
+            "\"Retrieve predictions\", or push the predictions with `ssts-client labelstudio push`",
+            limit=limit,
+        )
     project = str(body.project) if body.project is not None else None
     predictions = service.predict(session, storage, org, body.tasks, body.label_config, project)
-    return PredictResponse(results=[Prediction.model_validate(p) for p in predictions])
+    # Streamed a prediction at a time (each tens of kB of RLE): memory stays that of one, whatever the batch.
+    return StreamingResponse(_results_json(predictions), media_type="application/json")
+
+
+def _results_json(predictions: Iterator[dict[str, Any]]) -> Iterator[bytes]:
+    yield b'{"results":['
+    for k, prediction in enumerate(predictions):
+        yield (b"," if k else b"") + json.dumps(prediction, separators=(",", ":")).encode()
+    yield b"]}"
 
 
 @router.post("/webhook", summary="Label Studio's events (annotations, training): acknowledged", responses=_ERRORS)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import BadRequest
+from ..errors import BadRequest, PayloadTooLarge
 
 
 class ExtraParamsInvalid(BadRequest):
@@ -17,3 +17,10 @@ class ExtraParamsInvalid(BadRequest):
             '{"surgery": "<surgery id>", "labels": {"<arm>": "<Label value>"}, "frame_base": 0}; every key is '
             "optional"
         )
+
+
+class TooManyTasks(PayloadTooLarge):
+    """A `/predict` call with more tasks than `SSTS_LABELSTUDIO_MAX_TASKS`."""
+
+    slug = "labelstudio-too-many-tasks"
+    title = "Too many tasks in one prediction request"

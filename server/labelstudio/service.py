@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -90,18 +90,20 @@ def predict(
     tasks: list[dict[str, Any]],
     label_config: str | None = None,
     project: str | None = None,
-) -> list[dict[str, Any]]:
+) -> Iterator[dict[str, Any]]:
     """One prediction per task, in order: from the stored masks, or empty (see the module's doc).
 
-    The regions name the project's BrushLabels tag, its image and its Labels (`label_config`), so
-    a project whose config names them otherwise than the export's shows them too.
+    Every query is made before this returns; the predictions are then built one at a time from
+    the (cached) encodings as the iterator is read, so a large batch's answer can stream out in
+    bounded memory after the request's session has closed. The regions name the project's
+    BrushLabels tag, its image and its Labels (`label_config`), so a project whose config names
+    them otherwise than the export's shows them too.
     """
     target = brush_target(label_config, DEFAULT_TARGET)
     row = LabelStudioProjectRepository(session).get(organisation.id, project) if project else None
     params = connection_params(row.params) if row is not None else ConnectionParams()
     surgeries: dict[uuid.UUID, SegmentationEncodings | None] = {}
-    predictions = []
-    unanswered = 0
+    answers: list[tuple[SegmentationEncodings, int] | None] = []
     for task in tasks:
         ref = task_reference(task, target.image_key, params)
         enc = None
@@ -109,16 +111,16 @@ def predict(
             if ref[0] not in surgeries:
                 surgeries[ref[0]] = newest_encodings(session, storage, organisation, ref[0])
             enc = surgeries[ref[0]]
-        if ref is None or enc is None or ref[1] not in enc.frames:
-            unanswered += 1
-            predictions.append(empty_prediction())
-            continue
-        predictions.append(_for_project(exports.labelstudio_prediction(enc, ref[1]), target, params))
+        answers.append((enc, ref[1]) if ref is not None and enc is not None and ref[1] in enc.frames else None)
+    unanswered = answers.count(None)
     if unanswered:
         log.info("labelstudio predict: %d of %d tasks without a stored mask got an empty prediction",
                  unanswered, len(tasks))
     _remember_surgery(session, organisation, project, row, [s for s, enc in surgeries.items() if enc is not None])
-    return predictions
+    return (
+        _for_project(exports.labelstudio_prediction(*answer), target, params) if answer else empty_prediction()
+        for answer in answers
+    )
 
 
 def _for_project(prediction: dict[str, Any], target: BrushTarget, params: ConnectionParams) -> dict[str, Any]:

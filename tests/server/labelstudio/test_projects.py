@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from label_studio_converter.brush import decode_rle
 
+from server.app import create_app
+from server.config import Settings
 from server.labelstudio.matching import frame_number
 
 from ..exports.conftest import Segmented
-from ..exports.test_arms import two_arms  # noqa: F401  (the fixture)
+from ..exports.conftest import two_arms  # noqa: F401  (the fixture)
 from ..helpers import assert_problem
 from ..testclient import TestClient
 
@@ -150,3 +152,17 @@ def test_score_is_confidence_not_the_absence_of_a_tool(
     tool_free, unanswered = predict(client, auth, tasks)
     assert tool_free["result"] == [] and tool_free["score"] == pytest.approx(0.55)  # the stored confidence
     assert unanswered["score"] is None  # no answer: neither sure nor doubtful
+
+
+def test_a_batch_over_the_cap_is_refused_and_one_within_it_streams(
+    settings: Settings, client: TestClient, auth: Headers, segmented: Segmented
+) -> None:
+    with TestClient(create_app(settings.model_copy(update={"labelstudio_max_tasks": 4}))) as capped:
+        tasks = [{"data": {"surgery": segmented.surgery_id, "frame": i}} for i in (0, 1, 2, 3)]
+        within = capped.post("/labelstudio/predict", json={"tasks": tasks}, headers=auth)
+        assert within.status_code == 200 and within.headers["content-type"] == "application/json"
+        assert "content-length" not in within.headers  # streamed
+        assert within.json()["results"] == predict(client, auth, tasks)
+        over = capped.post("/labelstudio/predict", json={"tasks": [*tasks, tasks[0]]}, headers=auth)
+        problem = assert_problem(over, 413, "labelstudio-too-many-tasks", "5 tasks", "at most 4")
+        assert problem["limit"] == 4
