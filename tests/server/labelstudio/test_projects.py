@@ -15,8 +15,7 @@ from server.app import create_app
 from server.config import Settings
 from server.labelstudio.matching import frame_number
 
-from ..exports.conftest import Segmented
-from ..exports.conftest import two_arms  # noqa: F401  (the fixture)
+from ..exports.conftest import Segmented, two_arms  # noqa: F401  (two_arms: the fixture)
 from ..helpers import assert_problem
 from ..testclient import TestClient
 
