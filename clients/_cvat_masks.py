@@ -68,13 +68,15 @@ def read_export(path: str | os.PathLike[str]) -> ExportedMasks:
         frames[frame] = (int(image.attrib["width"]), int(image.attrib["height"]))
         for mask in image.iterfind("mask"):
             a = mask.attrib
-            masks.append(MaskShape(
-                frame=frame,
-                label=a["label"],
-                counts=tuple(int(c) for c in a["rle"].split(",")),
-                left=int(a["left"]),
-                top=int(a["top"]),
-                width=int(a["width"]),
-                height=int(a["height"]),
-            ))
+            masks.append(
+                MaskShape(
+                    frame=frame,
+                    label=a["label"],
+                    counts=tuple(int(c) for c in a["rle"].split(",")),
+                    left=int(a["left"]),
+                    top=int(a["top"]),
+                    width=int(a["width"]),
+                    height=int(a["height"]),
+                )
+            )
     return ExportedMasks(labels, frames, masks)

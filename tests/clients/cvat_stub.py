@@ -53,19 +53,40 @@ class CvatTask:
 
     def add_label(self, name: str, type: str = "mask", color: str = "#808080") -> int:
         label_id = self.new_id()
-        self.labels.append(models.Label._from_openapi_data(
-            name=name, id=label_id, color=color, type=type, attributes=[], sublabels=[], has_parent=False,
-            task_id=None if self.project_id else self.id, project_id=self.project_id,
-        ))
+        self.labels.append(
+            models.Label._from_openapi_data(
+                name=name,
+                id=label_id,
+                color=color,
+                type=type,
+                attributes=[],
+                sublabels=[],
+                has_parent=False,
+                task_id=None if self.project_id else self.id,
+                project_id=self.project_id,
+            )
+        )
         return label_id
 
     def add_shape(self, label_id: int, frame: int, source: str, points: list[float] | None = None) -> int:
         shape_id = self.new_id()
-        self.shapes.append(models.LabeledShape._from_openapi_data(
-            type="mask", label_id=label_id, frame=frame, points=points or [0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
-            id=shape_id, source=source, occluded=False, z_order=0, rotation=0.0, outside=False, group=0,
-            attributes=[], elements=[],
-        ))
+        self.shapes.append(
+            models.LabeledShape._from_openapi_data(
+                type="mask",
+                label_id=label_id,
+                frame=frame,
+                points=points or [0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+                id=shape_id,
+                source=source,
+                occluded=False,
+                z_order=0,
+                rotation=0.0,
+                outside=False,
+                group=0,
+                attributes=[],
+                elements=[],
+            )
+        )
         return shape_id
 
 
@@ -126,16 +147,26 @@ class CvatStub:
         return models.TaskRead._from_openapi_data(
             jobs=models.JobsSummary._from_openapi_data(completed=0, validation=0, count=1),
             labels=models.LabelsSummary._from_openapi_data(url=f"{self.url}/api/labels?task_id={t.id}"),
-            id=t.id, name="surgery", size=t.size, project_id=t.project_id, organization=None,
-            data_original_chunk_type=t.chunk_type, data_compressed_chunk_type=t.chunk_type,
-            mode="interpolation" if t.chunk_type == "video" else "annotation", dimension="2d",
+            id=t.id,
+            name="surgery",
+            size=t.size,
+            project_id=t.project_id,
+            organization=None,
+            data_original_chunk_type=t.chunk_type,
+            data_compressed_chunk_type=t.chunk_type,
+            mode="interpolation" if t.chunk_type == "video" else "annotation",
+            dimension="2d",
         )
 
     def _project_read(self) -> Any:
         return models.ProjectRead._from_openapi_data(
             tasks=models.TasksSummary._from_openapi_data(count=1),
-            labels=models.LabelsSummary._from_openapi_data(url=f"{self.url}/api/labels?project_id={self.task.project_id}"),
-            id=self.task.project_id, name="project", organization=None,
+            labels=models.LabelsSummary._from_openapi_data(
+                url=f"{self.url}/api/labels?project_id={self.task.project_id}"
+            ),
+            id=self.task.project_id,
+            name="project",
+            organization=None,
         )
 
     def _meta(self) -> Any:
@@ -147,8 +178,13 @@ class CvatStub:
             for name in names
         ]
         return models.DataMetaRead._from_openapi_data(
-            chunks_updated_date=dt.datetime(2026, 1, 1, tzinfo=dt.UTC), frames=frames, deleted_frames=[],
-            size=t.size, start_frame=0, stop_frame=t.size - 1, frame_filter="",
+            chunks_updated_date=dt.datetime(2026, 1, 1, tzinfo=dt.UTC),
+            frames=frames,
+            deleted_frames=[],
+            size=t.size,
+            start_frame=0,
+            stop_frame=t.size - 1,
+            frame_filter="",
         )
 
     def _labels(self, request: Request, query: dict[str, str]) -> Reply:
