@@ -15,16 +15,22 @@ labels and shapes.
 from __future__ import annotations
 
 import datetime as dt
+import io
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
+import PIL.Image
 from cvat_sdk import models
 from cvat_sdk.api_client import Configuration
 from cvat_sdk.api_client.model_utils import to_json, validate_and_convert_types
 
 from .stubs import Reply, Request, StubServer
+
+UPDATED = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
+CHUNK_FRAMES = 8
 
 
 def parse_as(model: Any, doc: Any) -> Any:
@@ -127,6 +133,7 @@ class CvatStub:
                 models.PatchedProjectWriteRequest, "project"
             ),
             ("GET", f"/api/tasks/{self.task.id}/data/meta"): lambda r, q: self._json(self._meta()),
+            ("GET", f"/api/tasks/{self.task.id}/data/"): self._chunk,
             ("GET", "/api/labels"): self._labels,
             ("GET", f"/api/tasks/{self.task.id}/annotations/"): lambda r, q: self._json(self._annotations()),
             ("PATCH", f"/api/tasks/{self.task.id}/annotations/"): self._patch_annotations,
@@ -150,6 +157,8 @@ class CvatStub:
             id=t.id,
             name="surgery",
             size=t.size,
+            updated_date=UPDATED,
+            data_chunk_size=CHUNK_FRAMES,
             project_id=t.project_id,
             organization=None,
             data_original_chunk_type=t.chunk_type,
@@ -178,7 +187,7 @@ class CvatStub:
             for name in names
         ]
         return models.DataMetaRead._from_openapi_data(
-            chunks_updated_date=dt.datetime(2026, 1, 1, tzinfo=dt.UTC),
+            chunks_updated_date=UPDATED,
             frames=frames,
             deleted_frames=[],
             size=t.size,
@@ -186,6 +195,21 @@ class CvatStub:
             stop_frame=t.size - 1,
             frame_filter="",
         )
+
+    def _chunk(self, request: Request, query: dict[str, str]) -> Reply:
+        """An image task's chunk (what cvat-sdk's TaskDataset reads frames from): a zip of
+        the chunk's frames as JPEGs, in frame order; black, of the task's size."""
+        t = self.task
+        if t.chunk_type != "imageset" or query.get("type") != "chunk" or t.image_names is None:
+            return Reply.json(400, {"detail": f"no such chunk: {query}"})
+        first = int(query["number"]) * CHUNK_FRAMES
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as archive:
+            for name in t.image_names[first : first + CHUNK_FRAMES]:
+                jpeg = io.BytesIO()
+                PIL.Image.new("RGB", (t.width, t.height)).save(jpeg, "JPEG")
+                archive.writestr(name, jpeg.getvalue())
+        return Reply(200, buffer.getvalue(), content_type="application/zip")
 
     def _labels(self, request: Request, query: dict[str, str]) -> Reply:
         if query.get("task_id") != str(self.task.id):

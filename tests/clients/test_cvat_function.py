@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import PIL.Image
 import pytest
+from cvat_cli.__main__ import main as cvat_cli_main
 from cvat_sdk import models
 from cvat_sdk.auto_annotation import BadFunctionError
 from cvat_sdk.auto_annotation.driver import _AnnotationMapper
@@ -24,6 +26,7 @@ from clients._cvat_masks import frame_index
 from clients.cvat_function import create
 
 from .conftest import LiveServer, TwoArms
+from .cvat_stub import CvatStub, CvatTask
 
 
 @dataclass(frozen=True)
@@ -118,3 +121,43 @@ def test_create_takes_cvat_clis_parameters(
         surgery=two_arms.surgery_id, ssts_url=server.url, segmentation=two_arms.segmentation_id, skip_unsegmented=True
     )
     assert skipping.detect(Context("frame_000009.jpg"), _image(two_arms)) == []
+
+
+def test_cvat_cli_auto_annotate_with_the_function_module(
+    server: LiveServer, two_arms: TwoArms, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The documented command, run by cvat-cli's own `main` against the CVAT stand-in: cvat-cli
+    loads the module, passes the -p parameters to `create`, reads the task's frames from its
+    chunks (images named frame_NNNNNN.jpg), and uploads what `detect` answered."""
+    monkeypatch.setenv("SSTS_TOKEN", two_arms.token)
+    monkeypatch.setenv("CVAT_ACCESS_TOKEN", "pat-3")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # cvat-sdk's cache of the task's chunks
+    names = [f"frame_{i:06d}.jpg" for i in range(two_arms.frame_count)]
+    task = CvatTask(7, two_arms.frame_count, two_arms.width, two_arms.height, "imageset", names)
+    for name in two_arms.labels:
+        task.add_label(name)
+    with CvatStub(task) as cvat:
+        status = cvat_cli_main([
+            "--server-host", cvat.url, "task", "auto-annotate", "7",
+            "--function-module", "clients.cvat_function",
+            "-p", f"surgery=str:{two_arms.surgery_id}", "-p", f"ssts_url=str:{server.url}",
+            "-p", "skip_unsegmented=bool:true",
+        ])  # fmt: skip
+    assert status == 0 and cvat.invalid == []
+    names_by_id = {int(lb.id): str(lb.name) for lb in task.labels}
+    decoded = {
+        (int(s.frame), names_by_id[int(s.label_id)]): decode_mask(
+            s.points, image_width=two_arms.width, image_height=two_arms.height
+        )
+        for s in task.shapes
+    }
+    truth = {
+        (i, name): two_arms.label_maps[i] == k + 1
+        for i in range(5)
+        for k, name in enumerate(two_arms.labels)
+        if (two_arms.label_maps[i] == k + 1).any()
+    }
+    assert sorted(decoded) == sorted(truth)  # frames 5-29 are not segmented: skipped, left empty
+    for key, mask in truth.items():
+        assert np.array_equal(decoded[key], mask), key
+    assert {s.source for s in task.shapes} == {"auto"}
