@@ -133,6 +133,8 @@ def push(
             replaced = replaced_shapes(task.get_annotations().shapes, set(label_ids.values()), exported.frames)
             shapes = [_shape_request(m, label_ids[m.label]) for m in exported.masks]
             _create_shapes(task, shapes, batch_shapes)
+        # The new masks are in: a failure now leaves the earlier ones too, which a push again removes.
+        with _cvat_errors(cvat_url, f"task {task_id}, removing the earlier masks; push again to remove them"):
             _delete_shapes(task, replaced)
     return PushResult(task_id, len(exported.frames), len(shapes), len(replaced), created_labels)
 
@@ -243,6 +245,7 @@ def _connect(url: str, access_token: str | None, user: str | None, password: str
     try:
         from cvat_sdk import Client as CvatClient
         from cvat_sdk.core.client import AccessTokenCredentials, PasswordCredentials
+        from cvat_sdk.core.exceptions import InvalidHostException
     except ImportError as exc:
         raise CvatError(f"pushing to CVAT needs cvat-sdk ({exc}): pip install 'ssts-client[cvat]'") from exc
     if access_token:
@@ -254,8 +257,10 @@ def _connect(url: str, access_token: str | None, user: str | None, password: str
             "no CVAT credentials: give a personal access token (--cvat-token or CVAT_ACCESS_TOKEN), "
             "or a user and password (CVAT_USER and CVAT_PASSWORD)"
         )
-    with _cvat_errors(url, "the login"):
+    try:
         cvat = CvatClient(url, check_server_version=False)
+    except InvalidHostException as exc:
+        raise CvatError(f"CVAT's address {url!r}: {exc}") from exc
     try:
         with _cvat_errors(url, "the login"):
             cvat.login(credentials)

@@ -237,3 +237,5 @@ def test_cli_push_and_its_errors(
     assert "error: no CVAT credentials" in capsys.readouterr().err
     assert run([*base, "--cvat-url", "http://127.0.0.1:9", "--task", "7", "--cvat-token", "x"]) == 1
     assert "error: cannot reach CVAT at http://127.0.0.1:9" in capsys.readouterr().err
+    assert run([*base, "--cvat-url", "ftp://cvat", "--task", "7", "--cvat-token", "x"]) == 1
+    assert "error: CVAT's address 'ftp://cvat': Invalid url schema 'ftp'" in capsys.readouterr().err
