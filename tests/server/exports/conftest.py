@@ -7,8 +7,10 @@ test_pipeline.py makes one through the job machinery too.
 
 from __future__ import annotations
 
+import copy
 import uuid
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,6 +27,7 @@ from ..testclient import TestClient
 
 Headers = dict[str, str]
 SEGMENTED = (0, 1, 2, 3, 5, 8, 13)  # frame 5 has an empty mask, frame 8 a full one
+ARM_FRAMES = (0, 1, 2, 5)  # of `two_arms`: frame 5 has no tool at all, frame 2 the right arm only
 
 
 @dataclass
@@ -100,3 +103,31 @@ def segmented(client: TestClient, auth: Headers, video_surgery: str, runtime: Ru
     masks = {i: build_mask(i, height, width) for i in SEGMENTED}
     segmentation_id = save_segmentation(runtime, video_surgery, masks)
     return Segmented(video_surgery, segmentation_id, masks, width, height, count)
+
+
+@pytest.fixture
+def two_arms(client: TestClient, auth: Headers, description: dict[str, Any], inputs: Inputs, runtime: Runtime) -> Any:
+    """A surgery with arms "left" and "right", its video, and label maps of `ARM_FRAMES`:
+    (surgery id, {frame: label map}, height, width)."""
+    doc = copy.deepcopy(description)
+    right = copy.deepcopy(doc["robot"]["arms"][0])
+    right["name"] = "right"
+    right["joints"] = {k: f"right.{k}" for k in right["joints"]}
+    doc["robot"]["arms"].append(right)
+    created = client.post("/v1/surgeries", json=doc, headers=auth)
+    assert created.status_code == 201, created.text
+    surgery_id = created.json()["id"]
+    assert client.put(f"/v1/surgeries/{surgery_id}/video", content=inputs.video, headers=auth).status_code == 200
+    info = client.get(f"/v1/surgeries/{surgery_id}", headers=auth).json()["video"]["info"]
+    height, width = int(info["height"]), int(info["width"])
+    labels: dict[int, NDArray[np.uint8]] = {}
+    for i in ARM_FRAMES:
+        label = np.zeros((height, width), np.uint8)
+        tool = build_mask(i, height, width)
+        label[tool] = 1
+        label[tool & (np.arange(width)[None, :] >= width // 2)] = 2  # the right half is the right arm
+        if i == 2:
+            label[label == 1] = 2
+        labels[i] = label
+    save_segmentation(runtime, surgery_id, labels, encoding="arms")
+    return surgery_id, labels, height, width

@@ -3,7 +3,6 @@ the tools' own decoders to its own pixels."""
 
 from __future__ import annotations
 
-import copy
 import io
 import xml.etree.ElementTree as ET
 import zipfile
@@ -11,46 +10,15 @@ from typing import Any
 
 import cv2
 import numpy as np
-import pytest
 from label_studio_converter.brush import decode_rle
 from numpy.typing import NDArray
 from pycocotools import mask as coco_mask
 
-from server.runtime import Runtime
-
-from ..helpers import Inputs
 from ..testclient import TestClient
-from .conftest import build_mask, save_segmentation
+from .conftest import ARM_FRAMES as FRAMES
 from .test_encodings import decode_cvat
 
 Headers = dict[str, str]
-FRAMES = (0, 1, 2, 5)  # frame 5: no tool at all; frame 2: the right arm only
-
-
-@pytest.fixture
-def two_arms(client: TestClient, auth: Headers, description: dict[str, Any], inputs: Inputs, runtime: Runtime) -> Any:
-    doc = copy.deepcopy(description)
-    right = copy.deepcopy(doc["robot"]["arms"][0])
-    right["name"] = "right"
-    right["joints"] = {k: f"right.{k}" for k in right["joints"]}
-    doc["robot"]["arms"].append(right)
-    created = client.post("/v1/surgeries", json=doc, headers=auth)
-    assert created.status_code == 201, created.text
-    surgery_id = created.json()["id"]
-    assert client.put(f"/v1/surgeries/{surgery_id}/video", content=inputs.video, headers=auth).status_code == 200
-    info = client.get(f"/v1/surgeries/{surgery_id}", headers=auth).json()["video"]["info"]
-    height, width = int(info["height"]), int(info["width"])
-    labels: dict[int, NDArray[np.uint8]] = {}
-    for i in FRAMES:
-        label = np.zeros((height, width), np.uint8)
-        tool = build_mask(i, height, width)
-        label[tool] = 1
-        label[tool & (np.arange(width)[None, :] >= width // 2)] = 2  # the right half is the right arm
-        if i == 2:
-            label[label == 1] = 2
-        labels[i] = label
-    save_segmentation(runtime, surgery_id, labels, encoding="arms")
-    return surgery_id, labels, height, width
 
 
 def _get(client: TestClient, surgery_id: str, auth: Headers, fmt: str) -> bytes:

@@ -72,7 +72,7 @@ def test_the_lane_keeps_to_the_root_path() -> None:
     assert _export_query(behind_proxy) is not None
 
 
-@pytest.mark.parametrize("fmt", ["png-zip", "coco", "labelstudio", "cvat"])
+@pytest.mark.parametrize("fmt", ["png-zip", "coco", "labelstudio", "cvat", "cvat-mask", "cvat-video", "dataset"])
 @pytest.mark.parametrize("encoding", ["identity", "gzip"])
 def test_lane_and_route_answer_alike(
     client: TestClient, auth: Headers, segmented: Segmented, fmt: str, encoding: str
@@ -197,6 +197,33 @@ def test_a_cached_export_is_answered_in_the_event_loop_only_on_sqlite(
         refused = client.get(url, headers={"Authorization": "Bearer ssts_not-a-token"})
         assert_problem(refused, 401, "token-invalid", "not known")
         assert Counting.submitted == (1 if inline else 3)
+    finally:
+        runtime.export_threads.shutdown()
+        runtime.export_threads = threads
+
+
+def test_a_dataset_is_never_built_in_the_event_loop(
+    client: TestClient, auth: Headers, segmented: Segmented, runtime: Runtime
+) -> None:
+    """It decodes the video: every request goes to a thread, the cached encodings notwithstanding
+    (on SQLite, where a cached body would be answered inline)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    class Counting(ThreadPoolExecutor):
+        submitted = 0
+
+        def submit(self, *args: Any, **kwargs: Any) -> Any:
+            Counting.submitted += 1
+            return super().submit(*args, **kwargs)
+
+    threads, runtime.export_threads = runtime.export_threads, Counting(2)
+    try:
+        url = f"/v1/surgeries/{segmented.surgery_id}/masks?format=dataset&frames=0-1"
+        assert client.get(url.replace("dataset", "coco"), headers=auth).status_code == 200  # encodings cached
+        Counting.submitted = 0
+        for _ in range(2):
+            assert client.get(url, headers=auth).status_code == 200
+        assert Counting.submitted == 2
     finally:
         runtime.export_threads.shutdown()
         runtime.export_threads = threads
