@@ -624,7 +624,8 @@ def labelstudio_push(
     ls_token: Annotated[
         str,
         typer.Option(
-            "--ls-token", envvar="LABEL_STUDIO_API_KEY", help="Label Studio API token (sent as 'Token KEY').",
+            "--ls-token", envvar="LABEL_STUDIO_API_KEY",
+            help="Label Studio API token: a Personal Access Token (exchanged for access tokens) or a legacy token.",
             show_default=False,
         ),
     ],
@@ -632,25 +633,36 @@ def labelstudio_push(
     frames: FramesOpt = None,
     segmentation: SegmentationOpt = None,
     links: LinksOpt = None,
+    public_url: Annotated[
+        str | None,
+        typer.Option(
+            "--public-url", help="The SSTS server's address as labellers' browsers reach it; the image links go there.",
+            show_default=False,
+        ),
+    ] = None,
     check_config: Annotated[
         bool,
         typer.Option("--check-config/--no-check-config", help="Check the project's BrushLabels 'tool' on 'image'."),
     ] = True,
     as_json: AsJson = False,
 ) -> None:
-    """Import the masks into a Label Studio project as tasks with predictions."""
+    """Put the masks into a Label Studio project as tasks with predictions; tasks it holds are updated."""
+    try:
+        public = labelstudio.public_base(public_url) if public_url is not None else None
+    except ValueError as exc:
+        raise UsageError(f"--public-url: {exc}") from exc
     with _settings(ctx).client() as client:
         result = labelstudio.push(
             client, surgery_id, ls_url=ls_url, ls_token=ls_token, project=project, frames=frames,
-            segmentation_id=segmentation, links=links.value if links else None, check_config=check_config,
+            segmentation_id=segmentation, links=links.value if links else None, public_url=public,
+            check_config=check_config,
         )
     _render(
         as_json,
         result.to_json(),
         lambda: err.print(
-            f"imported {result.task_count} tasks"
-            + (f" with {result.prediction_count} predictions" if result.prediction_count is not None else "")
-            + f" into Label Studio project {project}"
+            f"pushed {result.task_count} tasks into Label Studio project {project}: {result.created} created, "
+            f"{result.updated} updated, {result.prediction_count} predictions"
         ),
     )
 
@@ -691,7 +703,8 @@ def run(argv: Sequence[str] | None = None) -> int:
 
 
 def _fail(message: str, status: int) -> int:
-    err.print(f"error: {' '.join(message.split())}")
+    # Not markup: messages quote URLs, configs and other tools' errors, brackets and all.
+    err.print(f"error: {' '.join(message.split())}", markup=False)
     return status
 
 

@@ -36,10 +36,13 @@ from ssts_engine.synth import SyntheticSurgeryFiles
 from ..server import conftest as server_fixtures
 from ..server.exports.conftest import build_mask, save_segmentation
 from ..server.jobs.workers import CALIBRATE, PIPELINE
+from . import labelstudio_server
 
 # The synthetic surgery of tests/server (session fixtures: a 30-frame phantom surgery's files).
 synthetic = server_fixtures.synthetic
 description = server_fixtures.description
+# A real Label Studio, started once for the session (tests/clients/labelstudio_server.py).
+labelstudio = labelstudio_server.labelstudio
 
 
 @dataclass

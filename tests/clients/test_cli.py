@@ -7,20 +7,19 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from clients.cli import run
-from clients.labelstudio import label_config
+from clients.labelstudio import label_config, token_kind
 from ssts_engine.synth import SyntheticSurgeryFiles
 
 from ..server.jobs.workers import CALIBRATE
 from .conftest import LiveServer, PipelineRun
-from .stubs import StubServer
-from .test_labelstudio import KEY, FakeLabelStudio, arm_labels
+from .labelstudio_server import LabelStudioServer
+from .test_labelstudio import arm_labels
 
 
 class Cli:
@@ -98,14 +97,8 @@ def test_create_upload_and_run_a_job(
     assert cli.json("surgeries", "list") == []
 
 
-@pytest.fixture
-def fake_ls(description: dict[str, Any]) -> Iterator[StubServer]:
-    with StubServer(FakeLabelStudio(label_config(arm_labels(description))).handle) as stub:
-        yield stub
-
-
 def test_json_on_every_command_parses(
-    pipeline_cli: Cli, pipeline: PipelineRun, tmp_path: Path, fake_ls: StubServer
+    pipeline_cli: Cli, pipeline: PipelineRun, tmp_path: Path
 ) -> None:
     sid, job_id = pipeline.surgery_id, pipeline.job.id
     assert pipeline_cli.json("surgeries", "get", sid)["id"] == sid
@@ -133,24 +126,39 @@ def test_json_on_every_command_parses(
     plain = pipeline_cli.json("masks", "download", sid, "-f", "labelstudio", "-o", str(tmp_path / "p"), "--links=plain")
     assert "?" not in json.loads(Path(plain["path"]).read_text())[0]["data"]["image"]
     assert pipeline_cli.json("cvat", "export", sid, "--out", str(tmp_path / "c.zip"))["bytes"] > 0
-    pushed = pipeline_cli.json(
-        "labelstudio", "push", sid, "--ls-url", fake_ls.url, "--ls-token", KEY, "--project", "7", "--frames", "0-1"
-    )
-    assert pushed["task_count"] == 2 and pushed["prediction_count"] == 2
     assert pipeline_cli.json("health")["status"] == "ok"
     status, out, err = pipeline_cli("jobs", "cancel", job_id, "--json")
     assert status == 1 and out == "" and "already" in one_error_line(err)
 
 
-def test_labelstudio_push_and_cvat_export_in_text(
-    pipeline_cli: Cli, pipeline: PipelineRun, tmp_path: Path, fake_ls: StubServer, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.slow
+def test_labelstudio_push(
+    pipeline_cli: Cli,
+    pipeline: PipelineRun,
+    labelstudio: LabelStudioServer,
+    description: dict[str, Any],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setenv("LABEL_STUDIO_URL", fake_ls.url)
-    monkeypatch.setenv("LABEL_STUDIO_API_KEY", KEY)
-    status, _, err = pipeline_cli("labelstudio", "push", pipeline.surgery_id, "--project", "7")
-    assert status == 0 and "imported 5 tasks with 5 predictions into Label Studio project 7" in err
-    status, _, err = pipeline_cli("labelstudio", "push", pipeline.surgery_id, "--project", "7", "--ls-token", "bad")
+    """Against the session's real Label Studio: --json with a legacy token, text with a PAT from
+    the environment, a re-push, Label Studio's refusal in one line, a bad --public-url."""
+    sid = pipeline.surgery_id
+    project = str(labelstudio.create_project(label_config(arm_labels(description))))
+    legacy = ("--ls-url", labelstudio.url, "--ls-token", labelstudio.legacy_token, "--project", project)
+    pushed = pipeline_cli.json("labelstudio", "push", sid, *legacy, "--frames", "0-1")
+    assert (pushed["task_count"], pushed["created"], pushed["prediction_count"]) == (2, 2, 2)
+    monkeypatch.setenv("LABEL_STUDIO_URL", labelstudio.url)
+    monkeypatch.setenv("LABEL_STUDIO_API_KEY", labelstudio.pat)
+    assert token_kind(labelstudio.pat) == "pat"
+    status, _, err = pipeline_cli("labelstudio", "push", sid, "--project", project)
+    assert status == 0 and f"pushed 5 tasks into Label Studio project {project}: 3 created, 2 updated, 5 pre" in err
+    assert len(labelstudio.tasks(int(project))) == 5
+    status, _, err = pipeline_cli("labelstudio", "push", sid, "--project", project, "--ls-token", "bad")
     assert status == 1 and "Invalid token" in one_error_line(err)
+    status, _, err = pipeline_cli("labelstudio", "push", sid, "--project", project, "--public-url", "ssts.example")
+    assert status == 2 and "--public-url" in one_error_line(err)
+
+
+def test_cvat_export_in_text(pipeline_cli: Cli, pipeline: PipelineRun, tmp_path: Path) -> None:
     status, _, err = pipeline_cli("cvat", "export", pipeline.surgery_id, "--out", str(tmp_path / "a.xml"))
     assert status == 0 and "wrote" in err and (tmp_path / "a.xml").read_bytes().startswith(b"<")
 
