@@ -1,39 +1,60 @@
 """The params of each job kind, mirroring the CLI (`ssts calibrate|train|segment`).
 
 Frames are 0-based: a list of indices, or a string of indices and inclusive `a-b` ranges
-("0-4", "0,7,14"), as the CLI's `--frames`.
+("0-4", "0,7,14"), as the CLI's `--frames`. Every number has its bounds in the schema (and so in
+OpenAPI): a list holds at most `MAX_SELECTION_PARTS` indices, a string at most as many parts.
 """
 
 from __future__ import annotations
 
 import uuid
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator
+from pydantic_core import ErrorDetails
 
 from ssts_engine import SstsError
-from ssts_engine.frames import parse_frame_selection
+from ssts_engine.frames import (
+    MAX_FRAME_COUNT,
+    MAX_SELECTION_CHARS,
+    MAX_SELECTION_PARTS,
+    check_frame_indices,
+    parse_frame_ranges,
+    parse_frame_selection,
+)
 
 from .errors import JobParamsInvalid
 
 JobKind = Literal["calibrate", "train", "segment", "pipeline"]
-Frames = list[int] | str
-# Pydantic names the member of a union in an error's location ("frames.str"); the field is enough.
-_UNION_MEMBERS = ("str", "int", "list[int]")
+# Seeds lie below torch.manual_seed's limit (numpy takes any); OpenAPI writes it exactly, as a float.
+SEED_LIMIT = 2**64
+_FRAMES_EXPECTED = "expected a list of 0-based frame indices or a string such as '0-4' or '0,7,14'"
+
+
+def _frames_form(value: object) -> str | None:
+    return "list" if isinstance(value, list) else "str" if isinstance(value, str) else None
+
+
+FrameList = Annotated[
+    list[Annotated[int, Field(ge=0, lt=MAX_FRAME_COUNT)]], Field(min_length=1, max_length=MAX_SELECTION_PARTS)
+]
+FrameText = Annotated[str, Field(max_length=MAX_SELECTION_CHARS)]
+# The form is told by the value's JSON type, so an error comes from that form only.
+Frames = Annotated[
+    Annotated[FrameList, Tag("list")] | Annotated[FrameText, Tag("str")],
+    Discriminator(_frames_form, custom_error_type="frames_type", custom_error_message=_FRAMES_EXPECTED),
+]
+_FRAMES_FORMS = ("list", "str")
 
 
 class _Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-def _check_frames(value: Frames | None) -> Frames | None:
-    if isinstance(value, list) and not value:
-        raise ValueError("select at least one frame")
-    if isinstance(value, list) and any(i < 0 for i in value):
-        raise ValueError(f"frames are 0-based indices, got {min(value)}")
+def _check_frames(value: list[int] | str | None) -> list[int] | str | None:
     if isinstance(value, str):
         try:
-            parse_frame_selection(value, 2**31)  # the form only; the range is checked against the video
+            parse_frame_ranges(value, None)  # the form only; the range is checked against the video
         except SstsError as exc:
             raise ValueError(str(exc)) from exc
     return value
@@ -44,7 +65,7 @@ class CalibrateParams(_Params):
         default=None, description="0-based frames, e.g. [0, 7, 14] or \"0-59\"; default: 19 of the first fifth."
     )
     iterations: int | None = Field(default=None, ge=1, le=1_000_000, description="Branch-and-bound iterations.")
-    seed: int = Field(default=0, ge=0)
+    seed: int = Field(default=0, ge=0, lt=SEED_LIMIT)
     method: Literal["robust", "paper"] = "robust"
     refine: bool = Field(default=True, description="Local refinement after the global search.")
 
@@ -59,7 +80,7 @@ class TrainParams(_Params):
         description="Refine the calibration's labels with GrabCut (seeded by each label) before training; "
         "default: the profile's (fast: on, paper: off).",
     )
-    seed: int = Field(default=0, ge=0)
+    seed: int = Field(default=0, ge=0, lt=SEED_LIMIT)
     calibration_id: uuid.UUID | None = Field(
         default=None, description="The calibration whose labels to train on; default: the latest."
     )
@@ -131,19 +152,42 @@ def parse_params(kind: str, params: dict[str, Any]) -> AnyParams:
         errors: list[dict[str, str]] = []
         for e in exc.errors():
             loc = [str(p) for p in e["loc"]]
-            cut = next((i for i, p in enumerate(loc) if p in _UNION_MEMBERS), len(loc))
-            field = ".".join(["params", *loc[:cut]])
-            if cut < len(loc) and any(x["field"] == field for x in errors):
-                continue  # one message per field: the value fits no member of the union
-            message = e["msg"].removeprefix("Value error, ")
-            if cut < len(loc):
-                message = "expected a list of 0-based frame indices or a string such as '0-4' or '0,7,14'"
+            form = next((i for i, p in enumerate(loc) if p in _FRAMES_FORMS and i > 0 and loc[i - 1] == "frames"), None)
+            field = ".".join(["params", *loc[:form]])
+            message = e["msg"].removeprefix("Value error, ") if form is None else _frames_message(e)
             errors.append({"field": field, "message": message, "type": e["type"]})
         detail = "; ".join(f"{e['field']}: {e['message']}" for e in errors[:5])
         raise JobParamsInvalid(f"{kind} job: {detail}", errors=errors) from exc
 
 
-def frame_indices(frames: Frames, frame_count: int) -> list[int]:
+def _frames_message(error: ErrorDetails) -> str:
+    """A frame list's or selection's error, in the words of frames rather than of JSON types."""
+    value, context = error["input"], error.get("ctx", {})
+    messages = {
+        "too_short": "select at least one frame",
+        "greater_than_equal": f"frames are 0-based indices, got {value}",
+        "less_than": f"frame indices lie below {MAX_FRAME_COUNT}, got {value}",
+        "too_long": f"a frame list holds at most {MAX_SELECTION_PARTS} indices, got {context.get('actual_length')}: "
+        "select frames with a string of a-b ranges such as '0-299'",
+        "string_too_long": f"a frame selection has at most {MAX_SELECTION_CHARS} characters: use a-b ranges "
+        "such as '0-299'",
+    }
+    return messages.get(error["type"], error["msg"].removeprefix("Value error, "))
+
+
+def check_frames(frames: list[int] | str, frame_count: int) -> None:
+    """Check that the frames lie in a video of `frame_count` frames, without listing a range's frames.
+
+    Raises:
+        SstsError: frames outside the video (the message names them).
+    """
+    if isinstance(frames, str):
+        parse_frame_ranges(frames, frame_count)
+    else:
+        check_frame_indices(frames, frame_count)
+
+
+def frame_indices(frames: list[int] | str, frame_count: int) -> list[int]:
     """The selected 0-based frames of a video of `frame_count` frames, sorted.
 
     Raises:
@@ -151,4 +195,4 @@ def frame_indices(frames: Frames, frame_count: int) -> list[int]:
     """
     if isinstance(frames, str):
         return parse_frame_selection(frames, frame_count)
-    return parse_frame_selection(",".join(str(i) for i in frames), frame_count)
+    return check_frame_indices(frames, frame_count)

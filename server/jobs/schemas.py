@@ -4,22 +4,35 @@ from __future__ import annotations
 
 import datetime as dt
 import uuid
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, PlainValidator
 
 from .models import Job
-from .params import JobKind
+from .params import AnyParams, JobKind
+
+
+def _json_object(value: object) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ValueError("params must be a JSON object")
+    return value
 
 
 class JobCreate(BaseModel):
     kind: JobKind = Field(description="calibrate, train, segment, or pipeline (the three in order).")
-    params: dict[str, Any] = Field(default_factory=dict, description="The kind's params (docs/api.md).")
+    # Validated against `kind` by the service, which names each bad field; the schema shows each kind's params.
+    params: Annotated[dict[str, Any], PlainValidator(_json_object, json_schema_input_type=AnyParams)] = Field(
+        default_factory=dict, description="The kind's params (docs/api.md)."
+    )
 
 
 class JobError(BaseModel):
-    message: str = Field(description="What failed, in one line.")
-    traceback: str | None = Field(description="The end of the traceback, for a report (no request data).")
+    message: str = Field(
+        description=(
+            "What failed and what to do, in one line: the engine's refusal of the input, or, for an unexpected "
+            "error, the job id to give the operator (the server's log has the details under it)."
+        )
+    )
 
 
 class JobOut(BaseModel):
@@ -46,7 +59,7 @@ class JobOut(BaseModel):
 
     @classmethod
     def of(cls, job: Job) -> JobOut:
-        error = JobError(message=job.error, traceback=job.error_traceback) if job.error else None
+        error = JobError(message=job.error) if job.error else None
         return cls(
             id=job.id,
             surgery_id=job.surgery_id,

@@ -33,11 +33,10 @@ from .models import Job
 from .params import (
     AnyParams,
     CalibrateParams,
-    Frames,
     PipelineParams,
     SegmentParams,
     TrainParams,
-    frame_indices,
+    check_frames,
     parse_params,
 )
 from .queue import JobQueue
@@ -177,11 +176,11 @@ def _check_inputs(session: Session, surgery: Surgery, params: AnyParams) -> None
             params.model_id = latest_model.id
 
 
-def _check_frames(frames: Frames | None, frame_count: int, field: str) -> None:
+def _check_frames(frames: list[int] | str | None, frame_count: int, field: str) -> None:
     if frames is None:
         return
     try:
-        frame_indices(frames, frame_count)
+        check_frames(frames, frame_count)
     except SstsError as exc:
         raise JobParamsInvalid(
             f"params.{field}: {exc}", errors=[{"field": f"params.{field}", "message": str(exc), "type": "frames"}]

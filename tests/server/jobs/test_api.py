@@ -91,6 +91,18 @@ def test_train_with_an_unknown_calibration_is_404(client: TestClient, auth: Head
         ("segment", {"frames": 7}, "params.frames", "a list of 0-based frame indices or a string"),
         ("pipeline", {"train": {"calibration_id": SOME_ID}}, "params.train", "its own calibration"),
         ("pipeline", {"segment": {"frames": "0-30"}}, "params.segment.frames", "outside the video"),
+        # Bounds are checked before a range is listed: this one would be 22 GB of frame numbers.
+        ("calibrate", {"frames": "0-999999999"}, "params.frames", "outside the video's 0-29"),
+        ("calibrate", {"frames": "\u00b2"}, "params.frames", "not an index or an a-b range"),
+        ("calibrate", {"frames": "9" * 5000}, "params.frames", "past the largest frame index"),
+        ("calibrate", {"frames": "0," * 100_000}, "params.frames", "more than 100000 parts"),
+        ("calibrate", {"frames": list(range(100_001))}, "params.frames", "at most 100000 indices, got 100001"),
+        ("segment", {"frames": [0, 2**31]}, "params.frames", "below 2147483648, got 2147483648"),
+        ("segment", {"frames": [0, 30]}, "params.frames", "frames 30 is outside the video's 0-29"),
+        ("segment", {"frames": ["a"]}, "params.frames", "valid integer"),
+        ("calibrate", {"seed": 2**64}, "params.seed", "less than 18446744073709551616"),
+        ("train", {"seed": -1}, "params.seed", "greater than or equal to 0"),
+        ("pipeline", {"calibrate": {"frames": [-1]}}, "params.calibrate.frames", "0-based indices, got -1"),
     ],
 )
 def test_bad_params_are_422_naming_the_field(
@@ -100,6 +112,26 @@ def test_bad_params_are_422_naming_the_field(
     assert field in [e["field"] for e in body["errors"]], body
     assert field in body["detail"]
     assert client.get(f"/v1/surgeries/{uploaded}/jobs", headers=auth).json()["total"] == 0
+
+
+def test_the_largest_seed_and_list_are_accepted(client: TestClient, auth: Headers, uploaded: str) -> None:
+    frames = [i % 30 for i in range(100_000)]
+    response = post_job(client, uploaded, auth, "calibrate", frames=frames, seed=2**64 - 1)
+    assert response.status_code == 202, response.text
+    assert response.json()["params"]["seed"] == 2**64 - 1
+
+
+def test_openapi_shows_each_kind_s_params_with_their_bounds(client: TestClient) -> None:
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    refs = [item["$ref"].rsplit("/", 1)[-1] for item in schemas["JobCreate"]["properties"]["params"]["anyOf"]]
+    assert refs == ["CalibrateParams", "TrainParams", "SegmentParams", "PipelineParams"]
+    calibrate = schemas["CalibrateParams"]["properties"]
+    as_list, as_text = calibrate["frames"]["anyOf"][0]["oneOf"]
+    assert (as_list["minItems"], as_list["maxItems"]) == (1, 100_000)
+    assert (as_list["items"]["minimum"], as_list["items"]["exclusiveMaximum"]) == (0, 2**31)
+    assert as_text["maxLength"] == 2_500_000
+    assert (calibrate["iterations"]["anyOf"][0]["maximum"], calibrate["seed"]["exclusiveMaximum"]) == (1e6, 2**64)
+    assert schemas["TrainParams"]["properties"]["epochs"]["anyOf"][0]["maximum"] == 100_000
 
 
 def test_an_unknown_kind_is_422(client: TestClient, auth: Headers, uploaded: str) -> None:
