@@ -3,10 +3,14 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SRC := ssts_engine server clients
 
-.PHONY: setup demo engine-demo test lint typecheck contracts pytest bench
+.PHONY: setup setup-test demo engine-demo test lint typecheck contracts pytest bench
 
 setup:
 	bash scripts/setup.sh
+
+# What only the tests use as well: a real Label Studio (its own venv) and Debian's chromium.
+setup-test:
+	bash scripts/setup.sh --test
 
 # The service end to end: embedded server, token, upload through the client, pipeline, exports, overlays.
 demo: setup
@@ -25,7 +29,7 @@ typecheck: setup
 contracts: setup
 	$(VENV)/bin/lint-imports
 
-pytest: setup
+pytest: setup-test
 	$(VENV)/bin/pytest -q
 
 test: lint typecheck contracts pytest

@@ -2,8 +2,11 @@
 # Sets up everything SSTS needs on a fresh Debian machine: system libraries for
 # headless rendering and video, a virtual environment in .venv, the project and
 # its development tools. Safe to run again; it only installs what is missing.
+# `--test` (what `make test` runs) adds what only the tests use: a real Label Studio and a browser.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+FOR_TESTS=0
+[ "${1:-}" = "--test" ] && FOR_TESTS=1
 
 # Headless OpenGL (EGL on Mesa's llvmpipe) for the pyrender backend; ffmpeg libs come with PyAV.
 # pydensecrf2 (the dense CRF) has no wheel: pip builds it from source, with g++ and Python's headers.
@@ -42,4 +45,17 @@ if ! .venv-datumaro/bin/python -c "import datumaro, sys; sys.exit(datumaro.__ver
   echo "setup: installing datumaro $DATUMARO_VERSION in .venv-datumaro (tests only)"
   [ -x .venv-datumaro/bin/python ] || "$PYTHON" -m venv .venv-datumaro
   .venv-datumaro/bin/python -m pip install -q "datumaro==$DATUMARO_VERSION"
+fi
+
+# Tests only (--test): a real Label Studio in a venv of its own under ~/.cache/ssts-labelstudio
+# (scripts/labelstudio.sh; 3-15 minutes the first time), and Debian's chromium, which the tests
+# drive with Playwright from the [dev] extra (Playwright's own browser download is never used).
+if [ "$FOR_TESTS" = 1 ]; then
+  if ! command -v chromium >/dev/null; then
+    SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    echo "setup: installing chromium (tests only)"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends chromium
+  fi
+  bash scripts/labelstudio.sh install
 fi
