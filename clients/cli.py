@@ -71,6 +71,9 @@ class Format(StrEnum):
     COCO = "coco"
     LABELSTUDIO = "labelstudio"
     CVAT = "cvat"
+    CVAT_MASK = "cvat-mask"
+    CVAT_VIDEO = "cvat-video"
+    DATASET = "dataset"
 
 
 class Links(StrEnum):
@@ -522,7 +525,7 @@ def masks_download(
     links: LinksOpt = None,
     as_json: AsJson = False,
 ) -> None:
-    """Download the masks as png-zip, coco, labelstudio or cvat (docs/api.md, 'Frames and pre-annotations')."""
+    """Download the masks in one of the export formats (docs/api.md, 'Frames and pre-annotations')."""
     with _settings(ctx).client() as client:
         written = client.masks.download(
             surgery_id, format.value, path, frames=frames, segmentation_id=segmentation,
@@ -543,6 +546,22 @@ def frames_download(
     with _settings(ctx).client() as client:
         written = client.frames.download(surgery_id, n, path)
     _report_file(as_json, written, frame=n)
+
+
+@frames_app.command("download-all")
+def frames_download_all(
+    ctx: typer.Context,
+    surgery_id: SurgeryId,
+    path: OutPath,
+    frames: Annotated[
+        str | None, typer.Option("--frames", help="0-based frames: 'a-b', '1,5,9'; default every frame.")
+    ] = None,
+    as_json: AsJson = False,
+) -> None:
+    """Download the video's frames as JPEGs in a zip (frame_NNNNNN.jpg, 0-based)."""
+    with _settings(ctx).client() as client:
+        written = client.frames.download_all(surgery_id, path, frames=frames)
+    _report_file(as_json, written, frames=frames)
 
 
 @frames_app.command("link")

@@ -9,7 +9,7 @@ from typing import Any
 
 from ._http import Transport
 
-FORMATS = ("png-zip", "coco", "labelstudio", "cvat")
+FORMATS = ("png-zip", "coco", "labelstudio", "cvat", "cvat-mask", "cvat-video", "dataset")
 Frames = str | Iterable[int] | None
 
 
@@ -36,8 +36,11 @@ class Masks:
         """Write the masks of the newest segmentation (or `segmentation_id`) to `path`, atomically.
 
         Args:
-            format: png-zip (a zip of 0/255 PNGs and frames.json), coco (COCO instances JSON),
-                labelstudio (a JSON list of tasks with predictions) or cvat (CVAT for images 1.1 XML).
+            format: one of `FORMATS` (docs/api.md): png-zip (a zip of 0/255 PNGs and frames.json),
+                coco (COCO instances JSON), labelstudio (a JSON list of tasks with predictions),
+                cvat (CVAT for images 1.1 XML), cvat-mask (CVAT's Segmentation mask 1.1 zip),
+                cvat-video (CVAT for video 1.1 XML) or dataset (a zip of the frames as PNGs and
+                their label maps, for research code; the largest: the server decodes the video).
             frames: 0-based frames, "a-b", "1,5,9" or a list of indices; None for every segmented frame.
             links: the labelstudio tasks' image URLs: "signed" (the server's default: fetched
                 without a token until they expire) or "plain" (they need the token).
@@ -65,6 +68,13 @@ class FrameImages:
     def download(self, surgery_id: str, n: int, path: str | os.PathLike[str]) -> Path:
         """Write frame `n` (0-based) of the surgery's video to `path` as JPEG, atomically."""
         return self._t.download(f"/v1/surgeries/{surgery_id}/frames/{int(n)}.jpg", path)
+
+    def download_all(self, surgery_id: str, path: str | os.PathLike[str], frames: Frames = None) -> Path:
+        """Write a zip of the video's frames as JPEGs (`frame_NNNNNN.jpg`, 0-based) to `path`,
+        atomically. `frames`: "a-b", "1,5,9" or a list of indices; None for every frame."""
+        return self._t.download(
+            f"/v1/surgeries/{surgery_id}/frames.zip", path, params={"frames": frames_param(frames)}
+        )
 
     def link(self, surgery_id: str, n: int) -> dict[str, Any]:
         """Signed links to frame `n`'s JPEG and mask, readable without a token until they expire:

@@ -12,6 +12,8 @@ import httpx
 import pytest
 
 from clients import ApiError, Client, ConnectionFailed
+from clients.cli import run
+from clients.exports import FORMATS
 
 from .conftest import PipelineRun
 from .stubs import Reply, StubServer
@@ -25,7 +27,13 @@ def direct(client: Client, token: str, path: str, **params: str) -> bytes:
     return response.content
 
 
-@pytest.mark.parametrize("format", ["png-zip", "coco", "labelstudio", "cvat"])
+def test_the_formats_are_the_servers() -> None:
+    from server.exports.service import FORMATS as SERVER_FORMATS
+
+    assert tuple(SERVER_FORMATS) == FORMATS
+
+
+@pytest.mark.parametrize("format", FORMATS)
 def test_masks_download_is_the_servers_export(
     format: str, pipeline: PipelineRun, pipeline_client: Client, tmp_path: Path
 ) -> None:
@@ -45,8 +53,16 @@ def test_masks_download_is_the_servers_export(
         assert [image["id"] for image in json.loads(body)["images"]] == [0, 1, 2, 3, 4]
     elif format == "labelstudio":
         assert [task["data"]["frame"] for task in json.loads(body)] == [0, 1, 2, 3, 4]
-    else:
+    elif format == "cvat":
         assert [image.get("id") for image in ET.fromstring(body).findall("image")] == ["0", "1", "2", "3", "4"]
+    elif format == "cvat-video":
+        assert {m.get("frame") for m in ET.fromstring(body).iterfind("track/mask[@outside='0']")} <= set("01234")
+    elif format == "cvat-mask":
+        listed = zipfile.ZipFile(io.BytesIO(body)).read("ImageSets/Segmentation/default.txt").decode().split()
+        assert listed == [f"frame_{i:06d}" for i in range(5)]
+    else:
+        index = json.loads(zipfile.ZipFile(io.BytesIO(body)).read("frames.json"))
+        assert [f["rgb"] for f in index["frames"]] == [f"rgb/{i:09d}.png" for i in range(5)]
     assert sorted(p.name for p in target.parent.iterdir()) == [target.name]  # no temporary file left
 
 
@@ -130,3 +146,35 @@ def test_a_connection_cut_mid_download_leaves_no_partial_file(tmp_path: Path) ->
 def test_download_into_a_folder_is_refused(client: Client, tmp_path: Path) -> None:
     with pytest.raises(IsADirectoryError):
         client.frames.download("s", 0, tmp_path)
+
+
+def test_frames_download_all(pipeline: PipelineRun, pipeline_client: Client, tmp_path: Path) -> None:
+    target = tmp_path / "frames.zip"
+    assert pipeline_client.frames.download_all(pipeline.surgery_id, target, frames=[3, 1]) == target
+    reference = direct(pipeline_client, pipeline.token, f"/v1/surgeries/{pipeline.surgery_id}/frames.zip", frames="1,3")
+    assert target.read_bytes() == reference
+    archive = zipfile.ZipFile(target)
+    assert archive.namelist() == ["frame_000001.jpg", "frame_000003.jpg"]
+    single = pipeline_client.frames.download(pipeline.surgery_id, 3, tmp_path / "f3.jpg").read_bytes()
+    assert archive.read("frame_000003.jpg") == single  # the same JPEG as the one-frame route
+    every = pipeline_client.frames.download_all(pipeline.surgery_id, tmp_path / "all.zip")
+    assert len(zipfile.ZipFile(every).namelist()) == 30
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["all.zip", "f3.jpg", "frames.zip"]
+
+
+def test_cli_frames_download_all_and_the_new_formats(
+    capsys: pytest.CaptureFixture[str], pipeline: PipelineRun, pipeline_client: Client, tmp_path: Path
+) -> None:
+    prefix = ["--url", pipeline_client.base_url, "--token", pipeline.token]
+    out = tmp_path / "f.zip"
+    args = ["frames", "download-all", pipeline.surgery_id, "-o", str(out)]
+    assert run([*prefix, *args, "--frames", "0-2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"path": str(out), "bytes": out.stat().st_size, "frames": "0-2"}
+    assert zipfile.ZipFile(out).namelist() == [f"frame_{i:06d}.jpg" for i in range(3)]
+    for fmt in ("cvat-mask", "cvat-video", "dataset"):
+        target = tmp_path / fmt
+        assert run([*prefix, "masks", "download", pipeline.surgery_id, "-f", fmt, "-o", str(target), "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["format"] == fmt and target.stat().st_size > 0
+    assert run([*prefix, *args, "--frames", "0-99"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "frames=" in err and len(err.splitlines()) == 1
