@@ -37,11 +37,12 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   touch "$stamp"
 fi
 
-# For the tests only: datumaro, the dataset library CVAT's importers are built on, reads our
+# Tests only (--test): datumaro, the dataset library CVAT's importers are built on, reads our
 # exports back (tests/server/exports/test_datumaro.py). Its own venv: its pins conflict with
 # the project's, and it takes about 5 minutes to install.
 DATUMARO_VERSION=1.13.12
-if ! .venv-datumaro/bin/python -c "import datumaro, sys; sys.exit(datumaro.__version__ != '$DATUMARO_VERSION')" 2>/dev/null; then
+if [ "$FOR_TESTS" = 1 ] && ! .venv-datumaro/bin/python -c \
+    "import datumaro, sys; sys.exit(datumaro.__version__ != '$DATUMARO_VERSION')" 2>/dev/null; then
   echo "setup: installing datumaro $DATUMARO_VERSION in .venv-datumaro (tests only)"
   [ -x .venv-datumaro/bin/python ] || "$PYTHON" -m venv .venv-datumaro
   .venv-datumaro/bin/python -m pip install -q "datumaro==$DATUMARO_VERSION"
