@@ -9,6 +9,7 @@ the database and the encodings cache only.
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Iterator
 from typing import Any
 
@@ -18,13 +19,14 @@ from fastapi.responses import StreamingResponse
 from ..auth.deps import LabelStudioOrg
 from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
 from ..deps import SessionDep, SettingsDep, StorageDep
-from ..errors import InvalidRequest, problem_responses
+from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
 from .errors import ExtraParamsInvalid, TooManyTasks
 from .schemas import HealthResponse, PredictRequest, PredictResponse, SetupRequest, SetupResponse
 
 router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
+log = logging.getLogger("ssts.server.labelstudio")
 
 _ERRORS = problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest)
 
@@ -46,9 +48,13 @@ def health(_: LabelStudioOrg) -> HealthResponse:
 )
 def setup(body: SetupRequest, org: LabelStudioOrg, session: SessionDep) -> SetupResponse:
     project = str(body.project) if body.project is not None else None
-    return SetupResponse(
-        model_version=service.setup(session, org, project, body.extra_params, body.label_schema)
-    )
+    try:
+        version = service.setup(session, org, project, body.extra_params, body.label_schema)
+    except ProblemError as exc:
+        # Label Studio shows a refused connection's status line only: the reason goes to the log too.
+        log.warning("labelstudio setup of project %s refused: %s", project, exc.detail)
+        raise
+    return SetupResponse(model_version=version)
 
 
 @router.post(
