@@ -1,6 +1,6 @@
 """Reads one of our exports with datumaro, the dataset library CVAT's importers are built on.
 
-Run with the Python of `.venv-datumaro` (scripts/setup.sh), which has datumaro and none of the
+Run with the Python of `.venv-datumaro` (scripts/setup.sh --test), which has datumaro and none of the
 project: `python datumaro_reader.py KIND EXPORT OUT.npz`. KIND is one of `cvat-mask` (read as
 datumaro's `voc_segmentation`: CVAT's "Segmentation mask 1.1" importer reads it with its own
 datumaro's `voc`, which in datumaro 1.x takes only the `Main` task's lists), `cvat` and

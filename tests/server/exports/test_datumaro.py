@@ -1,5 +1,5 @@
 """Our exports read by datumaro, the library CVAT's importers are built on, back to the stored
-pixels. datumaro lives in its own environment, `.venv-datumaro` (scripts/setup.sh): each test
+pixels. datumaro lives in its own environment, `.venv-datumaro` (scripts/setup.sh --test): each test
 runs `datumaro_reader.py` there. Without it the tests are skipped, except in CI (`CI` set),
 where they fail."""
 
@@ -34,7 +34,8 @@ class DatumaroFailed(Exception):
 def datumaro_python() -> Path:
     if DATUMARO_PYTHON.is_file():
         return DATUMARO_PYTHON
-    message = f"{DATUMARO_PYTHON.parent.parent} is missing: scripts/setup.sh installs datumaro there"
+    venv = DATUMARO_PYTHON.parent.parent
+    message = f"{venv} is missing: scripts/setup.sh --test (make setup-test) installs datumaro there"
     if os.environ.get("CI"):
         pytest.fail(message)
     pytest.skip(message + " (CI runs these tests)")
