@@ -1,7 +1,8 @@
 """What a server process holds for its lifetime: settings, the database engine, storage.
 
 The API (`create_app`), the `ssts token|db|worker` commands and each worker process build
-one `Runtime` from `Settings` and pass it down.
+one `Runtime` from `Settings` and pass it down. Building one also sweeps the staging files that
+a process which died mid-upload left behind (server/storage.py says which are safe to remove).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from .config import Settings
 from .db import migrate
 from .db.engine import SessionFactory, make_engine, make_session_factory
 from .jobs.queue import JobQueue
+from .private_files import private_folder
 from .storage import LocalStorage, Storage
 
 # A readiness check raises (any exception, its message shown) when its dependency is down.
@@ -44,15 +46,17 @@ class Runtime:
     @classmethod
     def from_settings(cls, settings: Settings) -> Runtime:
         if settings.database_url.startswith("sqlite:///"):
-            settings.data_dir.mkdir(parents=True, exist_ok=True)
+            private_folder(settings.data_dir)
         # One connection per request in flight (server/limits.py), and some for the workers' threads.
         engine = make_engine(settings.database_url, pool_size=settings.max_concurrent_requests, max_overflow=8)
         queue = JobQueue(settings)
+        storage = LocalStorage(settings.storage_dir)
+        storage.sweep_staging()
         return cls(
             settings=settings,
             engine=engine,
             sessions=make_session_factory(engine),
-            storage=LocalStorage(settings.storage_dir),
+            storage=storage,
             queue=queue,
             readiness_checks={"queue": queue.check},
             export_threads=ThreadPoolExecutor(settings.max_concurrent_requests, thread_name_prefix="ssts-export"),

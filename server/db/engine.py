@@ -5,10 +5,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
+
+from ..private_files import private_file
 
 SessionFactory = sessionmaker[Session]
 
@@ -16,8 +20,12 @@ log = logging.getLogger("ssts.server")
 
 
 def make_engine(url: str, **kwargs: Any) -> Engine:
-    """An engine for `url`; SQLite gets foreign keys on, a busy timeout and WAL journaling."""
+    """An engine for `url`; SQLite gets foreign keys on, a busy timeout and WAL journaling, and its
+    file is made 0600 (its -wal and -shm files take the database file's mode)."""
     if url.startswith("sqlite"):
+        database = make_url(url).database
+        if database and database != ":memory:" and not database.startswith("file:"):
+            private_file(Path(database))
         connect_args = {"check_same_thread": False, "timeout": 30}
         engine = create_engine(url, connect_args=connect_args, **kwargs)
 
