@@ -3,6 +3,10 @@
 `execute(runtime, job_id)` is what a worker does with a job id from the queue. `reap(runtime)`
 is what every worker process does periodically: a running job whose lease ran out (its
 worker died) is queued again, or failed once it has used its attempts.
+
+A failed job's `error` is for its user: the engine's refusal (an `SstsError`) as it was said,
+without the server's file paths, or, for anything unexpected, a message that names the job and
+what to do. The traceback goes to the log (`ssts.jobs`) with the job id, never to the client.
 """
 
 from __future__ import annotations
@@ -11,10 +15,10 @@ import contextlib
 import datetime as dt
 import logging
 import os
+import re
 import socket
 import threading
 import time
-import traceback
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -36,7 +40,10 @@ log = logging.getLogger("ssts.jobs")
 
 PHASES = {"calibrate": ("calibrate",), "train": ("train",), "segment": ("segment",),
           "pipeline": ("calibrate", "train", "segment")}
-TRACEBACK_CHARS = 4000
+ERROR_CHARS = 2000
+# An absolute file path (two levels at least) as the engine writes it into a message: the
+# server's own layout, which means nothing to the client (API paths, /v1/..., are kept).
+_SERVER_PATH = re.compile(r"(?<![\w/.~-])/(?!v1/)[\w.+@~-]+(?:/[\w.+@~-]*)+")
 # Queued jobs untouched for this many leases are enqueued again (their message may be lost).
 STALE_QUEUED_LEASES = 5
 
@@ -209,26 +216,35 @@ def _finish(runtime: Runtime, job: Job, me: str, status: str, **values: Any) -> 
             log.info("job %s %s", job.id, status)
 
 
-def _summary(exc: BaseException) -> tuple[str, str]:
-    message = f"{type(exc).__name__}: {exc}" if not isinstance(exc, SstsError | ProblemError) else str(exc)
-    text = "".join(traceback.format_exception(exc, limit=-8))
-    return message.strip()[:2000] or type(exc).__name__, text[-TRACEBACK_CHARS:]
+def client_error(job_id: uuid.UUID, exc: BaseException) -> str:
+    """What the job's user is told of `exc`: an engine refusal's own words (file paths removed),
+    else that something unexpected happened, with the job id to report."""
+    if isinstance(exc, SstsError | ProblemError):
+        message = _SERVER_PATH.sub("(a file on the server)", str(exc)).strip()
+        if message:
+            return message[:ERROR_CHARS]
+    return (
+        f"job {job_id} stopped on an unexpected error in the server, not on its input; run the job again "
+        f"(POST it anew), and if it fails again, give the operator the job id {job_id}: the server's log "
+        "has the details under it"
+    )
 
 
 def _fail(runtime: Runtime, job: Job, me: str, exc: BaseException, result: dict[str, Any]) -> None:
-    message, text = _summary(exc)
-    log.error("job %s failed: %s", job.id, message)
-    _finish(runtime, job, me, "failed", error=message, error_traceback=text, message="failed", result=result or None)
+    message = client_error(job.id, exc)
+    log.error("job %s failed (attempt %d of %d): %s", job.id, job.attempts, job.max_attempts, message, exc_info=exc)
+    _finish(runtime, job, me, "failed", error=message, error_traceback=None, message="failed", result=result or None)
 
 
 def _retry(runtime: Runtime, job: Job, me: str, exc: BaseException) -> None:
-    message, text = _summary(exc)
-    log.warning("job %s: attempt %d failed (%s); queued again", job.id, job.attempts, message)
+    message = client_error(job.id, exc)
+    log.warning("job %s: attempt %d of %d failed; queued again", job.id, job.attempts, job.max_attempts,
+                exc_info=exc)
     with transaction(runtime.sessions) as session:
         repo = JobRepository(session)
         requeued = repo.requeue(
             job.id, Job.status == "running", Job.worker_id == me,
-            error=message, error_traceback=text, message=f"attempt {job.attempts} failed; queued again",
+            error=message, error_traceback=None, message=f"attempt {job.attempts} failed; queued again",
         )
     if requeued:
         runtime.queue.enqueue(job.id)
@@ -255,7 +271,7 @@ def reap(runtime: Runtime) -> list[uuid.UUID]:
             elif job.attempts >= job.max_attempts:
                 error = job.error or f"{died}; no attempt is left"
                 if repo.update_if(job.id, *still_expired, status="failed", finished_at=now, lease_expires_at=None,
-                                  error=error, error_traceback=job.error_traceback, message="failed"):
+                                  error=error, error_traceback=None, message="failed"):
                     log.error("job %s failed: %s", job.id, died)
             elif repo.requeue(job.id, *still_expired, message=f"{died}; queued again"):
                 log.warning("job %s: %s; queued again", job.id, died)

@@ -8,11 +8,13 @@ still this worker's. A re-run of a job replaces what an earlier run of the same 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
+from pathlib import Path
 from typing import Any, Protocol
 
 import cv2
@@ -24,7 +26,7 @@ from sqlalchemy.orm import Session
 from ssts_engine import io
 from ssts_engine.arms import ArmLabeller, split_labels
 from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, CalibrationResult, calibrate
-from ssts_engine.errors import SstsError
+from ssts_engine.errors import SstsError, VideoError
 from ssts_engine.frames import default_calibration_frames
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log, require_coverage
 from ssts_engine.segmentation import (
@@ -90,6 +92,20 @@ class InputGone(SstsError):
     """An input the job was created with is no longer there (deleted meanwhile)."""
 
 
+@contextlib.contextmanager
+def stored_video(storage: Storage, key: str) -> Iterator[Path]:
+    """The surgery's stored video as a local file. The engine's errors name the file by its path,
+    which is the server's storage layout: they say "the surgery's stored video" instead."""
+    with storage.local_path(key) as path:
+        try:
+            yield path
+        except VideoError as exc:
+            what = str(exc).replace(f"{path}: ", "").replace(str(path), "the video")
+            raise VideoError(
+                f"the surgery's stored video cannot be read ({what}); upload the video again, then run the job again"
+            ) from exc
+
+
 def _inputs(session: Session, surgery_id: uuid.UUID) -> tuple[Surgery, Upload | None, Upload | None]:
     surgery = session.get(Surgery, surgery_id)
     if surgery is None:
@@ -113,7 +129,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
     log = parse_joint_log(ctx.storage.read_bytes(joints_key), parsed)
     fj = joints_at_frames(log, parsed, timestamps[indices], indices)
     require_coverage(fj)
-    with ctx.storage.local_path(video_key) as video_path:
+    with stored_video(ctx.storage, video_key) as video_path:
         images = io.read_frames(video_path, indices)
     frames = [CalibrationFrame(index=i, image=images[i], joints=fj.for_frame(i)) for i in indices]
     config = CalibrationConfig(
@@ -179,7 +195,7 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         video_key = video.storage_key
     order = sorted(label_keys)
     masks = [decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
-    with ctx.storage.local_path(video_key) as video_path:
+    with stored_video(ctx.storage, video_key) as video_path:
         frames = io.read_frames(video_path, order)
     changes: dict[str, Any] = {"seed": params.seed, "device": ctx.device}
     if params.epochs is not None:
@@ -271,7 +287,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
     masks: list[SegmentationMask] = []
     encoded: list[export_store.FrameEncoding] = []  # the exports' RLEs, computed once here
     ctx.progress(0.0, f"segmenting {len(wanted)} frames")
-    with ctx.storage.local_path(video_key) as video_path:
+    with stored_video(ctx.storage, video_key) as video_path:
         chosen = set(wanted)
         images: dict[int, NDArray[np.uint8]] = {}
 

@@ -62,7 +62,7 @@ def test_pipeline_end_to_end(
         failed = wait_for(client, doomed, auth, log=log)
         assert failed["status"] == "failed", failed
         assert "video or joint log was removed" in failed["error"]["message"]
-        assert "InputGone" in failed["error"]["traceback"]
+        assert "traceback" not in failed["error"]  # the trace is in the worker's log only
         assert failed["attempts"] == 1  # a refusal is not retried
 
         assert client.put(f"/v1/surgeries/{uploaded}/video", content=inputs.video, headers=auth).status_code == 200

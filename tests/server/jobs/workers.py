@@ -28,7 +28,9 @@ def settings_env(settings: Settings) -> dict[str, str]:
     """The environment that makes `Settings()` equal `settings` in a child process."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SSTS_")}
     for name, value in settings.model_dump().items():
-        if value is not None:
+        if isinstance(value, list):  # comma-separated, as the list settings read them
+            env[f"SSTS_{name.upper()}"] = ",".join(str(item) for item in value)
+        elif value is not None:
             env[f"SSTS_{name.upper()}"] = str(value).lower() if isinstance(value, bool) else str(value)
     return env
 
