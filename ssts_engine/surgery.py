@@ -2,6 +2,8 @@
 
 `parse_surgery` takes the JSON text users write (docs/surgery-format.md) and returns frozen
 dataclasses in the engine's units: millimetres and radians. Every error names the field.
+Every number is bounded (`LIMITS`, documented in docs/surgery-format.md): a camera 10^12
+pixels wide would otherwise be accepted here and fail, or exhaust memory, in a job later.
 """
 
 from __future__ import annotations
@@ -20,6 +22,48 @@ Array = NDArray[np.float64]
 
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 _LENGTH_UNITS = {"mm": 1.0, "m": 1000.0}
+
+
+@dataclass(frozen=True)
+class Limit:
+    """The range a number of the description must lie in; `low_open`: the low end itself is refused."""
+
+    low: float
+    high: float
+    unit: str
+    low_open: bool = False
+
+    def check(self, value: float, where: str) -> float:
+        if value < self.low or (self.low_open and value == self.low):
+            if self.low == 0 and self.low_open:
+                raise SurgeryFormatError(where, f"must be positive, got {value}")
+            raise SurgeryFormatError(where, f"must be at least {self.low:g} {self.unit}, got {value:g}")
+        if value > self.high:
+            raise SurgeryFormatError(
+                where, f"must be at most {self.high:g} {self.unit}, got {value:g} (the format's limit)"
+            )
+        return value
+
+
+# Generous for any surgical camera and instrument, tight enough that nothing later overflows or
+# allocates without bound (docs/surgery-format.md, "Limits").
+MAX_IMAGE_SIDE = 8192
+LIMITS: dict[str, Limit] = {
+    "image_side": Limit(16, MAX_IMAGE_SIDE, "pixels"),
+    # Focal lengths, in multiples of the larger image side: a field of view of 169 to 1.1 degrees.
+    "focal_per_side": Limit(0.05, 50.0, "times the larger image side"),
+    "radial_distortion": Limit(-100.0, 100.0, ""),
+    "tangential_distortion": Limit(-1.0, 1.0, ""),
+    "translation_mm": Limit(-10_000.0, 10_000.0, "mm"),
+    "diameter_mm": Limit(0.0, 100.0, "mm", low_open=True),
+    "bending_length_mm": Limit(0.0, 1_000.0, "mm", low_open=True),
+    "tip_length_mm": Limit(0.0, 1_000.0, "mm"),
+    "search_rotation_deg": Limit(0.0, 90.0, "degrees", low_open=True),
+    "search_translation_mm": Limit(0.0, 1_000.0, "mm", low_open=True),
+    "pivot_depth_mm": Limit(0.0, 10_000.0, "mm", low_open=True),
+}
+MAX_ARMS = 16
+MAX_NAME_CHARS = 200
 
 
 @dataclass(frozen=True)
@@ -124,6 +168,11 @@ def parse_surgery(text: str | bytes) -> Surgery:
 
 
 def surgery_from_dict(doc: Any) -> Surgery:
+    """Check a parsed surgery description (a JSON object) and return the engine's `Surgery`.
+
+    Raises:
+        SurgeryFormatError: naming the field at fault, e.g. a number outside `LIMITS`.
+    """
     root = _Obj(doc, "$")
     name = root.string("name")
     camera = _parse_camera(root.obj("camera"))
@@ -131,6 +180,8 @@ def surgery_from_dict(doc: Any) -> Surgery:
     arms_raw = robot.items("arms")
     if not arms_raw.items:
         raise SurgeryFormatError("robot.arms", "expected at least one arm")
+    if len(arms_raw.items) > MAX_ARMS:
+        raise SurgeryFormatError("robot.arms", f"at most {MAX_ARMS} arms, got {len(arms_raw.items)}")
     robot.reject_unknown({"arms"})
     arms = tuple(_parse_arm(arms_raw.obj_at(i)) for i in range(len(arms_raw.items)))
     names = [a.name for a in arms]
@@ -182,10 +233,14 @@ def _arm_to_dict(arm: Arm) -> dict[str, Any]:
 
 
 def _parse_camera(obj: _Obj) -> Camera:
-    width = obj.integer("width", minimum=16)
-    height = obj.integer("height", minimum=16)
-    fx = obj.number("fx", positive=True)
-    fy = obj.number("fy", positive=True)
+    width = obj.integer("width", LIMITS["image_side"])
+    height = obj.integer("height", LIMITS["image_side"])
+    side = max(width, height)
+    per_side = LIMITS["focal_per_side"]
+    focal = Limit(per_side.low * side, per_side.high * side,
+                  f"pixels ({per_side.low:g} to {per_side.high:g} times the larger image side, {side})")
+    fx = obj.number("fx", positive=True, limit=focal)
+    fy = obj.number("fy", positive=True, limit=focal)
     cx = obj.number("cx")
     cy = obj.number("cy")
     if not 0 <= cx < width:
@@ -201,6 +256,13 @@ def _parse_camera(obj: _Obj) -> Camera:
                 f"expected OpenCV's [k1, k2, p1, p2, k3] (4 or 5 numbers), got {len(values)}",
             )
         padded = [*values, 0.0][:5]
+        for i, (coefficient, value) in enumerate(zip(("k1", "k2", "p1", "p2", "k3"), padded, strict=True)):
+            limit = LIMITS["tangential_distortion" if coefficient.startswith("p") else "radial_distortion"]
+            if not limit.low <= value <= limit.high:
+                raise SurgeryFormatError(
+                    f"{obj.path('distortion')}[{i}]",
+                    f"{coefficient} must lie in [{limit.low:g}, {limit.high:g}], got {value:g} (the format's limit)",
+                )
         dist = (padded[0], padded[1], padded[2], padded[3], padded[4])
     obj.reject_unknown({"width", "height", "fx", "fy", "cx", "cy", "distortion"})
     return Camera(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy, distortion=dist)
@@ -230,9 +292,9 @@ def _parse_arm(obj: _Obj) -> Arm:
     arm = Arm(
         name=name,
         T_robot_arm=pose,
-        diameter_mm=obj.number("diameter_mm", positive=True),
-        bending_length_mm=obj.number("bending_length_mm", positive=True),
-        tip_length_mm=obj.number("tip_length_mm", minimum=0.0),
+        diameter_mm=obj.number("diameter_mm", limit=LIMITS["diameter_mm"]),
+        bending_length_mm=obj.number("bending_length_mm", limit=LIMITS["bending_length_mm"]),
+        tip_length_mm=obj.number("tip_length_mm", limit=LIMITS["tip_length_mm"]),
         joints=names,
         angle_scale=angle_scale,
         length_scale=length_scale,
@@ -246,12 +308,12 @@ def _parse_arm(obj: _Obj) -> Arm:
 def _parse_bounds(obj: _Obj | None) -> SearchBounds:
     if obj is None:
         return SearchBounds()
-    rotation = obj.number("rotation_deg", positive=True) if "rotation_deg" in obj.data else 15.0
-    translation = (
-        obj.number("translation_mm", positive=True) if "translation_mm" in obj.data else 15.0
+    rotation = (
+        obj.number("rotation_deg", limit=LIMITS["search_rotation_deg"]) if "rotation_deg" in obj.data else 15.0
     )
-    if rotation > 90.0:
-        raise SurgeryFormatError(obj.path("rotation_deg"), f"must be at most 90 degrees, got {rotation}")
+    translation = (
+        obj.number("translation_mm", limit=LIMITS["search_translation_mm"]) if "translation_mm" in obj.data else 15.0
+    )
     pivot: tuple[float, float, float] | None = None
     if "pivot_mm" in obj.data:
         values = obj.numbers("pivot_mm")
@@ -259,6 +321,10 @@ def _parse_bounds(obj: _Obj | None) -> SearchBounds:
             raise SurgeryFormatError(
                 obj.path("pivot_mm"), "expected [x, y, z] in the camera frame with z > 0 (in front of the lens)"
             )
+        where = obj.path("pivot_mm")
+        for i, value in enumerate(values[:2]):
+            LIMITS["translation_mm"].check(value, f"{where}[{i}]")
+        LIMITS["pivot_depth_mm"].check(values[2], f"{where}[2]")
         pivot = (values[0], values[1], values[2])
     obj.reject_unknown({"rotation_deg", "translation_mm", "pivot_mm"})
     return SearchBounds(rotation_deg=rotation, translation_mm=translation, pivot_mm=pivot)
@@ -297,9 +363,13 @@ class _Obj:
         value = self._get(key)
         if not isinstance(value, str) or not value.strip():
             raise SurgeryFormatError(self.path(key), f"expected a non-empty string, got {_kind(value)}")
+        if len(value.strip()) > MAX_NAME_CHARS:
+            raise SurgeryFormatError(
+                self.path(key), f"at most {MAX_NAME_CHARS} characters, got {len(value.strip())}"
+            )
         return value.strip()
 
-    def integer(self, key: str, minimum: int | None = None) -> int:
+    def integer(self, key: str, limit: Limit) -> int:
         value = self._get(key)
         if (
             isinstance(value, bool)
@@ -308,17 +378,13 @@ class _Obj:
             or int(value) != value
         ):
             raise SurgeryFormatError(self.path(key), f"expected an integer, got {_kind(value)}")
-        if minimum is not None and value < minimum:
-            raise SurgeryFormatError(self.path(key), f"must be at least {minimum}, got {value}")
-        return int(value)
+        return int(limit.check(value, self.path(key)))
 
-    def number(self, key: str, positive: bool = False, minimum: float | None = None) -> float:
+    def number(self, key: str, positive: bool = False, limit: Limit | None = None) -> float:
         value = _as_number(self._get(key), self.path(key))
         if positive and value <= 0:
             raise SurgeryFormatError(self.path(key), f"must be positive, got {value}")
-        if minimum is not None and value < minimum:
-            raise SurgeryFormatError(self.path(key), f"must be at least {minimum}, got {value}")
-        return value
+        return limit.check(value, self.path(key)) if limit is not None else value
 
     def numbers(self, key: str) -> list[float]:
         values = self.items(key).items
@@ -371,6 +437,8 @@ def _as_transform(value: Any, where: str) -> Array:
     T = np.array(rows, dtype=np.float64)
     if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
         raise SurgeryFormatError(f"{where}[3]", f"last row must be [0, 0, 0, 1], got {T[3].tolist()}")
+    for i in range(3):
+        LIMITS["translation_mm"].check(float(T[i, 3]), f"{where}[{i}][3]")
     R = T[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
         raise SurgeryFormatError(

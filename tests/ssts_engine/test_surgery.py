@@ -168,6 +168,30 @@ BAD = [
         "positive",
     ),
     ("pivot behind", _set("search_bounds.pivot_mm", [0, 0, -5]), "search_bounds.pivot_mm", "z > 0"),
+    # The format's limits (docs/surgery-format.md, "Limits"): each number is bounded.
+    ("huge width", _set("camera.width", 10**12), "camera.width", "at most 8192 pixels, got 1e+12"),
+    ("huge height", _set("camera.height", 8193), "camera.height", "at most 8192 pixels"),
+    ("tiny width", _set("camera.width", 8), "camera.width", "at least 16 pixels"),
+    ("huge fx", _set("camera.fx", 1e9), "camera.fx", "at most 38000 pixels"),
+    ("tiny fy", _set("camera.fy", 1.0), "camera.fy", "at least 38 pixels"),
+    ("huge k2", _set("camera.distortion", [0, 1e6, 0, 0, 0]), "camera.distortion[1]", "k2 must lie in [-100, 100]"),
+    ("huge p1", _set("camera.distortion", [0, 0, 2.0, 0]), "camera.distortion[2]", "p1 must lie in [-1, 1]"),
+    ("huge diameter", _set("robot.arms.0.diameter_mm", 1e12), "robot.arms[0].diameter_mm", "at most 100 mm"),
+    ("huge bending", _set("robot.arms.0.bending_length_mm", 1e4), "robot.arms[0].bending_length_mm", "at most 1000"),
+    ("huge tip", _set("robot.arms.0.tip_length_mm", 1e4), "robot.arms[0].tip_length_mm", "at most 1000 mm"),
+    ("negative tip", _set("robot.arms.0.tip_length_mm", -1), "robot.arms[0].tip_length_mm", "at least 0 mm"),
+    ("far base", _set("robot.arms.0.base_pose.0.3", -2e4), "robot.arms[0].base_pose[0][3]", "at least -10000 mm"),
+    ("far guess", _set("hand_eye_guess.2.3", 1e12), "hand_eye_guess[2][3]", "at most 10000 mm"),
+    ("wide box", _set("search_bounds.translation_mm", 5000), "search_bounds.translation_mm", "at most 1000 mm"),
+    ("wide turn", _set("search_bounds.rotation_deg", 91), "search_bounds.rotation_deg", "at most 90 degrees"),
+    ("far pivot", _set("search_bounds.pivot_mm", [0, 1e9, 50]), "search_bounds.pivot_mm[1]", "at most 10000 mm"),
+    ("deep pivot", _set("search_bounds.pivot_mm", [0, 0, 1e9]), "search_bounds.pivot_mm[2]", "at most 10000 mm"),
+    ("long name", _set("name", "n" * 201), "name", "at most 200 characters"),
+    ("long column", _set("robot.arms.0.joints.rotation", "c" * 201), "robot.arms[0].joints.rotation", "200 char"),
+    ("many arms", lambda doc: doc["robot"]["arms"].extend(
+        {**copy.deepcopy(doc["robot"]["arms"][0]), "name": f"arm{i}",
+         "joints": {"rotation": f"r{i}", "insertion": f"i{i}", "bending": f"b{i}"}} for i in range(16)),
+     "robot.arms", "at most 16 arms, got 17"),
 ]
 
 
@@ -180,6 +204,20 @@ def test_bad_input_names_the_field(mutate: Any, field: str, fragment: str) -> No
     assert info.value.field == field
     assert fragment in info.value.message
     assert str(info.value).startswith(f"surgery description: {field}: ")
+
+
+def test_numbers_at_the_limits_are_accepted() -> None:
+    doc = example()
+    doc["camera"].update(width=8192, height=16, fx=0.05 * 8192, fy=50 * 8192, cx=8191.5, cy=15.0,
+                         distortion=[-100, 100, -1, 1, 100])
+    arm = doc["robot"]["arms"][0]
+    arm.update(diameter_mm=100, bending_length_mm=1000, tip_length_mm=0)
+    arm["base_pose"][0][3] = -10_000
+    doc["hand_eye_guess"][2][3] = 10_000
+    doc["search_bounds"] = {"rotation_deg": 90, "translation_mm": 1000, "pivot_mm": [-10_000, 10_000, 10_000]}
+    surgery = surgery_from_dict(doc)
+    assert (surgery.camera.width, surgery.camera.fy) == (8192, 50 * 8192)
+    assert surgery.arms[0].diameter_mm == 100 and surgery.search_bounds.pivot_mm == (-10_000, 10_000, 10_000)
 
 
 def test_bad_json_says_where() -> None:

@@ -50,6 +50,13 @@ def _broken(description: dict[str, Any], path: list[Any], value: Any = None, del
         (["robot", "arms"], [], False, "robot.arms", "at least one arm"),
         (["hand_eye_guess", 3], [0, 0, 1, 1], False, "hand_eye_guess[3]", "last row must be [0, 0, 0, 1]"),
         (["robot", "arms", 0, "units"], {"length": "cm"}, False, "robot.arms[0].units.length", "'mm' or 'm'"),
+        # Numbers past the format's limits (docs/surgery-format.md, "Limits").
+        (["camera", "width"], 10**12, False, "camera.width", "must be at most 8192 pixels"),
+        (["camera", "fy"], 1e9, False, "camera.fy", "must be at most"),
+        (["camera", "distortion"], [1e6, 0, 0, 0, 0], False, "camera.distortion[0]", "k1 must lie in [-100, 100]"),
+        (["robot", "arms", 0, "diameter_mm"], 1e7, False, "robot.arms[0].diameter_mm", "at most 100 mm"),
+        (["robot", "arms", 0, "base_pose", 2, 3], 1e9, False, "robot.arms[0].base_pose[2][3]", "at most 10000 mm"),
+        (["search_bounds", "translation_mm"], 1e5, False, "search_bounds.translation_mm", "at most 1000 mm"),
     ],
 )
 def test_invalid_description_names_the_field(
