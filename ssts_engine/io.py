@@ -345,10 +345,12 @@ def load_surgery(path: PathLike) -> Surgery:
 
 
 def load_joint_log(path: PathLike, surgery: Surgery) -> JointLog:
-    """Read and parse a joint log CSV for `surgery`; errors name the file."""
-    data = _read_bytes(path, JointLogError)
+    """Read and parse a joint log CSV for `surgery`, a block at a time; errors name the file."""
     try:
-        return parse_joint_log(data, surgery)
+        with Path(path).open("rb") as f:
+            return parse_joint_log(f, surgery)
+    except OSError as exc:
+        raise JointLogError(f"{path}: cannot read: {exc.strerror}") from exc
     except JointLogError as exc:
         raise JointLogError(f"{path}: {exc}") from exc
 

@@ -9,10 +9,12 @@ Frames outside the log are reported, never extrapolated (docs/surgery-format.md)
 
 from __future__ import annotations
 
+import codecs
 import csv
-from collections.abc import Sequence
+import io
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import IO, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +26,11 @@ from .surgery import Surgery
 Clock = Literal["time_s", "frame"]
 
 _CLOCKS: tuple[Clock, Clock] = ("time_s", "frame")
+# A line holds one row of numbers; a longer one is no joint log (and csv refuses a field of 128 KiB).
+MAX_LINE_CHARS = 64 * 1024
+# Read and parsed at a time: bounds the text and the per-row objects held while parsing.
+_BLOCK_BYTES = 1024 * 1024
+_SHOWN_CELL_CHARS = 40
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,69 +108,42 @@ class FrameJoints:
         return [int(i) for i in self.frame_indices[~self.covered]]
 
 
-def parse_joint_log(text: str | bytes, surgery: Surgery) -> JointLog:
+def parse_joint_log(source: str | bytes | IO[bytes], surgery: Surgery) -> JointLog:
     """Parse a joint log CSV for `surgery`.
 
     Accepts UTF-8 with or without a BOM, LF or CRLF line ends, spaces around names and
-    values, blank lines, and columns the surgery does not name (ignored).
+    values, blank lines, and columns the surgery does not name (ignored). The log is read
+    in blocks of lines, so parsing holds a block of text and the typed columns, never the
+    whole text split into rows.
+
+    Args:
+        source: the CSV as text, bytes, or a binary file object read to its end.
+        surgery: names the joint columns to read.
 
     Raises:
-        JointLogError: naming the row (and line of the file) and column at fault.
+        JointLogError: naming the row (and line of the file) and column at fault; a line of
+            more than `MAX_LINE_CHARS` characters.
     """
-    if isinstance(text, bytes):
-        try:
-            text = text.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise JointLogError(f"joint log is not UTF-8 text (byte {exc.start}); save the CSV as UTF-8") from exc
-    text = text.removeprefix("\ufeff")
-    numbered = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
-    if not numbered:
+    stream = io.BytesIO(source.encode("utf-8", "surrogatepass")) if isinstance(source, str) else source
+    stream = io.BytesIO(stream) if isinstance(stream, bytes) else stream
+    table: _Table | None = None
+    line = 0
+    for text in _text_blocks(stream):
+        lines = text.removeprefix("\ufeff").splitlines() if line == 0 else text.splitlines()
+        _check_line_lengths(lines, line)
+        kept = [k for k, row in enumerate(lines) if row.strip()]
+        if table is None and kept:
+            table = _Table(_header(lines[kept[0]], surgery), surgery)
+            kept = kept[1:]
+        if table is not None and kept:
+            table.add([lines[k] for k in kept], line + 1 + np.array(kept, dtype=np.int64), quoted='"' in text)
+        line += len(lines)
+    if table is None:
         raise JointLogError(
             "joint log is empty: expected a header line (time_s or frame, then the joint "
             f"columns {', '.join(surgery.joint_columns())}) and data rows"
         )
-    header = [name.strip() for name in next(csv.reader([numbered[0][1]], skipinitialspace=True))]
-    clock = _clock_column(header)
-    # Header names are stripped, so the surgery's names are matched stripped too.
-    wanted = [c.strip() for c in surgery.joint_columns()]
-    missing = [c for c in wanted if c not in header]
-    if missing:
-        listed = ", ".join(f"'{c}'" for c in missing)
-        plural = "s" if len(missing) > 1 else ""
-        raise JointLogError(f"joint log column{plural} {listed} missing; found: {', '.join(header)}")
-    for name in [clock, *wanted]:
-        if header.count(name) > 1:
-            raise JointLogError(f"joint log column '{name}' appears {header.count(name)} times")
-
-    body = numbered[1:]
-    if not body:
-        raise JointLogError("joint log has a header but no data rows")
-    lines = np.array([n for n, _ in body], dtype=np.int64)
-    names = [clock, *wanted]
-    numbers = _read_table([line for _, line in body], header, names, lines)
-
-    keys = np.ascontiguousarray(numbers[:, 0])
-    values = np.ascontiguousarray(numbers[:, 1:])
-    if clock == "frame":
-        fractional = np.flatnonzero((keys != np.round(keys)) | (keys < 0))
-        if fractional.size:
-            r = int(fractional[0])
-            raise JointLogError(
-                f"joint log row {r + 1} (line {lines[r]}), column 'frame': "
-                f"expected a 0-based frame index, got {float(keys[r])}"
-            )
-    elif keys.shape[0] < 2:
-        raise JointLogError("joint log has a single row: a time_s log needs at least 2 rows to interpolate")
-    back = np.flatnonzero(np.diff(keys) <= 0)
-    if back.size:
-        r = int(back[0]) + 1
-        raise JointLogError(
-            f"joint log column '{clock}' must be strictly increasing: row {r + 1} "
-            f"(line {lines[r]}) has {float(keys[r])} after {float(keys[r - 1])}"
-        )
-    for array in (keys, values, lines):
-        array.setflags(write=False)
-    return JointLog(clock=clock, keys=keys, columns=tuple(surgery.joint_columns()), values=values, lines=lines)
+    return table.finish()
 
 
 def joints_at_frames(
@@ -292,52 +272,182 @@ def _clock_column(header: list[str]) -> Clock:
     return present[0]
 
 
-def _read_table(body: list[str], header: list[str], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
-    """The named columns of the data rows as numbers (n, len(names))."""
-    columns = [header.index(c) for c in names]
-    if not any('"' in line for line in body):
-        # numpy's C parser is ~8x faster than csv + float(); any problem (quotes, ragged rows,
-        # text in an ignored column) falls back to the exact path below, which names it.
-        table: NDArray[np.float64] | None
-        try:
-            table = np.loadtxt(body, delimiter=",", comments=None, ndmin=2, dtype=np.float64)
-        except ValueError:
-            table = None
-        if table is not None and table.shape[1] == len(header):
-            return _check_finite(table[:, columns], names, lines)
-    rows = list(csv.reader(body, skipinitialspace=True))
-    widths = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
-    ragged = np.flatnonzero(widths != len(header))
-    if ragged.size:
-        r = int(ragged[0])
+def _text_blocks(stream: IO[bytes]) -> Iterator[str]:
+    """The stream's text in blocks of whole lines, about `_BLOCK_BYTES` each, without a leading BOM.
+
+    A block ends after a line end (LF; CR in a file without LF), so a CRLF pair and a
+    character of several bytes stay whole. A line too long to end within a block is
+    passed on as it is, for `_check_line_lengths` to refuse.
+    """
+    pending, offset = b"", 0  # bytes read but not yet passed on; their place in the stream
+    while chunk := stream.read(_BLOCK_BYTES):
+        data = pending + chunk
+        if offset == 0 and data.startswith(codecs.BOM_UTF8):
+            data, offset = data[len(codecs.BOM_UTF8) :], len(codecs.BOM_UTF8)
+        cut = data.rfind(b"\n") + 1 or data.rfind(b"\r", 0, len(data) - 1) + 1
+        if not cut and len(data) > 4 * MAX_LINE_CHARS:  # a UTF-8 character has at most 4 bytes
+            cut = len(data)
+        if cut:
+            yield _decode(data[:cut], offset)
+        pending, offset = data[cut:], offset + cut
+    if pending:
+        yield _decode(pending, offset)
+
+
+def _decode(data: bytes, offset: int) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise JointLogError(f"joint log is not UTF-8 text (byte {offset + exc.start}); save the CSV as UTF-8") from None
+
+
+def _check_line_lengths(lines: list[str], before: int) -> None:
+    if max(map(len, lines), default=0) > MAX_LINE_CHARS:
+        k = next(k for k, row in enumerate(lines) if len(row) > MAX_LINE_CHARS)
         raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}) has {widths[r]} fields, the header has {len(header)}"
+            f"joint log line {before + k + 1} has more than {MAX_LINE_CHARS} characters: a line holds "
+            "one row of numbers separated by commas"
         )
-    return _to_float(np.array(rows, dtype=str)[:, columns], names, lines)
 
 
-def _check_finite(numbers: NDArray[np.float64], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
+def _header(line: str, surgery: Surgery) -> list[str]:
+    """The header's names, checked: one clock, each joint column of the surgery exactly once."""
+    try:
+        header = [name.strip() for name in next(csv.reader([line], skipinitialspace=True))]
+    except csv.Error as exc:
+        raise JointLogError(f"joint log header line cannot be read as CSV ({exc})") from None
+    clock = _clock_column(header)
+    # Header names are stripped, so the surgery's names are matched stripped too.
+    wanted = [c.strip() for c in surgery.joint_columns()]
+    missing = [c for c in wanted if c not in header]
+    if missing:
+        listed = ", ".join(f"'{c}'" for c in missing)
+        plural = "s" if len(missing) > 1 else ""
+        raise JointLogError(f"joint log column{plural} {listed} missing; found: {', '.join(header)}")
+    for name in [clock, *wanted]:
+        if header.count(name) > 1:
+            raise JointLogError(f"joint log column '{name}' appears {header.count(name)} times")
+    return header
+
+
+class _Table:
+    """The clock and joint columns of the data rows, parsed a block of rows at a time."""
+
+    def __init__(self, header: list[str], surgery: Surgery) -> None:
+        self.header = header
+        self.surgery = surgery
+        self.clock = _clock_column(header)
+        self.names = [self.clock, *(c.strip() for c in surgery.joint_columns())]
+        self.columns = [header.index(c) for c in self.names]
+        self.keys: list[NDArray[np.float64]] = []
+        self.values: list[NDArray[np.float64]] = []
+        self.lines: list[NDArray[np.int64]] = []
+        self.rows = 0
+
+    def add(self, rows: list[str], lines: NDArray[np.int64], *, quoted: bool) -> None:
+        """Parse data rows (`lines`: the line of each); `quoted`: some hold a quote."""
+        where = _Where(self.names, lines, self.rows)
+        numbers = None if quoted else _read_plain(rows, len(self.header), self.columns)
+        if numbers is None:
+            numbers = _read_csv(rows, len(self.header), self.columns, where)
+        _check_finite(numbers, where)
+        self.keys.append(numbers[:, 0].copy())
+        self.values.append(np.ascontiguousarray(numbers[:, 1:]))
+        self.lines.append(lines)
+        self.rows += len(rows)
+
+    def finish(self) -> JointLog:
+        if not self.rows:
+            raise JointLogError("joint log has a header but no data rows")
+        keys, values, lines = np.concatenate(self.keys), np.concatenate(self.values), np.concatenate(self.lines)
+        self.keys, self.values, self.lines = [], [], []
+        _check_clock(self.clock, keys, lines)
+        for array in (keys, values, lines):
+            array.setflags(write=False)
+        columns = tuple(self.surgery.joint_columns())
+        return JointLog(clock=self.clock, keys=keys, columns=columns, values=values, lines=lines)
+
+
+@dataclass(frozen=True)
+class _Where:
+    """Names a cell in messages: the columns read, the rows' lines, the rows before these."""
+
+    names: list[str]
+    lines: NDArray[np.int64]
+    first_row: int
+
+    def row(self, r: int) -> str:
+        return f"joint log row {self.first_row + r + 1} (line {self.lines[r]})"
+
+
+def _check_clock(clock: Clock, keys: NDArray[np.float64], lines: NDArray[np.int64]) -> None:
+    if clock == "frame":
+        fractional = np.flatnonzero((keys != np.round(keys)) | (keys < 0))
+        if fractional.size:
+            r = int(fractional[0])
+            raise JointLogError(
+                f"joint log row {r + 1} (line {lines[r]}), column 'frame': "
+                f"expected a 0-based frame index, got {float(keys[r])}"
+            )
+    elif keys.shape[0] < 2:
+        raise JointLogError("joint log has a single row: a time_s log needs at least 2 rows to interpolate")
+    back = np.flatnonzero(np.diff(keys) <= 0)
+    if back.size:
+        r = int(back[0]) + 1
+        raise JointLogError(
+            f"joint log column '{clock}' must be strictly increasing: row {r + 1} "
+            f"(line {lines[r]}) has {float(keys[r])} after {float(keys[r - 1])}"
+        )
+
+
+def _read_plain(rows: list[str], width: int, columns: list[int]) -> NDArray[np.float64] | None:
+    """Rows without quotes by numpy's C parser (~8x faster than csv + float()), or None.
+
+    Any problem (ragged rows, a cell that is not a number) is left to `_read_csv`, which names it.
+    """
+    if any(row.count(",") != width - 1 for row in rows):
+        return None
+    try:
+        return np.loadtxt(rows, delimiter=",", comments=None, ndmin=2, dtype=np.float64, usecols=columns)
+    except ValueError:
+        return None
+
+
+def _read_csv(rows: list[str], width: int, columns: list[int], where: _Where) -> NDArray[np.float64]:
+    try:
+        fields = [next(csv.reader([row], skipinitialspace=True)) for row in rows]
+    except csv.Error as exc:
+        raise JointLogError(f"joint log rows from line {where.lines[0]} cannot be read as CSV ({exc})") from None
+    for r, row_fields in enumerate(fields):
+        if len(row_fields) != width:
+            raise JointLogError(f"{where.row(r)} has {len(row_fields)} fields, the header has {width}")
+    cells = np.array([[row_fields[c] for c in columns] for row_fields in fields], dtype=str)
+    return _to_float(cells, where)
+
+
+def _check_finite(numbers: NDArray[np.float64], where: _Where) -> None:
     bad = ~np.isfinite(numbers)
     if bad.any():
         r, j = (int(x) for x in np.argwhere(bad)[0])
         raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': "
-            f"value {float(numbers[r, j])} is not a finite number"
+            f"{where.row(r)}, column '{where.names[j]}': value {float(numbers[r, j])} is not a finite number"
         )
-    return numbers
 
 
-def _to_float(cells: NDArray[np.str_], names: list[str], lines: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Cells to numbers; a non-numeric or non-finite cell is named by row and column."""
+def _to_float(cells: NDArray[np.str_], where: _Where) -> NDArray[np.float64]:
+    """Cells to numbers; a non-numeric cell is named by row and column."""
     try:
-        numbers = cells.astype(np.float64)
+        return cells.astype(np.float64)
     except ValueError:
         r, j = _first_unparsable(cells)
         what = "is empty" if not cells[r, j].strip() else "is not a number"
         raise JointLogError(
-            f"joint log row {r + 1} (line {lines[r]}), column '{names[j]}': value {cells[r, j].strip()!r} {what}"
+            f"{where.row(r)}, column '{where.names[j]}': value {_shown(cells[r, j].strip())} {what}"
         ) from None
-    return _check_finite(numbers, names, lines)
+
+
+def _shown(cell: str) -> str:
+    return repr(cell if len(cell) <= _SHOWN_CELL_CHARS else cell[: _SHOWN_CELL_CHARS - 3] + "...")
 
 
 def _first_unparsable(cells: NDArray[np.str_]) -> tuple[int, int]:

@@ -256,7 +256,8 @@ def attach_joints(
     surgery = get_surgery(session, organisation, surgery_id, lock=True)
     parsed = parse_description(surgery.description)
     try:
-        log = parse_joint_log(staged.path.read_bytes(), parsed)
+        with staged.path.open("rb") as f:
+            log = parse_joint_log(f, parsed)
     except JointLogError as exc:
         raise JointLogInvalid(str(exc)) from exc
     video = surgery.upload("video")
@@ -386,7 +387,8 @@ def _coverage_gap(log: JointLog, surgery: Surgery, frame_count: int, first_s: fl
 
 
 def _stored_joint_log(storage: Storage, upload: models.Upload, surgery: Surgery) -> JointLog:
-    return parse_joint_log(storage.read_bytes(upload.storage_key), surgery)
+    with storage.open(upload.storage_key) as f:
+        return parse_joint_log(f, surgery)
 
 
 def _commit(session: Session, storage: Storage, staged: StagedObject) -> StoredObject:

@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import csv
+import io as pyio
 import json
 import math
 import re
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from ssts_engine import joints
 from ssts_engine.errors import JointLogError
 from ssts_engine.joints import (
+    MAX_LINE_CHARS,
     compact_ranges,
     joints_at_frames,
     parse_joint_log,
@@ -312,3 +317,97 @@ def test_compact_ranges() -> None:
     assert compact_ranges([7, 5, 9, 5, 6]) == "5-7, 9"
     assert compact_ranges([]) == ""
     assert compact_ranges(range(0, 40, 2), limit=3) == "0, 2, 4, and 17 more ranges"
+
+
+@pytest.mark.parametrize(
+    ("where", "text", "line"),
+    [
+        ("ignored column", HEADER.replace("\n", ",note\n") + "0,1,2,3,a\n1,1,2,3," + "x" * 5_000_000 + "\n", 3),
+        ("quoted value", HEADER + '0,1,2,3\n1,1,"' + "2" * 5_000_000 + '",3\n', 3),
+        ("header", HEADER.replace("\n", ",") + "n" * 5_000_000 + "\n0,1,2,3,4\n", 1),
+        ("number", HEADER + "0,1,2,3\n1," + "1" * 5_000_000 + ",2,3\n", 3),
+        ("one line without end", HEADER + "0," * 3_000_000, 2),
+    ],
+    ids=lambda v: v if isinstance(v, str) and len(v) < 30 else "",
+)
+def test_a_field_of_megabytes_is_a_joint_log_error_naming_its_line(where: str, text: str, line: int) -> None:
+    """The csv module would raise its own error past 128 KiB: the line's length is refused first."""
+    for data in (text, text.encode()):
+        with pytest.raises(JointLogError, match=f"joint log line {line} has more than {MAX_LINE_CHARS} characters"):
+            parse_joint_log(data, ONE_ARM)
+
+
+def numeric_log(rows: int, *, note: bool) -> str:
+    """A 100 Hz log with six-decimal values; `note` adds a text column that numpy cannot read."""
+    t = np.arange(rows) / 100.0
+    table = np.column_stack([t, np.sin(t) * 30, 20 + np.cos(t) * 5, np.sin(2 * t) * 40])
+    body = pyio.StringIO()
+    np.savetxt(body, table, fmt="%.6f", delimiter=",", newline=",ok\n" if note else "\n")
+    return HEADER.replace("\n", ",note\n" if note else "\n") + body.getvalue()
+
+
+@pytest.mark.parametrize("note", [False, True], ids=["numbers only", "with a text column"])
+def test_memory_while_parsing_follows_the_typed_columns_not_the_text(note: bool) -> None:
+    """Parsing holds a block of text and the typed columns (twice, while they are joined), never every
+    row as Python strings: at 10 MB that was 6.7x the columns (numbers only) and 24x (with text)."""
+    data = numeric_log(120_000, note=note).encode()
+    tracemalloc.start()
+    try:
+        log = parse_joint_log(data, ONE_ARM)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    result = log.keys.nbytes + log.values.nbytes + log.lines.nbytes
+    assert len(log) == 120_000 and len(data) > 4_000_000
+    assert peak < 2 * result + 8 * 1024 * 1024, f"peak {peak / 1e6:.1f} MB for {result / 1e6:.1f} MB of columns"
+
+
+def reference_rows(text: str) -> tuple[list[int], list[list[float]]]:
+    """The independent reader: Python's csv module over the whole text, line by line."""
+    lines, rows = [], []
+    for n, line in enumerate(text.removeprefix("\ufeff").splitlines(), start=1):
+        if line.strip() and n > 1:
+            fields = next(csv.reader([line], skipinitialspace=True))
+            lines.append(n)
+            rows.append([float(fields[c]) for c in (0, 1, 2, 3)])
+    return lines, rows
+
+
+@pytest.mark.parametrize("block", [7, 64, 1000])
+@pytest.mark.parametrize("ending", ["\n", "\r\n", "\r"], ids=["LF", "CRLF", "CR"])
+def test_blocks_of_any_size_give_the_rows_of_the_whole_text(
+    monkeypatch: pytest.MonkeyPatch, block: int, ending: str
+) -> None:
+    rows = [f"{i / 10},{i}.5,{2 * i},-{i}" for i in range(300)]
+    rows[40] = ' "4.0" ,"40.5",80,-40'  # a quote sends this block down the csv path
+    rows[100:100] = ["", "   "]  # blank lines count as lines
+    text = "\ufeff" + HEADER.rstrip("\n") + ending + ending.join(rows) + ending
+    monkeypatch.setattr(joints, "_BLOCK_BYTES", block)
+    lines, values = reference_rows(text)
+    for data in (text, text.encode(), pyio.BytesIO(text.encode())):
+        log = parse_joint_log(data, ONE_ARM)
+        assert log.lines.tolist() == lines
+        np.testing.assert_array_equal(np.column_stack([log.keys, log.values]), values)
+
+
+def test_errors_in_later_blocks_name_the_row_line_and_byte(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(joints, "_BLOCK_BYTES", 16)
+    rows = [f"{i},1,2,3" for i in range(50)]
+    rows[40] = "40,1,x,3"
+    rows[10:10] = [""]  # row 41 is on line 43: the header, and a blank line before it
+    with pytest.raises(JointLogError, match=r"row 41 \(line 43\), column 'left.ins': value 'x' is not a number"):
+        parse_joint_log(HEADER + "\n".join(rows), ONE_ARM)
+    data = (HEADER + "\n".join(rows[:30])).encode() + b"\n30,1,\xff,3\n"
+    at = data.index(b"\xff")
+    with pytest.raises(JointLogError, match=rf"not UTF-8 text \(byte {at}\)"):
+        parse_joint_log(data, ONE_ARM)
+
+
+def test_a_log_file_parses_as_its_bytes(tmp_path: Path) -> None:
+    text = numeric_log(5000, note=True)
+    (tmp_path / "joints.csv").write_text(text)
+    with (tmp_path / "joints.csv").open("rb") as f:
+        from_file = parse_joint_log(f, ONE_ARM)
+    from_bytes = parse_joint_log(text.encode(), ONE_ARM)
+    np.testing.assert_array_equal(from_file.values, from_bytes.values)
+    np.testing.assert_array_equal(from_file.lines, from_bytes.lines)

@@ -294,6 +294,11 @@ JOINT_LOG_ERRORS: list[Any] = [
     ),
     pytest.param(lambda h, r: _csv(h.replace("time_s", "t"), r), "needs a clock column", id="no-clock"),
     pytest.param(lambda h, r: b"\xff\xfe" + _csv(h, r), "not UTF-8", id="not-utf8"),
+    pytest.param(
+        lambda h, r: _set_cell(h, r, 3, "left.grip", "x" * 5_000_000),
+        "joint log line 5 has more than 65536 characters",
+        id="5-MB-field",
+    ),
 ]
 
 
