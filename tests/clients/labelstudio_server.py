@@ -64,7 +64,7 @@ class LabelStudioServer:
             return sorted(found, key=lambda p: int(p["id"]))
 
 
-def _unavailable(reason: str) -> None:
+def unavailable(reason: str) -> None:
     if os.environ.get("CI"):
         pytest.fail(f"{reason} (CI must run the Label Studio tests)", pytrace=False)
     pytest.skip(reason)
@@ -83,7 +83,7 @@ def _script(command: str, env: dict[str, str], timeout: float) -> str:
 def labelstudio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LabelStudioServer]:
     home = Path(os.environ.get("SSTS_LS_HOME") or Path.home() / ".cache" / "ssts-labelstudio")
     if not (home / "venv" / "bin" / "label-studio").exists():
-        _unavailable(f"Label Studio is not installed in {home}/venv: run `scripts/setup.sh --test`")
+        unavailable(f"Label Studio is not installed in {home}/venv: run `scripts/setup.sh --test`")
     data = tmp_path_factory.mktemp("labelstudio")
     env = {
         **os.environ,
