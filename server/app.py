@@ -6,22 +6,28 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import anyio.to_thread
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from starlette.concurrency import run_in_threadpool
 
+from .api_docs import install_docs
+from .auth.failures import AuthFailureLimit, AuthFailures
 from .calibrations.endpoints import router as calibrations_router
+from .client_text import refuse_unstorable_json
 from .config import Settings
 from .errors import Problem, install_handlers
 from .exports.endpoints import router as exports_router
 from .exports.lane import ExportLane
 from .health.endpoints import router as health_router
+from .hosts import AllowedHosts
 from .jobs.endpoints import router as jobs_router
 from .labelstudio.endpoints import router as labelstudio_router
-from .limits import ConcurrencyLimit, RequestSlots
+from .limits import UNQUEUED_PATHS, ConcurrencyLimit, RequestBodyLimits, RequestSlots, UploadTurns
 from .runtime import Runtime
+from .security import SecurityHeaders
 from .segmentations.endpoints import router as segmentations_router
 from .surgeries.endpoints import router as surgeries_router
+from .surgeries.endpoints import uploads_router
 from .trained_models.endpoints import router as models_router
 
 API_DESCRIPTION = """\
@@ -68,13 +74,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         description=API_DESCRIPTION,
         lifespan=lifespan,
+        dependencies=[Depends(refuse_unstorable_json)],
+        docs_url=None,
+        redoc_url=None,
     )
     app.state.runtime = runtime
+    app.state.upload_turns = UploadTurns(settings.max_uploads_per_token)
     install_handlers(app)
+    install_docs(app)
     # The lane runs ahead of the limit and takes a slot only while it builds an export.
     slots = RequestSlots(settings.max_concurrent_requests)
     app.add_middleware(ConcurrencyLimit, slots=slots)
     app.add_middleware(ExportLane, slots=slots)
+    app.add_middleware(AuthFailureLimit, failures=AuthFailures(settings.auth_failures_max,
+                                                                 settings.auth_failures_window_s))
+    app.add_middleware(RequestBodyLimits, idle_s=settings.body_idle_timeout_s,
+                       min_rate=settings.body_min_rate_bytes_s, window_s=settings.body_rate_window_s)
+    # Orchestrators probe the health checks by the pod's address: those answer any Host.
+    app.add_middleware(AllowedHosts, allowed_hosts=settings.trusted_hosts, exempt_paths=UNQUEUED_PATHS)
+    app.add_middleware(SecurityHeaders)
     if settings.cors_origins:
         # Outermost, so that every answer carries it, the export lane's and errors included:
         # labelling tools' editors fetch frames and masks with crossorigin="anonymous".
@@ -87,14 +105,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=["Content-Disposition", "Content-Length", "Content-Encoding", "Retry-After"],
             max_age=600,
         )
-    app.include_router(health_router)
-    app.include_router(surgeries_router)
-    app.include_router(jobs_router)
-    app.include_router(calibrations_router)
-    app.include_router(models_router)
-    app.include_router(segmentations_router)
-    app.include_router(exports_router)
-    app.include_router(labelstudio_router)
+    # Every body is cut at its route's limit as it is read (FastAPI's limit, 413). Set per router, not
+    # app-wide: the app-wide limit answers a declared Content-Length over it in plain text, past our
+    # middleware, where the routes' limits answer through it (server/limits.py makes it a problem).
+    for router in (health_router, surgeries_router, jobs_router, calibrations_router, models_router,
+                   segmentations_router, exports_router):
+        app.include_router(router, max_body_size=settings.max_body_bytes)
+    # Uploads stream into storage and check their own limits as they go (server/streaming.py).
+    app.include_router(uploads_router)
+    # Label Studio's /predict holds every selected task with its annotations and predictions.
+    app.include_router(labelstudio_router, max_body_size=settings.max_labelstudio_body_bytes)
     _register_problem_schema(app)
     return app
 

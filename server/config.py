@@ -17,6 +17,9 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 MiB = 1024 * 1024
 GiB = 1024 * MiB
 DAY_S = 24 * 3600
+# The Host values of a server on the loopback interface (IPv6 literals keep their brackets),
+# and of Starlette's test client.
+LOCAL_HOSTS = ("localhost", "127.0.0.1", "[::1]", "testserver")
 
 
 def _default_database_url(data: dict[str, Any]) -> str:
@@ -97,6 +100,40 @@ class Settings(BaseSettings):
             "Health checks skip the queue."
         ),
     )
+    max_body_bytes: int = Field(
+        default=1 * MiB, gt=0,
+        description=(
+            "Largest body of a route without a limit of its own (the JSON bodies: a surgery description, job "
+            "params); more is refused with 413 as it is read."
+        ),
+    )
+    max_labelstudio_body_bytes: int = Field(
+        default=128 * MiB, gt=0,
+        description=(
+            "Largest body of the Label Studio ML backend's routes: a /predict call holds every selected task with "
+            "its annotations and predictions (tens of kB each for brush masks)."
+        ),
+    )
+    body_idle_timeout_s: float = Field(
+        default=60.0, gt=0, description="A request body that sends nothing for this long is refused with 408."
+    )
+    body_min_rate_bytes_s: int = Field(
+        default=8 * 1024, ge=0,
+        description="A request body slower than this on average over SSTS_BODY_RATE_WINDOW_S is refused with 408.",
+    )
+    body_rate_window_s: float = Field(
+        default=60.0, gt=0, description="The window over which a request body's rate is measured, in seconds."
+    )
+    max_uploads_per_token: int = Field(
+        default=2, ge=1, le=1024, description="Uploads one API token may stream at once; more is refused with 429."
+    )
+    auth_failures_max: int = Field(
+        default=30, ge=1,
+        description="Failed token checks (401) one client address may have in SSTS_AUTH_FAILURES_WINDOW_S; more: 429.",
+    )
+    auth_failures_window_s: float = Field(
+        default=60.0, gt=0, description="The window of SSTS_AUTH_FAILURES_MAX, in seconds."
+    )
     migrate_on_startup: bool = Field(
         default=True, description="Apply the database migrations (alembic upgrade head) when the server starts."
     )
@@ -145,6 +182,14 @@ class Settings(BaseSettings):
             "(uvicorn's --forwarded-allow-ips), comma-separated; `*` trusts any."
         ),
     )
+    allowed_hosts: Annotated[list[str] | None, NoDecode] = Field(
+        default=None,
+        description=(
+            "Host names requests may be addressed to (the Host header), comma-separated; `*.example.org` matches "
+            "subdomains, `*` any host. Unset: any host when public_url is set (links never use the Host then), "
+            "else the local names localhost, 127.0.0.1, [::1] and testserver (Starlette's test client)."
+        ),
+    )
 
     @field_validator("public_url")
     @classmethod
@@ -158,6 +203,31 @@ class Settings(BaseSettings):
                 f"https://ssts.example.org or http://10.0.0.5:8000/ssts; got {url!r}"
             )
         return url.rstrip("/")
+
+    @property
+    def trusted_hosts(self) -> list[str]:
+        """The Host header values this server answers (`allowed_hosts`, or its default)."""
+        if self.allowed_hosts is not None:
+            return self.allowed_hosts
+        return ["*"] if self.public_url else list(LOCAL_HOSTS)
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _host_list(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return [item.strip() for item in value.split(",") if item.strip()] or None
+        return value
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _host_patterns(cls, hosts: list[str] | None) -> list[str] | None:
+        for host in hosts or ():
+            if "*" in host[1:] or (host.startswith("*") and host != "*" and not host.startswith("*.")):
+                raise ValueError(
+                    f"allowed_hosts: {host!r} is not a host pattern; give host names or addresses such as "
+                    "ssts.example.org or 10.0.0.5, *.example.org for its subdomains, or *"
+                )
+        return [host.lower() for host in hosts] if hosts else None
 
     @field_validator("cors_origins", mode="before")
     @classmethod

@@ -13,6 +13,8 @@ from .db.engine import transaction
 from .runtime import Runtime
 from .storage import Storage
 
+# The largest `offset` of a listing: far past any real count, well inside the databases' 64-bit integers.
+MAX_OFFSET = 1_000_000_000
 
 # The plain lookups are `async def`: FastAPI runs a sync dependency in its thread pool, and
 # that hop costs more than the lookup (it shows in the exports' latency under load).

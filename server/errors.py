@@ -18,7 +18,11 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.body_limit import MAX_BODY_SIZE_SCOPE_KEY
 from starlette.routing import compile_path
+from starlette.types import Scope
+
+from .security import SECURITY_HEADERS
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 # Problem types are relative URI references (RFC 9457 §3.1.1), documented in docs/api.md.
@@ -112,6 +116,27 @@ class InvalidRequest(ProblemError):
     title = "Invalid request"
 
 
+class RequestBodyTimeout(ProblemError):
+    """The body arrived too slowly: nothing for SSTS_BODY_IDLE_TIMEOUT_S, or below SSTS_BODY_MIN_RATE_BYTES_S."""
+
+    status = 408
+    slug = "request-body-timeout"
+    title = "Request body too slow"
+
+
+class BodyUnreadable(BadRequest):
+    """The body is not JSON this server reads: not UTF-8, nested too deep, a number of too many digits."""
+
+    slug = "body-unreadable"
+    title = "Request body cannot be read"
+
+
+class TooManyRequests(ProblemError):
+    status = 429
+    slug = "too-many-requests"
+    title = "Too many requests"
+
+
 class UnprocessableContent(ProblemError):
     status = 422
     slug = "unprocessable-content"
@@ -187,7 +212,12 @@ def install_handlers(app: FastAPI) -> None:
                 f"{request.method} is not allowed on {request.url.path}" + (f"; use {allowed}" if allowed else "")
             )
         elif exc.status_code == 413:
-            error = PayloadTooLarge("the request body is over this route's size limit; send a smaller body")
+            error = too_large(request.scope)
+        elif exc.status_code == 408:
+            error = RequestBodyTimeout(str(exc.detail))
+        elif exc.status_code == 400 and isinstance(exc.__cause__, ValueError | RecursionError):
+            # FastAPI's own JSON parse: json.JSONDecodeError is a 422 already; these are the rest.
+            error = BodyUnreadable(body_error_detail(exc.__cause__))
         else:
             body = problem_body(exc.status_code, f"http-{exc.status_code}", "HTTP error", str(exc.detail))
             return JSONResponse(body, status_code=exc.status_code, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
@@ -197,14 +227,48 @@ def install_handlers(app: FastAPI) -> None:
 
     async def on_unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
-        return problem_response(
+        response = problem_response(
             InternalError("the server failed on this request; it is logged on the server. Retry, or report it.")
         )
+        # Sent by Starlette's outermost middleware, past ours: it carries their headers itself. The
+        # server closes the connection after an unhandled error; the client learns it here rather than
+        # from a reset connection under its next request.
+        response.headers.update({**SECURITY_HEADERS, "Connection": "close"})
+        return response
 
     app.add_exception_handler(ProblemError, on_problem)
     app.add_exception_handler(RequestValidationError, on_validation)
     app.add_exception_handler(StarletteHTTPException, on_http)
     app.add_exception_handler(Exception, on_unexpected)
+
+
+def too_large(scope: Scope) -> PayloadTooLarge:
+    """The framework's body limit (FastAPI's `max_body_size`) as our problem, naming the limit."""
+    limit = scope.get(MAX_BODY_SIZE_SCOPE_KEY)
+    if not isinstance(limit, int):
+        return PayloadTooLarge("the request body is over this route's size limit; send a smaller body")
+    settings = scope["app"].state.runtime.settings
+    names = {settings.max_body_bytes: "SSTS_MAX_BODY_BYTES", settings.max_labelstudio_body_bytes:
+             "SSTS_MAX_LABELSTUDIO_BODY_BYTES"}
+    setting = f" ({names[limit]})" if limit in names else ""
+    return PayloadTooLarge(
+        f"the request body is larger than this route's limit of {limit} bytes{setting}; send a smaller body",
+        limit_bytes=limit,
+    )
+
+
+def body_error_detail(error: ValueError | RecursionError) -> str:
+    """What is wrong with a body that Python's JSON parser refuses without a JSONDecodeError."""
+    if isinstance(error, RecursionError):
+        return "the JSON body is nested too deep for this server to read; send a flatter document"
+    if isinstance(error, UnicodeDecodeError):
+        return (
+            f"the JSON body is not UTF-8 (byte 0x{error.object[error.start]:02x} at offset {error.start}); "
+            "send it encoded as UTF-8"
+        )
+    if "digits" in str(error):
+        return f"the JSON body holds a number of more digits than this server reads ({error}); send a smaller one"
+    return f"the JSON body cannot be read ({error}); send valid JSON"
 
 
 def _allowed_methods(request: Request) -> str:

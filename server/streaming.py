@@ -75,7 +75,7 @@ class UploadBody:
         self.multipart = content_type == b"multipart/form-data"
         self._boundary = options.get(b"boundary")
         if not self.multipart:
-            self.meta.content_type = request.headers.get("content-type")
+            self.meta.content_type = _printable(request.headers.get("content-type"))
 
     def check_declared_length(self) -> None:
         """Refuse at once a body whose Content-Length is over the limit, before reading it."""
@@ -222,7 +222,7 @@ class _MultipartState:
             self.filename = "".join(c for c in name if c.isprintable())[:255] or None
         content_type = self._headers.get(b"content-type")
         if content_type:
-            self.content_type = content_type.decode("latin-1")[:200]
+            self.content_type = _printable(content_type.decode("latin-1"))
 
     def _part_data(self, data: bytes, start: int, end: int) -> None:
         if self.in_file and self.error is None:
@@ -235,18 +235,11 @@ class _MultipartState:
         self.ended = True
 
 
-async def read_small_body(request: Request, limit: int, what: str) -> bytes:
-    """A body that is parsed in memory (a JSON document), refused past `limit` bytes."""
-    declared = request.headers.get("content-length")
-    too_large = PayloadTooLarge(f"the {what} is larger than {limit} bytes; send a smaller one", limit_bytes=limit)
-    if declared is not None and declared.isdigit() and int(declared) > limit:
-        raise too_large
-    body = bytearray()
-    async for piece in request.stream():
-        body += piece
-        if len(body) > limit:
-            raise too_large
-    return bytes(body)
+def _printable(value: str | None) -> str | None:
+    """A client's content type as stored: informational, printable, bounded."""
+    if value is None:
+        return None
+    return "".join(c for c in value if c.isprintable())[:200] or None
 
 
 async def stage(storage: Storage, body: UploadBody) -> StagedObject:

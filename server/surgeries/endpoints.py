@@ -3,21 +3,33 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import uuid
+from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Query, Request, Response, status
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from ssts_engine import Camera
 
-from ..auth.deps import CurrentOrg
+from ..auth.deps import BearerToken, CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..auth.models import Organisation
-from ..deps import RuntimeDep, SessionDep, StorageDep
-from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, problem_responses
-from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, read_small_body, stage
+from ..auth.service import hash_token
+from ..client_text import json_path, unstorable_text
+from ..deps import MAX_OFFSET, RuntimeDep, SessionDep, StorageDep
+from ..errors import (
+    InvalidRequest,
+    PayloadTooLarge,
+    ProblemError,
+    RequestBodyTimeout,
+    body_error_detail,
+    problem_responses,
+)
+from ..limits import TooManyUploads, UploadTurns
+from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, stage
 from . import service
 from .errors import (
     FrameArchiveInvalid,
@@ -33,9 +45,9 @@ from .errors import (
 from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, VideoUpload
 
 router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
-
-# A description is a few kB; the limit keeps a runaway body out of memory.
-DESCRIPTION_MAX_BYTES = 1024 * 1024
+# The routes that stream a body into storage, which check their own limits as it streams
+# (server/streaming.py); the others have the framework's (SSTS_MAX_BODY_BYTES).
+uploads_router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
 
 _DESCRIPTION_EXAMPLE: dict[str, Any] = {
     "name": "porcine-07",
@@ -60,6 +72,43 @@ def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
     return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, *errors)
 
 
+async def _description_text(request: Request) -> bytes:
+    """The body, read before the token check: a route holds no database connection while its body
+    streams in (server/limits.py). FastAPI's body limit (SSTS_MAX_BODY_BYTES) cuts it as it is read."""
+    return await request.body()
+
+
+async def _upload_turn(request: Request, token: BearerToken) -> AsyncIterator[None]:
+    """One of the token's SSTS_MAX_UPLOADS_PER_TOKEN upload turns, held until the answer is sent."""
+    turns: UploadTurns = request.app.state.upload_turns
+    with turns.turn(hash_token(token)):
+        yield
+
+
+UploadTurn = Annotated[None, Depends(_upload_turn)]
+
+
+def _check_description(text: bytes) -> None:
+    """Refuse what the engine's parser would fail on rather than refuse, naming the field.
+
+    Raises:
+        SurgeryDescriptionInvalid: JSON that is not UTF-8, nests too deep or has a number of too many
+            digits (`$`); a string that cannot be stored (its path).
+    """
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError:
+        return  # the engine's parser says where
+    except (ValueError, RecursionError) as exc:
+        raise SurgeryDescriptionInvalid(body_error_detail(exc).replace("JSON body", "description"), field="$") \
+            from exc
+    found = unstorable_text(doc)
+    if found is not None:
+        location, why = found
+        field = json_path(location)
+        raise SurgeryDescriptionInvalid(f"{field}: {why}", field=field)
+
+
 def _upload_body(what: str) -> dict[str, Any]:
     """OpenAPI for a body read as a stream: raw bytes, or a multipart `file` field."""
     binary = {"type": "string", "format": "binary"}
@@ -82,7 +131,7 @@ def _upload_body(what: str) -> dict[str, Any]:
     status_code=status.HTTP_201_CREATED,
     summary="Create a surgery from its description",
     description="The body is the surgery description JSON of docs/surgery-format.md, checked by the engine's parser.",
-    responses=_errors(SurgeryDescriptionInvalid, PayloadTooLarge),
+    responses=_errors(SurgeryDescriptionInvalid, PayloadTooLarge, RequestBodyTimeout),
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -95,9 +144,11 @@ def _upload_body(what: str) -> dict[str, Any]:
         }
     },
 )
-async def create_surgery(request: Request, org: CurrentOrg, session: SessionDep) -> SurgeryCreated:
-    # Read here, not by FastAPI: the engine's parser is the one judge of the document.
-    text = await read_small_body(request, DESCRIPTION_MAX_BYTES, "surgery description")
+async def create_surgery(
+    text: Annotated[bytes, Depends(_description_text)], org: CurrentOrg, session: SessionDep
+) -> SurgeryCreated:
+    # Read by us, not by FastAPI: the engine's parser is the one judge of the document.
+    await run_in_threadpool(_check_description, text)
     surgery = await run_in_threadpool(service.create_surgery, session, org, text)
     return SurgeryCreated(id=surgery.id, name=surgery.name, created_at=surgery.created_at)
 
@@ -107,7 +158,7 @@ def list_surgeries(
     org: CurrentOrg,
     session: SessionDep,
     limit: Annotated[int, Query(ge=1, le=100, description="Surgeries per page.")] = 20,
-    offset: Annotated[int, Query(ge=0, description="Surgeries to skip.")] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET, description="Surgeries to skip.")] = 0,
 ) -> SurgeryPage:
     items, total = service.list_surgeries(session, org, limit, offset)
     return SurgeryPage(items=[SurgeryOut.of(s) for s in items], total=total, limit=limit, offset=offset)
@@ -129,7 +180,7 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.put(
+@uploads_router.put(
     "/{surgery_id}/video",
     summary="Upload (or replace) the surgery's video, or a zip or tar of its numbered frames",
     description=(
@@ -148,6 +199,8 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
         FrameArchiveInvalid,
         VideoDoesNotMatchCamera,
         VideoNotCoveredByJointLog,
+        RequestBodyTimeout,
+        TooManyUploads,
     ),
     openapi_extra=_upload_body("video (MP4, MKV, ...) or zip/tar of numbered PNG/JPEG frames"),
 )
@@ -155,6 +208,7 @@ async def put_video(
     surgery_id: uuid.UUID,
     request: Request,
     org: CurrentOrg,
+    _: UploadTurn,
     session: SessionDep,
     runtime: RuntimeDep,
     fps: Annotated[
@@ -201,7 +255,7 @@ async def put_video(
     return VideoUpload.of(upload)
 
 
-@router.put(
+@uploads_router.put(
     "/{surgery_id}/joints",
     summary="Upload (or replace) the surgery's joint log CSV",
     description=(
@@ -209,12 +263,14 @@ async def put_video(
         "video, it must span every frame. A refused upload leaves nothing stored."
     ),
     responses=_errors(
-        SurgeryNotFound, UploadTooLarge, UploadEmpty, MultipartInvalid, JointLogInvalid, JointLogDoesNotCoverVideo
+        SurgeryNotFound, UploadTooLarge, UploadEmpty, MultipartInvalid, JointLogInvalid, JointLogDoesNotCoverVideo,
+        RequestBodyTimeout, TooManyUploads,
     ),
     openapi_extra=_upload_body("joint log CSV"),
 )
 async def put_joints(
-    surgery_id: uuid.UUID, request: Request, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep
+    surgery_id: uuid.UUID, request: Request, org: CurrentOrg, _: UploadTurn, session: SessionDep,
+    runtime: RuntimeDep,
 ) -> JointLogUpload:
     await _before_streaming(session, org, surgery_id)
     settings = runtime.settings
