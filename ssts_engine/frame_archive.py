@@ -12,6 +12,7 @@ frames a lossless video.
 from __future__ import annotations
 
 import gzip
+import io
 import lzma
 import re
 import tarfile
@@ -167,7 +168,9 @@ class FrameArchive:
         frame_size: (width, height) every frame must have; None: the first frame's.
         limits: bounds on what the archive may unpack to.
         scratch: an empty seekable binary file for a gzipped tar's content (its members are
-            read out of order, which a gzip stream cannot seek cheaply).
+            read out of order, which a gzip stream cannot seek cheaply). The content is
+            inflated into it only as far as the members are listed, so a limit passed at a
+            member's header stops the inflating there.
 
     Raises:
         FrameArchiveError: the archive cannot be read, or a member is at fault (`member`).
@@ -187,17 +190,17 @@ class FrameArchive:
         self._limits = limits
         self._zip: zipfile.ZipFile | None = None
         self._tar: tarfile.TarFile | None = None
+        self._source: _TarInput | None = None
         if format == "tar.gz" and scratch is None:
             raise ValueError("a gzipped tar needs a scratch file")
+        self._delivered = 0  # image bytes read out in full, as a check on the sizes declared
         try:
             if format == "zip":
                 _check_zip_directory(file, limits.max_members)
                 self._zip = zipfile.ZipFile(file)
             else:
-                if scratch is not None and format == "tar.gz":
-                    _gunzip(file, scratch, limits.max_image_bytes + limits.max_members * _TAR_OVERHEAD_PER_MEMBER)
-                    file = scratch
-                self._tar = tarfile.open(fileobj=file, mode="r:")  # noqa: SIM115 (closed by close())
+                self._source = _TarInput(file, limits, gunzip_into=scratch if format == "tar.gz" else None)
+                self._tar = tarfile.open(fileobj=self._source, mode="r:")  # noqa: SIM115 (closed by close())
         except FrameArchiveError:
             raise
         except _READ_ERRORS as exc:
@@ -223,6 +226,8 @@ class FrameArchive:
             self._zip.close()
         if self._tar is not None:
             self._tar.close()
+        if self._source is not None:
+            self._source.close()
 
     def frames(self) -> Iterator[Image]:
         """Each frame in order as RGB uint8 (H, W, 3), one decoded at a time.
@@ -236,6 +241,9 @@ class FrameArchive:
         width, height = self.info.width, self.info.height
         for member in self._members:
             data = self._read(member, None)
+            self._delivered += len(data)
+            if self._delivered > self._limits.max_image_bytes:
+                raise _too_many_image_bytes(self._limits, member.name, "read")
             image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
             kind = "PNG" if data.startswith(_PNG_MAGIC) else "JPEG"
             if image is None or image.dtype != np.uint8 or image.shape[:2] != (height, width):
@@ -259,7 +267,8 @@ class FrameArchive:
         for count, (name, entry, kind) in enumerate(self._entries(), start=1):
             if count > self._limits.max_members:
                 raise FrameArchiveTooLarge(
-                    f"the archive has more than {self._limits.max_members} entries; send fewer frames per upload",
+                    f"the archive has more than {self._limits.max_members} entries, this server's limit on "
+                    f"entries (reached at member {_shown(name)}); send fewer frames per upload",
                     self._limits.max_members,
                     unit="entries",
                 )
@@ -289,12 +298,7 @@ class FrameArchive:
                 )
             image_bytes += size
             if image_bytes > self._limits.max_image_bytes:
-                raise FrameArchiveTooLarge(
-                    f"the archive's frames hold more than {self._limits.max_image_bytes} bytes uncompressed "
-                    f"(reached at member {shown}); send fewer frames per upload",
-                    self._limits.max_image_bytes,
-                    name,
-                )
+                raise _too_many_image_bytes(self._limits, name, "declared")
             if number in numbers:
                 raise FrameArchiveError(
                     f"members {_shown(numbers[number])} and {shown} both have frame number {number}; "
@@ -302,7 +306,10 @@ class FrameArchive:
                     name,
                 )
             numbers[number] = name
-            members.append(_Member(name, number, size, entry))
+            member = _Member(name, number, size, entry)
+            # Here, in archive order: a gzipped tar is inflated no further than the first member that is no image.
+            _require_image(self._read(member, len(_PNG_MAGIC)), shown, name)
+            members.append(member)
         if not members:
             what = f" (only {skipped} folders or hidden and system files)" if skipped else ""
             raise FrameArchiveError(
@@ -319,6 +326,8 @@ class FrameArchive:
             elif self._tar is not None:
                 while (member := self._tar.next()) is not None:
                     yield member.name, member, _tar_kind(member)
+        except FrameArchiveError:
+            raise
         except _READ_ERRORS as exc:
             raise FrameArchiveError(f"the archive cannot be read ({_reason(exc)}): is it cut short?") from exc
 
@@ -376,23 +385,113 @@ class FrameArchive:
         )
 
     def _read(self, member: _Member, limit: int | None) -> bytes:
-        """The member's bytes (its first `limit` of them)."""
+        """The member's bytes (its first `limit` of them), never more than it declares."""
+        # One byte more than declared tells a member that inflates past its declared size.
+        wanted = member.size + 1 if limit is None else min(limit, member.size + 1)
         try:
             if self._zip is not None:
                 assert isinstance(member.entry, zipfile.ZipInfo)
                 with self._zip.open(member.entry) as stream:
-                    return stream.read(-1 if limit is None else limit)
-            assert self._tar is not None and isinstance(member.entry, tarfile.TarInfo)
-            member_file = self._tar.extractfile(member.entry)
-            assert member_file is not None  # a regular file
-            with member_file:
-                return member_file.read(-1 if limit is None else limit)
+                    data = stream.read(wanted)
+            else:
+                assert self._tar is not None and isinstance(member.entry, tarfile.TarInfo)
+                member_file = self._tar.extractfile(member.entry)
+                assert member_file is not None  # a regular file
+                with member_file:
+                    data = member_file.read(wanted)
+        except FrameArchiveError:
+            raise
         except _READ_ERRORS as exc:
             raise FrameArchiveError(
                 f"member {_shown(member.name)} cannot be read from the archive ({_reason(exc)}); "
                 "make the archive again",
                 member.name,
             ) from exc
+        if len(data) > member.size:
+            raise FrameArchiveError(
+                f"member {_shown(member.name)} unpacks to more than the {member.size} bytes its header declares; "
+                "make the archive again",
+                member.name,
+            )
+        return data
+
+
+def _too_many_image_bytes(limits: FrameArchiveLimits, name: str, how: str) -> FrameArchiveTooLarge:
+    return FrameArchiveTooLarge(
+        f"the archive's frames hold more than {limits.max_image_bytes} bytes uncompressed ({how} up to member "
+        f"{_shown(name)}), this server's limit for all frames together; send fewer frames per upload",
+        limits.max_image_bytes,
+        name,
+    )
+
+
+class _TarInput:
+    """The file tarfile reads: a tar, or a gzipped tar inflated into `gunzip_into` only as far as it is read.
+
+    Inflating stops at the frames' limit plus tar's own headers and padding. A single read
+    of more than one frame's limit is refused: tarfile reads a pax or GNU long-name header
+    whole, and one can declare gigabytes.
+    """
+
+    def __init__(self, file: IO[bytes], limits: FrameArchiveLimits, *, gunzip_into: IO[bytes] | None) -> None:
+        self._file = file
+        self._scratch = gunzip_into
+        self._gzip = None if gunzip_into is None else gzip.GzipFile(fileobj=file, mode="rb")
+        self._inflated = 0  # bytes of the tar in the scratch file
+        self._position = 0 if gunzip_into is not None else file.tell()
+        self._max_read = limits.max_member_bytes + tarfile.BLOCKSIZE
+        self._max_images = limits.max_image_bytes
+        self._max_inflated = limits.max_image_bytes + limits.max_members * _TAR_OVERHEAD_PER_MEMBER
+
+    def read(self, size: int = -1, /) -> bytes:
+        if size < 0 or size > self._max_read:
+            raise FrameArchiveTooLarge(
+                f"the tar holds an entry or header of more than {self._max_read} bytes, past this server's limit "
+                f"of {self._max_read - tarfile.BLOCKSIZE} bytes for one frame; send the frames as plain files",
+                self._max_read - tarfile.BLOCKSIZE,
+            )
+        if self._gzip is None or self._scratch is None:
+            data = self._file.read(size)
+        else:
+            self._inflate_to(self._position + size)
+            self._scratch.seek(self._position)
+            data = self._scratch.read(max(0, min(size, self._inflated - self._position)))
+        self._position += len(data)
+        return data
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET, /) -> int:
+        if self._gzip is None:
+            self._position = self._file.seek(offset, whence)
+        elif whence == io.SEEK_END:
+            raise io.UnsupportedOperation("a gzipped tar is read from its start")
+        else:
+            self._position = offset if whence == io.SEEK_SET else self._position + offset
+        return self._position
+
+    def tell(self) -> int:
+        return self._position
+
+    def write(self, data: bytes, /) -> int:
+        raise io.UnsupportedOperation("the archive is read only")
+
+    def close(self) -> None:
+        """Close the gzip reader; the file and the scratch file belong to the caller."""
+        if self._gzip is not None:
+            self._gzip.close()
+
+    def _inflate_to(self, end: int) -> None:
+        assert self._gzip is not None and self._scratch is not None
+        self._scratch.seek(self._inflated)
+        while self._inflated < end and (chunk := self._gzip.read(MiB)):
+            self._inflated += len(chunk)
+            if self._inflated > self._max_inflated:
+                raise FrameArchiveTooLarge(
+                    f"the gzipped tar unpacks to more than {self._max_inflated} bytes: this server's limit of "
+                    f"{self._max_images} bytes for all frames together, uncompressed, and tar's headers; "
+                    "send fewer frames per upload",
+                    self._max_images,
+                )
+            self._scratch.write(chunk)
 
 
 def _check_zip_directory(file: IO[bytes], max_members: int) -> None:
@@ -410,19 +509,6 @@ def _check_zip_directory(file: IO[bytes], max_members: int) -> None:
             max_members,
             unit="entries",
         )
-
-
-def _gunzip(source: IO[bytes], target: IO[bytes], limit: int) -> None:
-    written = 0
-    with gzip.GzipFile(fileobj=source, mode="rb") as stream:
-        while chunk := stream.read(MiB):
-            written += len(chunk)
-            if written > limit:
-                raise FrameArchiveTooLarge(
-                    f"the gzipped tar unpacks to more than {limit} bytes; send fewer frames per upload", limit
-                )
-            target.write(chunk)
-    target.seek(0)
 
 
 def _tar_kind(member: tarfile.TarInfo) -> str:

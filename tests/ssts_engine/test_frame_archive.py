@@ -368,9 +368,69 @@ class TestLimits:
     def test_gzip_bomb(self, tmp_path: Path) -> None:
         bomb = png(frame(0)) + b"\x00" * (8 * 1024 * 1024)
         limits = FrameArchiveLimits(max_image_bytes=1024 * 1024, max_members=10)
-        with pytest.raises(FrameArchiveTooLarge, match="the gzipped tar unpacks to more than"):
+        with pytest.raises(FrameArchiveTooLarge, match=r"more than 1048576 bytes uncompressed .* member '0\.png'"):
             convert(tmp_path, make_tar([("0.png", bomb)], mode="w:gz"), limits=limits)
         assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "upload.part"]
+
+    def test_a_gzipped_tar_is_refused_at_the_header_that_passes_a_limit(self) -> None:
+        """Inflating stops at the member whose declared size passes the limit, before its bytes."""
+        bomb = png(frame(0)) + b"\x00" * (64 * 1024 * 1024)
+        data = make_tar([("0.png", png(frame(0))), ("1.png", bomb), ("2.png", png(frame(2)))], mode="w:gz")
+        assert len(data) < 200_000
+        limits = FrameArchiveLimits(max_member_bytes=1024 * 1024)
+        scratch = pyio.BytesIO()
+        with pytest.raises(
+            FrameArchiveTooLarge, match=rf"'1\.png' holds {len(bomb)} bytes, .* limit of 1048576 bytes for one frame"
+        ) as caught:
+            FrameArchive(pyio.BytesIO(data), "tar.gz", limits=limits, scratch=scratch)
+        assert (caught.value.limit, caught.value.member) == (1024 * 1024, "1.png")
+        assert len(scratch.getvalue()) < 2 * 1024 * 1024  # the tar up to 1.png's header, and a chunk of inflating
+
+    def test_a_gzipped_tar_stops_at_its_first_member_that_is_no_image(self) -> None:
+        members = [(f"{n}.png", bytes(1024 * 1024)) for n in range(20)]
+        scratch = pyio.BytesIO()
+        with pytest.raises(FrameArchiveError, match=r"member '0\.png' is not a PNG or JPEG image"):
+            FrameArchive(pyio.BytesIO(make_tar(members, mode="w:gz")), "tar.gz", scratch=scratch)
+        assert len(scratch.getvalue()) < 3 * 1024 * 1024  # not the 20 MiB of the whole tar
+
+    def test_headers_are_counted_in_what_a_gzipped_tar_unpacks_to(self) -> None:
+        """pax headers are not frames: only the limit on all that the tar unpacks to bounds them."""
+        limits = FrameArchiveLimits(max_member_bytes=1024 * 1024, max_image_bytes=2 * 1024 * 1024, max_members=5)
+        buf = pyio.BytesIO()
+        with tarfile.open(fileobj=buf, mode="w:gz", format=tarfile.PAX_FORMAT) as t:
+            for n in range(4):
+                data = png(frame(n))
+                info = tarfile.TarInfo(f"{n}.png")
+                info.size, info.pax_headers = len(data), {"comment": "x" * (900 * 1024)}
+                t.addfile(info, pyio.BytesIO(data))
+        limit = 2 * 1024 * 1024 + 5 * 2048
+        with pytest.raises(
+            FrameArchiveTooLarge, match=f"unpacks to more than {limit} bytes: .* limit of 2097152 bytes"
+        ):
+            FrameArchive(pyio.BytesIO(buf.getvalue()), "tar.gz", limits=limits, scratch=pyio.BytesIO())
+
+    @pytest.mark.parametrize("mode", ["w", "w:gz"], ids=["tar", "tar.gz"])
+    def test_a_tar_header_larger_than_a_frame_is_never_read(self, mode: str) -> None:
+        """tarfile reads a pax header whole, into memory: one of gigabytes is refused before it is read."""
+        buf = pyio.BytesIO()
+        with tarfile.open(fileobj=buf, mode=mode, format=tarfile.PAX_FORMAT) as t:  # type: ignore[call-overload]
+            data = png(frame(0))
+            info = tarfile.TarInfo("0.png")
+            info.size, info.pax_headers = len(data), {"comment": "x" * (3 * 1024 * 1024)}
+            t.addfile(info, pyio.BytesIO(data))
+        buf.seek(0)
+        limits = FrameArchiveLimits(max_member_bytes=1024 * 1024)
+        with pytest.raises(FrameArchiveTooLarge, match="header of more than 1049088 bytes"):
+            FrameArchive(buf, "tar" if mode == "w" else "tar.gz", limits=limits, scratch=pyio.BytesIO())
+
+    def test_a_zip_member_never_delivers_more_than_its_directory_declares(self, tmp_path: Path) -> None:
+        """The central directory's sizes are checked first; a member whose data inflates further is cut there."""
+        image = png(frame(0))
+        data = bytearray(make_zip([("0.png", image + b"\x00" * (8 * 1024 * 1024))]))
+        directory = data.rindex(b"PK\x01\x02")
+        data[directory + 24 : directory + 28] = len(image).to_bytes(4, "little")  # uncompressed size
+        with pytest.raises(FrameArchiveError, match=r"cannot be read from the archive .*CRC"):
+            convert(tmp_path, bytes(data))
 
     def test_decoded_pixels(self, tmp_path: Path) -> None:
         """A 1 x 1 PNG can declare 60000 x 60000 pixels: the header is read, not decoded."""

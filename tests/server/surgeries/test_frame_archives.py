@@ -409,6 +409,29 @@ class TestLimits:
         assert body["limit_bytes"] == 16 * 300_000
         assert_nothing_left(runtime, storage)
 
+    def test_gzipped_tar_refused_at_the_header_that_passes_the_frames_limit(
+        self,
+        small: TestClient,
+        runtime: Runtime,
+        storage: LocalStorage,
+        auth: Headers,
+        surgery_id: str,
+        pngs: list[bytes],
+    ) -> None:
+        """A few kB that unpack to megabytes: refused on the size the member's header declares."""
+        bomb = make_tar([("0.png", pngs[0]), ("1.png", pngs[1] + bytes(8_000_000))], mode="w:gz")
+        assert len(bomb) < 100_000
+        response = small.put(video_url(surgery_id), content=bomb, headers=auth)
+        body = assert_problem(
+            response,
+            413,
+            "upload-too-large",
+            "more than 1200000 bytes uncompressed (declared up to member '1.png')",
+            "this server's limit for all frames together",
+        )
+        assert body["limit_bytes"] == 4 * 300_000
+        assert_nothing_left(runtime, storage)
+
     def test_archive_over_the_upload_limit(
         self,
         small: TestClient,
