@@ -67,6 +67,7 @@ _READ_ERRORS = (
     lzma.LZMAError,
     EOFError,
     OSError,
+    OverflowError,  # a tar header's size or offset past what a file can seek to
     NotImplementedError,
     RuntimeError,  # zipfile: an encrypted member
     ValueError,
@@ -81,7 +82,7 @@ class FrameArchiveLimits:
         max_members: entries of any kind (frames, folders, junk); each costs memory while listing.
         max_image_bytes: the image members' total size, uncompressed (as the archive declares
             it; the zip and tar readers never deliver more than declared).
-        max_member_bytes: one image member's size.
+        max_member_bytes: one member's size, uncompressed (frames, and the junk that is skipped).
         max_pixel_bytes: the decoded frames' total, width x height x 3 bytes each (about the
             size of the lossless video at worst), checked before any frame is decoded.
     """
@@ -272,43 +273,26 @@ class FrameArchive:
                     self._limits.max_members,
                     unit="entries",
                 )
+            size = entry.file_size if isinstance(entry, zipfile.ZipInfo) else entry.size
+            if kind == "file":
+                # Junk too: skipping a member of a gzipped tar means inflating it.
+                self._check_member_size(name, size)
             if kind == "dir" or _is_junk(name):
                 skipped += 1
                 continue
-            shown = _shown(name)
-            if kind != "file":
-                raise FrameArchiveError(
-                    f"member {shown} is a {kind}, not an image; the archive must hold only numbered PNG or JPEG "
-                    "frames (store the files themselves, e.g. tar --dereference --hard-dereference)",
-                    name,
-                )
-            size = entry.file_size if isinstance(entry, zipfile.ZipInfo) else entry.size
-            try:
-                number = _frame_number(name)
-            except FrameArchiveError:
-                # notes.txt has no number either: say what is really wrong with it.
-                _require_image(self._read(_Member(name, -1, size, entry), 16), shown, name)
-                raise
-            if size > self._limits.max_member_bytes:
-                raise FrameArchiveTooLarge(
-                    f"member {shown} holds {size} bytes, more than this server's limit of "
-                    f"{self._limits.max_member_bytes} bytes for one frame",
-                    self._limits.max_member_bytes,
-                    name,
-                )
+            member = self._frame_member(name, entry, kind, size)
             image_bytes += size
             if image_bytes > self._limits.max_image_bytes:
                 raise _too_many_image_bytes(self._limits, name, "declared")
-            if number in numbers:
+            if member.number in numbers:
                 raise FrameArchiveError(
-                    f"members {_shown(numbers[number])} and {shown} both have frame number {number}; "
-                    "each frame's file name must carry its own number",
+                    f"members {_shown(numbers[member.number])} and {_shown(name)} both have frame number "
+                    f"{member.number}; each frame's file name must carry its own number",
                     name,
                 )
-            numbers[number] = name
-            member = _Member(name, number, size, entry)
+            numbers[member.number] = name
             # Here, in archive order: a gzipped tar is inflated no further than the first member that is no image.
-            _require_image(self._read(member, len(_PNG_MAGIC)), shown, name)
+            _require_image(self._read(member, len(_PNG_MAGIC)), _shown(name), name)
             members.append(member)
         if not members:
             what = f" (only {skipped} folders or hidden and system files)" if skipped else ""
@@ -316,6 +300,32 @@ class FrameArchive:
                 f"the {format} archive holds no PNG or JPEG frame{what}; put the numbered frames in it"
             )
         return members, skipped
+
+    def _check_member_size(self, name: str, size: int) -> None:
+        if size > self._limits.max_member_bytes:
+            raise FrameArchiveTooLarge(
+                f"member {_shown(name)} holds {size} bytes, more than this server's limit of "
+                f"{self._limits.max_member_bytes} bytes for one file of the archive",
+                self._limits.max_member_bytes,
+                name,
+            )
+
+    def _frame_member(self, name: str, entry: zipfile.ZipInfo | tarfile.TarInfo, kind: str, size: int) -> _Member:
+        """The entry as a frame: a regular file whose name carries a number."""
+        shown = _shown(name)
+        if kind != "file":
+            raise FrameArchiveError(
+                f"member {shown} is a {kind}, not an image; the archive must hold only numbered PNG or JPEG "
+                "frames (store the files themselves, e.g. tar --dereference --hard-dereference)",
+                name,
+            )
+        try:
+            number = _frame_number(name)
+        except FrameArchiveError:
+            # notes.txt has no number either: say what is really wrong with it.
+            _require_image(self._read(_Member(name, -1, size, entry), 16), shown, name)
+            raise
+        return _Member(name, number, size, entry)
 
     def _entries(self) -> Iterator[tuple[str, zipfile.ZipInfo | tarfile.TarInfo, str]]:
         """(name, entry, kind) in archive order; kind is "file", "dir" or what else the entry is."""

@@ -380,11 +380,32 @@ class TestLimits:
         limits = FrameArchiveLimits(max_member_bytes=1024 * 1024)
         scratch = pyio.BytesIO()
         with pytest.raises(
-            FrameArchiveTooLarge, match=rf"'1\.png' holds {len(bomb)} bytes, .* limit of 1048576 bytes for one frame"
+            FrameArchiveTooLarge, match=rf"'1\.png' holds {len(bomb)} bytes, .* limit of 1048576 bytes for one file"
         ) as caught:
             FrameArchive(pyio.BytesIO(data), "tar.gz", limits=limits, scratch=scratch)
         assert (caught.value.limit, caught.value.member) == (1024 * 1024, "1.png")
         assert len(scratch.getvalue()) < 2 * 1024 * 1024  # the tar up to 1.png's header, and a chunk of inflating
+
+    def test_skipped_junk_is_held_to_the_limit_of_one_file(self) -> None:
+        """Skipping a member of a gzipped tar inflates it: junk may not be a bomb either."""
+        members = [("__MACOSX/._0.png", bytes(64 * 1024 * 1024)), ("0.png", png(frame(0)))]
+        scratch = pyio.BytesIO()
+        with pytest.raises(FrameArchiveTooLarge, match=r"'__MACOSX/\._0\.png' holds 67108864 bytes"):
+            FrameArchive(
+                pyio.BytesIO(make_tar(members, mode="w:gz")),
+                "tar.gz",
+                limits=FrameArchiveLimits(max_member_bytes=1024 * 1024),
+                scratch=scratch,
+            )
+        assert len(scratch.getvalue()) < 2 * 1024 * 1024
+
+    def test_a_tar_member_of_an_impossible_size_is_a_frame_archive_error(self) -> None:
+        data = bytearray(make_tar([("._junk", b""), ("0.png", png(frame(0)))], fmt=tarfile.GNU_FORMAT))
+        data[124:136] = b"\x80" + (2**80).to_bytes(11, "big")  # base-256 size field of the first header
+        data[148:156] = b"        "
+        data[148:155] = f"{sum(data[:512]):06o}\x00".encode()  # its checksum again
+        with pytest.raises(FrameArchiveError):
+            FrameArchive(pyio.BytesIO(bytes(data)), "tar", limits=FrameArchiveLimits(max_member_bytes=2**90))
 
     def test_a_gzipped_tar_stops_at_its_first_member_that_is_no_image(self) -> None:
         members = [(f"{n}.png", bytes(1024 * 1024)) for n in range(20)]
