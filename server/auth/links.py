@@ -27,6 +27,7 @@ from pathlib import Path
 from urllib.parse import urlencode
 
 from ..config import Settings
+from ..private_files import private_folder
 from .errors import LinkExpired, LinkInvalid
 
 KEY_FILE_NAME = "url-signing.key"
@@ -118,7 +119,7 @@ def load_or_create_key(path: Path) -> bytes:
     file and linked into place, which fails if another process linked its key first.
     """
     if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
+        private_folder(path.parent)
         temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}")
         fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         try:

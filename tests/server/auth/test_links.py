@@ -122,6 +122,7 @@ def test_the_key_file_is_made_once_private_and_reused(tmp_path: Path) -> None:
     path = tmp_path / "data" / KEY_FILE_NAME
     key = load_or_create_key(path)
     assert len(key) >= 32 and stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert stat.S_IMODE(path.parent.stat().st_mode) == 0o700  # the folder it made too
     assert load_or_create_key(path) == key
     assert [p.name for p in path.parent.iterdir()] == [KEY_FILE_NAME]  # no temporary file left
 
