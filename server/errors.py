@@ -9,6 +9,7 @@ can raise with `responses=problem_responses(...)`, so OpenAPI documents it.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -22,7 +23,7 @@ from starlette.middleware.body_limit import MAX_BODY_SIZE_SCOPE_KEY
 from starlette.routing import compile_path
 from starlette.types import Scope
 
-from .security import SECURITY_HEADERS
+from .security import API_POLICY, SECURITY_HEADERS
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 # Problem types are relative URI references (RFC 9457 §3.1.1), documented in docs/api.md.
@@ -157,10 +158,18 @@ def problem_body(status: int, slug: str, title: str, detail: str, **extensions: 
     return {"type": TYPE_PREFIX + slug, "title": title, "status": status, "detail": detail, **extensions}
 
 
+class ProblemResponse(JSONResponse):
+    """JSON in ASCII: a detail may quote what the client sent, a lone surrogate included, which has
+    no UTF-8 form; escaped (`\\ud800`), it is still valid JSON and says exactly what was sent."""
+
+    media_type = PROBLEM_MEDIA_TYPE
+
+    def render(self, content: Any) -> bytes:
+        return json.dumps(content, ensure_ascii=True, allow_nan=False, separators=(",", ":")).encode("ascii")
+
+
 def problem_response(error: ProblemError) -> JSONResponse:
-    return JSONResponse(
-        error.to_problem(), status_code=error.status, media_type=PROBLEM_MEDIA_TYPE, headers=error.headers or None
-    )
+    return ProblemResponse(error.to_problem(), status_code=error.status, headers=error.headers or None)
 
 
 def problem_responses(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
@@ -220,7 +229,7 @@ def install_handlers(app: FastAPI) -> None:
             error = BodyUnreadable(body_error_detail(exc.__cause__))
         else:
             body = problem_body(exc.status_code, f"http-{exc.status_code}", "HTTP error", str(exc.detail))
-            return JSONResponse(body, status_code=exc.status_code, media_type=PROBLEM_MEDIA_TYPE, headers=headers)
+            return ProblemResponse(body, status_code=exc.status_code, headers=headers)
         response = problem_response(error)
         response.headers.update(headers)
         return response
@@ -233,7 +242,7 @@ def install_handlers(app: FastAPI) -> None:
         # Sent by Starlette's outermost middleware, past ours: it carries their headers itself. The
         # server closes the connection after an unhandled error; the client learns it here rather than
         # from a reset connection under its next request.
-        response.headers.update({**SECURITY_HEADERS, "Connection": "close"})
+        response.headers.update({**SECURITY_HEADERS, "Content-Security-Policy": API_POLICY, "Connection": "close"})
         return response
 
     app.add_exception_handler(ProblemError, on_problem)

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query, status
 
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
-from ..deps import RuntimeDep, SessionDep
+from ..deps import MAX_OFFSET, RuntimeDep, SessionDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
@@ -59,7 +59,7 @@ def list_jobs(
     org: CurrentOrg,
     session: SessionDep,
     limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> JobPage:
     items, total = service.list_jobs(session, org, surgery_id, limit, offset)
     return JobPage(items=[JobOut.of(j) for j in items], total=total, limit=limit, offset=offset)

@@ -180,3 +180,18 @@ def test_a_body_at_a_good_pace_is_taken(impatient: Live, auth: Headers) -> None:
     answer = send_slowly(impatient, head, [b"%x\r\n%s\r\n" % (len(p), p) for p in pieces] + [b"0\r\n\r\n"], 0.05)
     assert status_of(answer) == 422, answer[:300]  # read to the end, then judged by the parser
     assert _problem(answer)[1]["type"] == "/problems/surgery-description-invalid"
+
+
+def test_a_chunked_body_without_a_length_is_cut_at_the_limit_as_it_is_read(live: Live, auth: Headers) -> None:
+    # Chunks of 64 KiB that never end: a server that read the body whole before judging its size
+    # would never answer.
+    head = request_head("POST", "/v1/surgeries", {**auth, "Content-Type": "application/json"}, None)
+    piece = b"%x\r\n%s\r\n" % (65536, b" " * 65536)
+    endless = Trickle(live, head, piece=piece, every=0.01).start()
+    answer = endless.wait_answer(USUAL_S + 2)
+    endless.stop()
+    assert status_of(answer) == 413, answer[:300]
+    head_lines, problem = _problem(answer)
+    assert b"connection: close" in head_lines
+    assert problem["type"] == "/problems/request-too-large"
+    assert "limit of 1048576 bytes (SSTS_MAX_BODY_BYTES)" in problem["detail"]
