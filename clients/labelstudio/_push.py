@@ -150,25 +150,28 @@ def _update(
     """Bring tasks the project holds up to date; the number of predictions added."""
     if not matched:
         return 0
-    held = [old for _, old in matched if int(old.get("total_predictions") or 0) > 0]
-    only_ours = [int(old["id"]) for old in held if _only_ours(old)]
-    mixed = [int(old["id"]) for old in held if not _only_ours(old)]
+    held = {int(old["id"]): _held_predictions(old) for _, old in matched}
+    only_ours = [task_id for task_id, kind in held.items() if kind == "ours"]
+    to_look_at = [task_id for task_id, kind in held.items() if kind == "unknown"]
     for ids in _batches(only_ours, 1000):
         ls.delete_task_predictions(project, ids)
-    _parallel(lambda task_id: _delete_ours(ls, task_id), mixed, workers)
+    _parallel(lambda task_id: _delete_ours(ls, task_id), to_look_at, workers)
     stale = [(int(old["id"]), task["data"]) for task, old in matched if old.get("data") != task["data"]]
     _parallel(lambda pair: ls.update_task_data(*pair), stale, workers)
     predictions = [{**p, "task": int(old["id"])} for task, old in matched for p in task.get("predictions") or []]
     return sum(ls.import_predictions(project, part) for part in _batches(predictions, batch))
 
 
-def _only_ours(task: dict[str, Any]) -> bool:
-    """Whether every prediction of a listed task is ours, by its `predictions_model_versions`
-    (comma-joined; an empty, unknown or cut-short list counts as not only ours)."""
+def _held_predictions(task: dict[str, Any]) -> str:
+    """What a listed task holds, by its `predictions_model_versions` (comma-joined): `none`,
+    `ours` (only SSTS predictions) or `unknown` (another model's too, or a list that is empty
+    or cut short while the task counts predictions): then each prediction is looked at."""
     versions = str(task.get("predictions_model_versions") or "")
-    if not versions or len(versions) >= _VERSIONS_LIMIT:
-        return False
-    return all(v.strip().startswith(SSTS_MODEL_VERSION) for v in versions.split(","))
+    if not versions:
+        return "none" if int(task.get("total_predictions") or 0) == 0 else "unknown"
+    if len(versions) < _VERSIONS_LIMIT and all(v.strip().startswith(SSTS_MODEL_VERSION) for v in versions.split(",")):
+        return "ours"
+    return "unknown"
 
 
 def _delete_ours(ls: LabelStudio, task_id: int) -> None:
