@@ -1,6 +1,7 @@
-"""Small real HTTP servers standing in for services that cannot run here (Label Studio, CVAT) or for
-a connection that breaks mid-answer: a stdlib ThreadingHTTPServer that records each request
-and answers what a handler returns."""
+"""Small real HTTP servers standing in for a service that cannot run here (CVAT), for what the
+real Label Studio here cannot show (an Enterprise background import), or for a connection that
+breaks mid-answer: a stdlib ThreadingHTTPServer that records each request and answers what a
+handler returns."""
 
 from __future__ import annotations
 
