@@ -1,11 +1,15 @@
 """Calibration benchmark (issue 2, point 9) on generated surgeries.
 
-For each surgery (phantom-like, colon-like, in-vivo-like) it writes the video and joint log,
+For each surgery (phantom-like, colon-like, in-vivo-like, and three with other endoscopes'
+optics: colon_stained, wide_angle, dark_tools) it writes the video and joint log,
 reads them back as a user's would be, calibrates from the surgery's own guess, and prints:
 label IoU against ground truth at the guess, at T* and at the true T; the pose error of T*;
 the Pearson correlation between the search's score and the label IoU along its trace; the
 wall time; the same for the paper's unaccelerated recipe (full-resolution 5-iteration
-GrabCut F'1, plain branch-and-bound), and the success rate from random guesses.
+GrabCut F'1, plain branch-and-bound), and the success rate from random guesses. Where the
+optics light only part of the frame, the ground truth is 0 beyond the field of view while the
+labels are not clipped to it: the JSON also gives each IoU with the labels clipped to the
+field of view (`*_in_fov`) and the share of the labels that lies beyond it.
 
     .venv/bin/python bench/calibration.py                  # everything (long: ~1.5 h)
     .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0 --paper-full-iterations 0
@@ -33,13 +37,15 @@ from ssts_engine.geometry import camera_correction, pose_error
 from ssts_engine.surgery import Surgery
 from ssts_engine.synth import generate, preset, write_synthetic_surgery
 
-PRESETS = ("phantom", "colon", "invivo")
+# New presets go at the end: a surgery's random guesses are drawn from its index here.
+PRESETS = ("phantom", "colon", "invivo", "colon_stained", "wide_angle", "dark_tools")
 
 
-def mean_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> float:
+def mean_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray], fov: np.ndarray | None = None) -> float:
+    """Mean label IoU over the frames; with `fov`, the labels clipped to the field of view first."""
     ious = []
     for i, gt in truth.items():
-        m = labels[i].astype(bool)
+        m = labels[i].astype(bool) if fov is None else labels[i].astype(bool) & fov
         g = gt.astype(bool)
         union = np.count_nonzero(m | g)
         ious.append(np.count_nonzero(m & g) / union if union else 1.0)
@@ -63,6 +69,13 @@ def trace_correlation(problem: Problem, trace, truth, samples: int, rng: np.rand
     if scores.std() == 0 or ious.std() == 0:
         return float("nan")
     return float(np.corrcoef(scores, ious)[0, 1])
+
+
+def share_beyond(labels: dict[int, np.ndarray], fov: np.ndarray) -> float:
+    """The share of label pixels that lie beyond the field of view, over all frames."""
+    total = sum(int(np.count_nonzero(m)) for m in labels.values())
+    beyond = sum(int(np.count_nonzero(m.astype(bool) & ~fov)) for m in labels.values())
+    return beyond / total if total else 0.0
 
 
 def random_guess(surgery: Surgery, T_true: np.ndarray, pivot: np.ndarray, rng: np.random.Generator) -> Surgery:
@@ -93,11 +106,23 @@ def run(args: argparse.Namespace) -> dict:
             frames = load_calibration_frames(Path(tmp) / "video.mp4", Path(tmp) / "joints.csv", surgery, None)
             truth = {f.index: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(f.index))
                      for f in frames}
+            fov = io.read_mask_png(Path(tmp) / "field_of_view.png").astype(bool)
         T_true = synth.T_cam_robot_true
         problem = Problem(surgery, frames)
         iou_guess = mean_iou(problem.labels(surgery.T_cam_robot_guess), truth)
-        iou_true = mean_iou(problem.labels(T_true), truth)
-        entry = {"generation_s": gen_s, "iou_guess": iou_guess, "iou_true": iou_true, "methods": {}}
+        labels_true = problem.labels(T_true)
+        iou_true = mean_iou(labels_true, truth)
+        spec = synth.spec
+        entry = {
+            "generation_s": gen_s, "iou_guess": iou_guess, "iou_true": iou_true,
+            "iou_true_in_fov": mean_iou(labels_true, truth, fov),
+            "label_share_beyond_fov_true": share_beyond(labels_true, fov),
+            "optics": {"distortion": list(spec.distortion), "fx": spec.fx, "fov": synth.fov.to_dict(),
+                       "vignetting": spec.vignetting, "auto_gain": spec.auto_gain,
+                       "tool_sheath_albedo": spec.tool_sheath_albedo, "stain": spec.stain,
+                       "log_clock": spec.log_clock},
+            "methods": {},
+        }
         methods = [("robust", CalibrationConfig(seed=args.seed))]
         if args.paper_iterations > 0:
             # The paper's search with the measured GrabCut shortcuts (bench/grabcut_shortcuts.py).
@@ -113,6 +138,8 @@ def run(args: argparse.Namespace) -> dict:
             rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
             m = {
                 "iou_tstar": mean_iou(result.labels, truth),
+                "iou_tstar_in_fov": mean_iou(result.labels, truth, fov),
+                "label_share_beyond_fov": share_beyond(result.labels, fov),
                 "rotation_error_deg": rot,
                 "translation_error_mm": trans,
                 "correlation": trace_correlation(problem, result.trace, truth, args.trace_samples, rng),
@@ -125,10 +152,11 @@ def run(args: argparse.Namespace) -> dict:
             entry["methods"][label] = m
             rows.append((name, label, iou_guess, m, iou_true))
             print(f"{name:8s} {label:7s} IoU guess {iou_guess:.3f}  T* {m['iou_tstar']:.3f}  true {iou_true:.3f}  "
+                  f"(in the field of view: T* {m['iou_tstar_in_fov']:.3f}, true {entry['iou_true_in_fov']:.3f})  "
                   f"err {rot:5.2f} deg {trans:5.2f} mm  corr {m['correlation']:.2f}  "
                   f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations"
                   + (f", {m['wall_s_at_300']:.0f} s at 300 iterations)" if m["wall_s_at_300"] else ")"), flush=True)
-        successes = []
+        successes, run_rows = [], []
         # Its own generator, so the guesses do not depend on which other rows were run.
         guess_rng = np.random.default_rng([args.seed, PRESETS.index(name)])
         for r in range(args.runs):
@@ -139,12 +167,21 @@ def run(args: argparse.Namespace) -> dict:
             ok = iou >= iou_true - 0.05
             successes.append(ok)
             g_iou = mean_iou(g_problem.labels(guessed.T_cam_robot_guess), truth)
+            g_rot, g_trans = pose_error(guessed.T_cam_robot_guess, T_true, synth.pivot_cam)
+            rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
+            run_rows.append({"guess": r, "guess_error_deg": g_rot, "guess_error_mm": g_trans, "iou_guess": g_iou,
+                             "iou_tstar": iou, "iou_tstar_in_fov": mean_iou(result.labels, truth, fov),
+                             "rotation_error_deg": rot, "translation_error_mm": trans, "ok": bool(ok),
+                             "wall_s": result.elapsed_s})
             print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
                   f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}  {result.elapsed_s:.1f} s", flush=True)
         if args.runs:
             entry["success_rate"] = float(np.mean(successes))
             entry["runs"] = args.runs
+            entry["random_guesses"] = run_rows
         report["surgeries"][name] = entry
+        if args.json:
+            write_json(args.json, report)
 
     print()
     print("| surgery | method | iterations | IoU at guess | IoU at T* | IoU at true T | rot err (deg) "
@@ -175,12 +212,16 @@ def main() -> None:
     p.add_argument("--paper-full-iterations", type=int, default=20,
                    help="iterations of the paper's unaccelerated cost; its time at 300 is extrapolated (0 skips)")
     p.add_argument("--trace-samples", type=int, default=300)
-    p.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    p.add_argument("--json", type=Path, help="also write the figures as JSON here (after each surgery)")
     args = p.parse_args()
     report = run(args)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2))
+        write_json(args.json, report)
+
+
+def write_json(path: Path, report: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from ._scene import SyntheticFrame, SyntheticSurgery
 # third of veryfast's cost on noisy frames; the bit rate is fixed by the spec.
 _X264_PRESET = "superfast"
 _WORKERS = 2
+_FIELD_OF_VIEW_PNG = "field_of_view.png"
 _AHEAD = 4
 
 
@@ -35,6 +36,9 @@ class SyntheticSurgeryFiles:
     surgery: Path
     truth: Path
     ground_truth_dir: Path
+    # The raw pixels that show the scene (0/255 PNG): 255 everywhere unless the optics light
+    # only an image circle or an octagon. The ground truth is 0 beyond it.
+    field_of_view: Path
     # The visible pixels of arms the description leaves out (0/255 PNGs, as the truth); None
     # when every arm is modelled. The paper leaves such an instrument out of its metrics.
     distractor_dir: Path | None = None
@@ -42,8 +46,8 @@ class SyntheticSurgeryFiles:
 
 def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> SyntheticSurgeryFiles:
     """Write video.mp4 (H.264, raw frames), joints.csv, surgery.json, truth.json,
-    ground_truth/NNNNN.png (0/255) and, where some arm is not modelled, distractors/NNNNN.png
-    (0/255). Frames are streamed: one in memory at a time."""
+    field_of_view.png, ground_truth/NNNNN.png (0/255) and, where some arm is not modelled,
+    distractors/NNNNN.png (0/255). Frames are streamed: one in memory at a time."""
     out_dir = Path(out_dir)
     gt_dir = out_dir / "ground_truth"
     gt_dir.mkdir(parents=True, exist_ok=True)
@@ -57,14 +61,17 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
         surgery=out_dir / "surgery.json",
         truth=out_dir / "truth.json",
         ground_truth_dir=gt_dir,
+        field_of_view=out_dir / _FIELD_OF_VIEW_PNG,
         distractor_dir=distractor_dir,
     )
     files.joints.write_text(surgery.joint_log_csv())
+    cv2.imwrite(str(files.field_of_view), surgery.field_of_view * np.uint8(255))
     files.surgery.write_text(json.dumps(surgery_to_dict(surgery.surgery), indent=2) + "\n")
 
     spec = surgery.spec
     rate = Fraction(spec.fps).limit_denominator(1001)
     occlusion: list[float] = []
+    gains: list[float] = []
     with av.open(str(files.video), mode="w") as container:
         stream = container.add_stream("libx264", rate=rate)
         stream.width, stream.height = spec.width, spec.height
@@ -81,10 +88,11 @@ def write_synthetic_surgery(surgery: SyntheticSurgery, out_dir: Path) -> Synthet
             if distractor_dir is not None:
                 cv2.imwrite(str(distractor_dir / f"{i:05d}.png"), f.distractor * np.uint8(255))
             occlusion.append(f.occlusion_fraction)
+            gains.append(f.exposure_gain)
         for packet in stream.encode():
             container.mux(packet)
 
-    files.truth.write_text(json.dumps(_truth(surgery, occlusion), indent=2) + "\n")
+    files.truth.write_text(json.dumps(_truth(surgery, occlusion, gains), indent=2) + "\n")
     return files
 
 
@@ -101,7 +109,7 @@ def _rendered(surgery: SyntheticSurgery) -> Iterator[SyntheticFrame]:
             yield pending.popleft().result()
 
 
-def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:
+def _truth(surgery: SyntheticSurgery, occlusion: list[float], gains: list[float]) -> dict[str, Any]:
     spec = surgery.spec
     rot, trans = spec.guess_rotation_deg, spec.guess_translation_mm
     names = [a.name for a in surgery.surgery.arms]
@@ -121,6 +129,7 @@ def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:
                 },
                 "in_contact": bool(surgery.in_contact[i]),
                 "occlusion_fraction": occlusion[i],
+                "exposure_gain": gains[i],
             }
         )
     return {
@@ -131,5 +140,9 @@ def _truth(surgery: SyntheticSurgery, occlusion: list[float]) -> dict[str, Any]:
         "T_cam_robot": surgery.T_cam_robot_true.tolist(),
         "pivot_mm": surgery.pivot_cam.tolist(),
         "guess_error": {"rotation_deg": rot, "translation_mm": trans},
+        # The lens is in surgery.json (camera.distortion); the field of view is not part of the
+        # description format, so it is here and in field_of_view.png.
+        "field_of_view": {**surgery.fov.to_dict(), "mask": _FIELD_OF_VIEW_PNG},
+        "joint_log_clock": spec.log_clock,
         "frames": frames,
     }

@@ -17,9 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
 
-from ..camera import project_points
+from ..camera import project_points, project_points_distorted
 from ..kinematics import ArmJoints, backbone
 from ..surgery import Arm, Camera
+from ._fov import FieldOfView
 from ._spec import SynthSpec
 
 Array = NDArray[np.float64]
@@ -219,11 +220,13 @@ def plan_motion(
     arm_cam: Arm,
     camera: Camera,
     t_range: tuple[float, float],
+    fov: FieldOfView | None = None,
 ) -> ArmMotion:
     """Key poses that vary widely early on and stay mostly, not always, in view.
 
     `arm_cam` is the arm with its channel pose in the camera frame, used only to check
-    where the model's tip lands in the image.
+    where the model's tip lands in the image: on the pinhole projection and the frame, or,
+    given `fov`, through the lens and within the field of view.
     """
     duration = spec.frame_count / spec.fps
     cal_end = spec.calibration_fraction * duration
@@ -246,7 +249,7 @@ def plan_motion(
             u = (np.array([s[k] for s in strata]) + rng.random(3)) / n_cal
             return np.array([r_max * (2 * u[0] - 1), lo_ins + (hi_ins - lo_ins) * u[1], b_max * (2 * u[2] - 1)])
 
-        values.append(_pose_in_view(rng, spec, arm_cam, camera, stratified))
+        values.append(_pose_in_view(rng, spec, arm_cam, camera, stratified, fov))
     t = times[-1]
     while t < t_range[1]:
         t += float(rng.uniform(*_KEY_SPACING_S))
@@ -265,7 +268,7 @@ def plan_motion(
             )
 
         times.append(t)
-        values.append(_pose_in_view(rng, spec, arm_cam, camera, working))
+        values.append(_pose_in_view(rng, spec, arm_cam, camera, working, fov))
     # A first key before the log starts keeps the curve flat at the very beginning.
     key_times = np.array([t_range[0] - 1.0, *times])
     key_values = np.array([values[0], *values])
@@ -300,13 +303,48 @@ def _pose_in_view(
     arm_cam: Arm,
     camera: Camera,
     draw: Callable[[], Array],
+    fov: FieldOfView | None,
 ) -> Array:
     allow_out = rng.random() < spec.out_of_view_probability
+    if fov is not None:
+        return _pose_for_fov(rng, spec, arm_cam, camera, draw, fov, allow_out)
     best: Array = draw()
     best_score = -np.inf
     for _ in range(60):
         q: Array = draw()
         score = _view_score(arm_cam, camera, q, allow_out)
+        if score >= 1.0:
+            return q
+        if score > best_score:
+            best, best_score = q, score
+    return best
+
+
+def _pose_for_fov(
+    rng: np.random.Generator,
+    spec: SynthSpec,
+    arm_cam: Arm,
+    camera: Camera,
+    draw: Callable[[], Array],
+    fov: FieldOfView,
+    leave: bool,
+) -> Array:
+    """A key pose with the model's tip in the field of view or, when `leave`, beyond it: half
+    the time the arm is pulled back toward its channel (out of view beside the lens), else it
+    reaches out past the edge."""
+    retract = leave and rng.random() < 0.5
+
+    def candidate() -> Array:
+        q = draw()
+        if retract:
+            q[1] = rng.uniform(0.0, spec.insertion_mm[0])
+        return q
+
+    best: Array = candidate()
+    best_score = -np.inf
+    for _ in range(60):
+        q = candidate()
+        score = _lens_view_score(arm_cam, camera, fov, q, leave)
         if score >= 1.0:
             return q
         if score > best_score:
@@ -326,4 +364,30 @@ def _view_score(arm_cam: Arm, camera: Camera, q: Array, allow_out: bool) -> floa
     over_x = np.maximum(margin - px[:, 0], px[:, 0] - (camera.width - 1 - margin))
     over_y = np.maximum(margin - px[:, 1], px[:, 1] - (camera.height - 1 - margin))
     over = float(np.max(np.maximum(np.maximum(over_x, over_y), 0.0)))
+    return 1.0 / (1.0 + over / 50.0)
+
+
+def _lens_view_score(arm_cam: Arm, camera: Camera, fov: FieldOfView, q: Array, leave: bool) -> float:
+    """As `_view_score`, through the lens model and against the field of view: 1 when the
+    model's bending section and tip are in view or, when the pose is to `leave` it, when its
+    tip is beyond the edge (behind the lens or beyond the lens model's turn counts as beyond)."""
+    b = backbone(arm_cam, ArmJoints(float(q[0]), float(q[1]), float(q[2])), bending_samples=4)
+    margin = 25.0
+    if not leave:
+        return _fov_score(camera, fov, b.points[-3:], margin)
+    tip, seen = project_points_distorted(camera, b.points[-1:])
+    if not seen[0] or b.points[-1, 2] < 6.0:
+        return 1.0
+    inside = max(0.0, margin - float(fov.signed_distance(tip[:, 0], tip[:, 1])[0]))
+    return 1.0 / (1.0 + inside / 50.0)
+
+
+def _fov_score(camera: Camera, fov: FieldOfView, pts: Array, margin: float) -> float:
+    """1 when the points are in the field of view by `margin` px, less the farther they are outside."""
+    if np.any(pts[:, 2] < 6.0):
+        return 0.0
+    px, seen = project_points_distorted(camera, pts)
+    if not seen.all():
+        return 0.0
+    over = float(np.max(np.maximum(fov.signed_distance(px[:, 0], px[:, 1]) + margin, 0.0)))
     return 1.0 / (1.0 + over / 50.0)

@@ -58,15 +58,30 @@ def make_canvas(raw: Camera) -> Canvas:
     return Canvas(camera=maps.undistorted, raw=raw, raw_to_canvas=(mx, my), fixed_maps=(m1, m2))
 
 
-def vignetting(raw: Camera, strength: float) -> F32:
-    """(h, w, 3) light fall-off toward the image corners (cos^4 and the light cone)."""
+def vignetting(
+    raw: Camera,
+    strength: float,
+    width: float = 0.55,
+    centre_px: tuple[float, float] = (0.0, 0.0),
+    power: float = 1.0,
+) -> F32:
+    """(h, w, 3) light fall-off toward the image corners: cos^4 about the optical axis, and the
+    light guides' cone of extent `width` (squared normalised radius), whose axis sits
+    `centre_px` off the principal point; raised to `power`."""
     ys, xs = np.mgrid[0 : raw.height, 0 : raw.width].astype(np.float32)
     rx = (xs - np.float32(raw.cx)) / np.float32(raw.fx)
     ry = (ys - np.float32(raw.cy)) / np.float32(raw.fy)
     r2 = rx * rx + ry * ry
     cos4 = 1.0 / (1.0 + r2) ** 2
-    cone = np.exp(-r2 / 0.55)
+    if centre_px != (0.0, 0.0):
+        lx = (xs - np.float32(raw.cx + centre_px[0])) / np.float32(raw.fx)
+        ly = (ys - np.float32(raw.cy + centre_px[1])) / np.float32(raw.fy)
+        cone = np.exp(-(lx * lx + ly * ly) / width)
+    else:
+        cone = np.exp(-r2 / width)
     v = (1.0 - strength) + strength * (0.45 * cos4 + 0.55 * cone) / 1.0
+    if power != 1.0:
+        v = v**power
     v = v.astype(np.float32)
     return cv2.merge([v, v, v])
 
@@ -87,12 +102,18 @@ def _tone_curve() -> U8:
 _TONE_LUT = _tone_curve()
 
 
-def tonemap(linear: F32, gain: float) -> U8:
-    """Linear light (h, w, 3) -> 8-bit RGB."""
+def lifted_tone(black_level: float) -> U8:
+    """The tone curve on a sensor whose black sits at `black_level` (8-bit levels)."""
+    lut = black_level + _TONE_LUT.astype(np.float64) * (255.0 - black_level) / 255.0
+    return np.clip(np.rint(lut), 0, 255).astype(np.uint8)
+
+
+def tonemap(linear: F32, gain: float, lut: U8 | None = None) -> U8:
+    """Linear light (h, w, 3) -> 8-bit RGB (through `lut`, default the plain tone curve)."""
     x = cv2.multiply(linear, (gain,) * 4)
     cv2.max(x, 0.0, dst=x)
     index = cv2.convertScaleAbs(cv2.sqrt(x), alpha=_TONE_SCALE)
-    return cv2.LUT(index, _TONE_LUT)
+    return cv2.LUT(index, _TONE_LUT if lut is None else lut)
 
 
 def motion_blur(image: U8, length: float, angle: float) -> U8:
@@ -123,13 +144,16 @@ class NoiseBank:
             bank.append(np.clip(np.rint(n), -127, 127).astype(np.int16))
         self.bank = bank
 
-    def apply(self, image: U8, rng: np.random.Generator) -> U8:
+    def apply(self, image: U8, rng: np.random.Generator, scale: float = 1.0) -> U8:
+        """`image` plus one frame of noise, `scale` times the bank's (the camera's gain)."""
         n = self.bank[int(rng.integers(len(self.bank)))]
         oy, ox = (int(v) for v in rng.integers(0, self._PAD, 2))
         h, w = self.shape
         patch = n[oy : oy + h, ox : ox + w]
         if rng.random() < 0.5:
             patch = patch[:, ::-1]
+        if scale != 1.0:
+            patch = np.rint(patch * np.float32(scale)).astype(np.int16)
         out = image.astype(np.int16)
         out += patch
         return np.clip(out, 0, 255).astype(np.uint8)

@@ -16,13 +16,16 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..camera import lens_maps
+from ..errors import SstsError
 from ..geometry import camera_correction, invert_transform, make_transform, rotation_matrix
 from ..kinematics import ArmJoints, Backbone
 from ..render.raster import Tube, rasterize_tubes
 from ..surgery import Arm, Camera, JointNames, SearchBounds, Surgery
 from ._events import SMOKE_SCALE, Blur, Occluder, Smoke, draw_occluder, draw_smoke, plan_occluders, plan_windows
+from ._fov import FieldOfView, metering_weights
 from ._motion import ArmMotion, plan_motion
-from ._optics import Canvas, NoiseBank, make_canvas, motion_blur, tonemap, vignetting
+from ._optics import Canvas, NoiseBank, lifted_tone, make_canvas, motion_blur, tonemap, vignetting
 from ._pixels import blend, rgb, scale, shifted
 from ._spec import SynthSpec
 from ._texture import TissueMotion, TissueTexture, build_texture, fbm
@@ -37,6 +40,9 @@ _SHININESS = {"phantom": 70.0, "colon": 110.0, "invivo": 260.0}
 _SPECULAR_GAIN = {"phantom": 0.9, "colon": 1.1, "invivo": 1.5}
 _BLOOD_RGB = np.array([0.45, 0.02, 0.025], np.float32)
 _ENV_SCALE = 8
+_METERING_SCALE = 8  # auto-exposure meters a frame reduced this much
+_LUMA = (0.2126, 0.7152, 0.0722)
+_FLARE_REACH_PX = 10.0
 
 
 @dataclass(frozen=True)
@@ -44,14 +50,17 @@ class SyntheticFrame:
     """One rendered frame on the raw grid.
 
     `ground_truth` (h, w) 0/1: visible pixels of the modelled arms. `distractor` (h, w) 0/1:
-    visible pixels of arms that are not in the surgery description. `occlusion_fraction`:
-    the share of the modelled arms' in-image silhouette hidden by something in front.
+    visible pixels of arms that are not in the surgery description. Both are 0 beyond the
+    field of view. `occlusion_fraction`: the share of the modelled arms' in-view silhouette
+    hidden by something in front. `exposure_gain`: the gain the camera applied (exposure,
+    light-source drift and auto-exposure).
     """
 
     rgb: U8
     ground_truth: U8
     distractor: U8
     occlusion_fraction: float
+    exposure_gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -69,7 +78,9 @@ class SyntheticSurgery:
 
     Attributes: `spec`, `surgery` (with the perturbed hand-eye guess), `T_cam_robot_true`,
     `pivot_cam` (3,), `frame_times` (n,), `log_times` (m,), `commanded_joints` and
-    `true_joints` (per frame, per modelled arm), `contact` (n,) 0..1 and `in_contact` (n,).
+    `true_joints` (per frame, per modelled arm), `contact` (n,) 0..1 and `in_contact` (n,),
+    `fov` (the field of view) and `field_of_view` (h, w) 0/1 (the raw pixels that show the
+    scene), `log_frames` (the frames a `frame` joint log has rows for).
     """
 
     def __init__(
@@ -89,6 +100,9 @@ class SyntheticSurgery:
         blurs: tuple[Blur, ...],
         noise: NoiseBank,
         gain_wave: tuple[float, float, float],
+        fov: FieldOfView,
+        exposure_drift: tuple[tuple[float, float, float], ...] = (),
+        log_frames: NDArray[np.int64] | None = None,
     ) -> None:
         self.spec = spec
         self.surgery = surgery
@@ -117,7 +131,17 @@ class SyntheticSurgery:
         self._blurs = blurs
         self._noise = noise
         self._gain_wave = gain_wave
-        self._vignette = vignetting(canvas.raw, spec.vignetting)
+        self._vignette = vignetting(
+            canvas.raw, spec.vignetting, spec.vignetting_width, spec.vignetting_centre_px, spec.vignetting_power
+        )
+        self.fov = fov
+        self.field_of_view: U8 = fov.mask()
+        self._fov_light = None if fov.shape == "frame" else cv2.merge([fov.transmission()] * 3)
+        self._halo = fov.halo(_FLARE_REACH_PX) if spec.flare > 0.0 and fov.shape != "frame" else None
+        self._metering = metering_weights(fov, _METERING_SCALE) if spec.auto_gain > 0.0 else None
+        self._tone = lifted_tone(spec.black_level) if spec.black_level > 0.0 else None
+        self._exposure_drift = exposure_drift
+        self.log_frames: NDArray[np.int64] = np.arange(spec.frame_count) if log_frames is None else log_frames
         self._view = _view_directions(canvas.camera)
         self._view_half = _view_directions(canvas.camera.scaled(0.5))
         self._smoke_light = (self._view[2] ** 8).astype(np.float32)
@@ -131,18 +155,22 @@ class SyntheticSurgery:
         return [self._true_backbone(j, i) for j, a in enumerate(self._arms) if a.modelled]
 
     def joint_log_csv(self) -> str:
-        """The commanded joints at the robot's own rate: degrees, mm, video clock seconds."""
+        """The commanded joints, in degrees and mm: at the robot's own rate on the video's clock
+        (`time_s`), or a row per frame shown (`frame`, the spec's `log_clock`)."""
+        by_frame = self.spec.log_clock == "frame"
         modelled = [a for a in self._arms if a.modelled]
-        columns = ["time_s", *self.surgery.joint_columns(), f"{modelled[0].arm.name}.grip"]
-        blocks = [self.log_times[:, None]]
+        clock = "frame" if by_frame else "time_s"
+        columns = [clock, *self.surgery.joint_columns(), f"{modelled[0].arm.name}.grip"]
+        times = self.frame_times[self.log_frames] if by_frame else self.log_times
+        blocks = [(self.log_frames if by_frame else self.log_times)[:, None].astype(np.float64)]
         for a in modelled:
-            q = a.motion.commanded(self.log_times)
+            q = a.motion.commanded(times)
             blocks.append(np.stack([np.degrees(q[:, 0]), q[:, 1], np.degrees(q[:, 2])], axis=1))
-        blocks.append(modelled[0].motion.grip(self.log_times)[:, None])
+        blocks.append(modelled[0].motion.grip(times)[:, None])
         table = np.concatenate(blocks, axis=1)
         out = io.StringIO()
         out.write(",".join(columns) + "\n")
-        np.savetxt(out, table, fmt=["%.6f"] + ["%.5f"] * (table.shape[1] - 1), delimiter=",")
+        np.savetxt(out, table, fmt=["%d" if by_frame else "%.6f"] + ["%.5f"] * (table.shape[1] - 1), delimiter=",")
         return out.getvalue()
 
     def frame(self, i: int) -> tuple[U8, U8]:
@@ -206,24 +234,63 @@ class SyntheticSurgery:
 
         raw = self._canvas.image_to_raw(image)
         cv2.multiply(raw, self._vignette, dst=raw)
-        amp, hz, phase = self._gain_wave
-        gain = self.spec.exposure * (1.0 + amp * math.sin(2 * math.pi * hz * t + phase))
-        if self.spec.breathing_px > 0:
-            gain *= 1.0 + 0.03 * self._tissue_motion.breathing_phase(t)  # the tissue comes closer
-        rgb = tonemap(raw, gain)
+        gain = self._gain(t, raw)
+        rgb = tonemap(raw, gain, self._tone)
         for blur in self._blurs:
             if blur.window.weight(t) > 0.3:
                 rgb = motion_blur(rgb, blur.length * blur.window.weight(t), blur.angle)
-        rgb = self._noise.apply(rgb, rng)
+        if self._fov_light is not None:
+            rgb = self._field_stop(rgb)
+        # The camera's gain amplifies the sensor's noise with the signal.
+        noise_scale = 1.0 if self.spec.auto_gain == 0.0 else min(max(gain / self.spec.exposure, 0.5), 3.0) ** 0.5
+        rgb = self._noise.apply(rgb, rng, noise_scale)
         gt_raw = self._canvas.mask_to_raw(gt)
-        sil_raw = int(np.count_nonzero(self._canvas.mask_to_raw(silhouette)))
+        sil_raw_mask = self._canvas.mask_to_raw(silhouette)
+        distractor_raw = self._canvas.mask_to_raw(distractor)
+        if self._fov_light is not None:
+            gt_raw &= self.field_of_view
+            sil_raw_mask &= self.field_of_view
+            distractor_raw &= self.field_of_view
+        sil_raw = int(np.count_nonzero(sil_raw_mask))
         fraction = 0.0 if sil_raw == 0 else max(0.0, 1.0 - np.count_nonzero(gt_raw) / sil_raw)
         return SyntheticFrame(
             rgb=rgb,
             ground_truth=gt_raw,
-            distractor=self._canvas.mask_to_raw(distractor),
+            distractor=distractor_raw,
             occlusion_fraction=float(fraction),
+            exposure_gain=float(gain),
         )
+
+    def _gain(self, t: float, raw: F32) -> float:
+        """The camera's gain at time t for the linear raw image `raw`: a slow wave, the light
+        source's drift and, with auto-exposure, the share of the metered error it corrects."""
+        amp, hz, phase = self._gain_wave
+        gain = self.spec.exposure * (1.0 + amp * math.sin(2 * math.pi * hz * t + phase))
+        if self.spec.breathing_px > 0:
+            gain *= 1.0 + 0.03 * self._tissue_motion.breathing_phase(t)  # the tissue comes closer
+        if self._exposure_drift:
+            gain *= math.exp(sum(a * math.sin(2 * math.pi * f * t + p) for a, f, p in self._exposure_drift))
+        if self._metering is not None:
+            h, w = self._metering.shape
+            small = cv2.resize(raw, (w, h), interpolation=cv2.INTER_AREA)
+            luma = small[..., 0] * _LUMA[0] + small[..., 1] * _LUMA[1] + small[..., 2] * _LUMA[2]
+            level = max(float(np.sum(luma * self._metering)) * gain, 1e-4)
+            gain *= min(max((self.spec.auto_gain_target / level) ** self.spec.auto_gain, 0.25), 4.0)
+        return gain
+
+    def _field_stop(self, rgb: U8) -> U8:
+        """Black beyond the field of view, and the stray light just beyond its edge."""
+        assert self._fov_light is not None
+        out = rgb.astype(np.float32)
+        cv2.multiply(out, self._fov_light, dst=out)
+        if self._halo is not None:
+            inside = float(np.mean(out[self.field_of_view > 0]))
+            halo = self._halo * np.float32(self.spec.flare * inside)
+            cv2.add(out, cv2.merge([halo, halo, halo]), dst=out)
+        if self._tone is not None:
+            # The unlit sensor sits at its black level, not at zero.
+            np.maximum(out, np.float32(self.spec.black_level), out=out)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
     def _true_joint(self, j: int, i: int) -> ArmJoints:
         q = self._true_all[j][i]
@@ -338,12 +405,15 @@ def _composite_tools(image: F32, sils: list[U8], layers: list[ToolLayer | None])
 
 def generate(spec: SynthSpec) -> SyntheticSurgery:
     """Build a synthetic surgery: poses, trajectories, textures, events (frames come later)."""
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, 2019]).spawn(8)]
-    rng_pose, rng_motion, rng_tex, rng_tissue, rng_events, rng_look, rng_noise, rng_guess = streams
+    # Streams added later come after the first eight: spawning more children leaves those as they were.
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence([spec.seed, 2019]).spawn(10)]
+    rng_pose, rng_motion, rng_tex, rng_tissue, rng_events, rng_look, rng_noise, rng_guess = streams[:8]
+    rng_clock, rng_exposure = streams[8:]
     raw = Camera(
         width=spec.width, height=spec.height, fx=spec.fx, fy=spec.fy, cx=spec.cx, cy=spec.cy, distortion=spec.distortion
     )
     canvas = make_canvas(raw)
+    fov = _field_of_view(spec, canvas)
     T_true = _robot_frame(rng_pose, spec.robot_origin_distance_mm)
     pivot = np.array(spec.pivot_mm, dtype=np.float64)
 
@@ -374,8 +444,22 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
             tip_length_mm=a.tip_length_mm,
             joints=joints,
         )
-        motion = plan_motion(rng_motion, spec, arm_cam, raw, (float(log_times[0]), float(log_times[-1])))
-        look = draw_look(rng_look, spec.tool_albedo, spec.tool_reflection, spec.tool_specular)
+        motion = plan_motion(
+            rng_motion,
+            spec,
+            arm_cam,
+            raw,
+            (float(log_times[0]), float(log_times[-1])),
+            fov if spec.view_check == "lens" else None,
+        )
+        look = draw_look(
+            rng_look,
+            spec.tool_albedo,
+            spec.tool_reflection,
+            spec.tool_specular,
+            spec.tool_sheath_albedo,
+            spec.tool_tip_albedo,
+        )
         arms.append(_ArmState(arm=arm, motion=motion, look=look, modelled=a.modelled))
 
     axis = rng_guess.standard_normal(3)
@@ -426,7 +510,51 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
             float(rng_events.uniform(0.05, 0.15)),
             float(rng_events.uniform(0, 2 * np.pi)),
         ),
+        fov=fov,
+        exposure_drift=_exposure_drift(rng_exposure, spec.exposure_drift),
+        log_frames=_log_frames(rng_clock, spec),
     )
+
+
+def _field_of_view(spec: SynthSpec, canvas: Canvas) -> FieldOfView:
+    """The spec's field of view, which the lens model must image (a ray for every pixel in it)."""
+    fov = FieldOfView(
+        shape=spec.fov_shape,
+        width=spec.width,
+        height=spec.height,
+        centre_offset_px=spec.fov_centre_offset_px,
+        radius_px=spec.fov_radius_px,
+        half_size_px=spec.fov_half_size_px,
+        edge_px=spec.fov_edge_px,
+    )
+    maps = lens_maps(canvas.raw)
+    if maps is not None:
+        # Pixels that the soft edge still lights must have a ray too.
+        lit = fov.transmission() > 0.0
+        unseen = int(np.count_nonzero(lit & ~maps.raw_valid))
+        if unseen:
+            raise SstsError(
+                f"the field of view ({spec.fov_shape}) reaches {unseen} raw pixels beyond where the lens model "
+                f"{spec.distortion} turns back: shrink the field of view or raise k2"
+            )
+    return fov
+
+
+def _exposure_drift(rng: np.random.Generator, amplitude: float) -> tuple[tuple[float, float, float], ...]:
+    """Slow changes of the light source (log-gain sinusoids), `amplitude` in all."""
+    if amplitude <= 0.0:
+        return ()
+    weights = rng.dirichlet(np.ones(3))
+    return tuple(
+        (float(amplitude * w), float(rng.uniform(0.02, 0.12)), float(rng.uniform(0, 2 * np.pi))) for w in weights
+    )
+
+
+def _log_frames(rng: np.random.Generator, spec: SynthSpec) -> NDArray[np.int64]:
+    """The frames a per-frame joint log has rows for: all but a few missed, never the first or last."""
+    keep = rng.random(spec.frame_count) >= spec.log_skip_probability
+    keep[0] = keep[-1] = True
+    return np.flatnonzero(keep).astype(np.int64)
 
 
 def _robot_frame(rng: np.random.Generator, distance_mm: float) -> Array:

@@ -272,6 +272,9 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
     lean = np.float32(1.0) / np.maximum(rho, np.float32(0.12)) * np.float32(0.35)
     rx, ry = ux / np.maximum(rho * scale, 1.0), uy / np.maximum(rho * scale, 1.0)
     slope = ((-lean * rx).astype(np.float32), (-lean * ry).astype(np.float32))
+    wet = _gloss(rng, shape, 0.8, 0.25)
+    if spec.stain > 0.0:
+        albedo = _stained(rng, shape, albedo, folds, spec.stain)
     return _Layers(
         albedo=albedo,
         height=height,
@@ -279,8 +282,21 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
         depth=depth,
         ref_mm=30.0,
         crease=(10.0 * folds).astype(np.float32),
-        wet=_gloss(rng, shape, 0.8, 0.25),
+        wet=wet,
     )
+
+
+_DYE_RGB = np.array([0.20, 0.27, 0.52], np.float32)  # indigo carmine on mucosa
+
+
+def _stained(rng: np.random.Generator, shape: tuple[int, int], albedo: F32, folds: F32, strength: float) -> F32:
+    """Chromoendoscopy: sprayed dye pools in the mucosa's fine grooves and below the folds,
+    in patches where more of it landed."""
+    grooves = _smoothstep(-fbm(rng, shape, 30.0, 2), 0.1, 1.1)
+    patches = _smoothstep(fbm(rng, shape, 3.0, 3), -0.8, 1.2)
+    below_folds = np.clip(1.0 - folds, 0.0, 1.0)
+    cover = np.float32(strength) * np.clip(0.5 * patches + 0.6 * grooves * below_folds, 0.0, 1.0)
+    return _mix(albedo, _DYE_RGB, (0.85 * cover).astype(np.float32))
 
 
 def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec) -> _Layers:

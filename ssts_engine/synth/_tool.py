@@ -113,9 +113,18 @@ class ToolLook:
     specular: float
     albedo_along: Array  # multiplier per _S_STEP_MM of arc length
     specular_along: Array
+    sheath_albedo: float = 0.0  # > 0: black plastic over shaft and bending section, the tip bare
+    tip_albedo: float = 0.5
 
 
-def draw_look(rng: np.random.Generator, albedo: float, reflection: float, specular: float) -> ToolLook:
+def draw_look(
+    rng: np.random.Generator,
+    albedo: float,
+    reflection: float,
+    specular: float,
+    sheath_albedo: float = 0.0,
+    tip_albedo: float = 0.5,
+) -> ToolLook:
     n = int(_S_MAX_MM / _S_STEP_MM) + 1
 
     def smooth(sigma: float, amp: float) -> Array:
@@ -130,6 +139,8 @@ def draw_look(rng: np.random.Generator, albedo: float, reflection: float, specul
         specular=specular,
         albedo_along=smooth(6.0, 0.06),
         specular_along=np.clip(smooth(10.0, 0.35), 0.2, 2.0),
+        sheath_albedo=sheath_albedo,
+        tip_albedo=tip_albedo,
     )
 
 
@@ -266,7 +277,11 @@ def _shade(
     rings = 1.0 - 0.12 * (0.5 + 0.5 * np.cos(2 * np.pi * (s_px - bend_start_mm) / 1.3)) ** 4
     albedo = np.where(in_bend, albedo * rings, albedo)
     tip = s_px >= tip_start_mm - 0.3
-    albedo = np.where(tip, 0.3 * albedo, albedo)
+    if look.sheath_albedo > 0.0:
+        along = albedo / np.float32(look.albedo)
+        albedo = np.where(tip, look.tip_albedo * along, look.sheath_albedo * along).astype(np.float32)
+    else:
+        albedo = np.where(tip, 0.3 * albedo, albedo)
     slit = 0.05 + 0.22 * min(max(grip_deg, 0.0), 60.0) / 60.0
     jaw_gap = tip & (np.abs(a_signed) < slit) & (s_px > tip_start_mm + 1.5)
     albedo = np.where(jaw_gap, 0.04, albedo)
@@ -278,10 +293,14 @@ def _shade(
         centre = 0.12 * (perp_x * lx + perp_y * ly)
         spec += np.float32(strength) * np.exp(-np.minimum(((a_signed - centre) / 0.1) ** 2, 60.0))
     spec *= (look.specular * look.specular_along[table]).astype(np.float32)
-    spec = np.where(tip, 0.5 * spec, spec)
-
     falloff = np.clip((30.0 / np.maximum(z_px, 1.0)) ** 2, 0.15, 3.0)
     fresnel = look.reflection * (0.4 + 0.6 * a**4)
+    if look.sheath_albedo > 0.0:
+        # Glossy plastic: duller highlights and a weaker mirror than metal; the tip is polished steel.
+        spec = np.where(tip, 1.5 * spec, 0.55 * spec)
+        fresnel = np.where(tip, 1.2 * fresnel, 0.35 * fresnel)
+    else:
+        spec = np.where(tip, 0.5 * spec, spec)
     tint = np.array([0.97, 0.99, 1.03], np.float32)
     diffuse = (albedo * (0.2 + 0.8 * facing))[:, None] * tint
     return ((diffuse + 0.7 * spec[:, None]) * falloff[:, None] + fresnel[:, None] * env * 1.4).astype(np.float32)

@@ -23,8 +23,10 @@ from ssts_engine.camera import (
 )
 from ssts_engine.geometry import make_transform
 from ssts_engine.kinematics import ArmJoints
-from ssts_engine.render import Tube, rasterize_tubes, tubes_for_frame
+from ssts_engine.render import tubes_for_frame
 from ssts_engine.surgery import Arm, Camera, JointNames, SearchBounds, Surgery
+
+from .lens_reference import forward_det, forward_px, reference_masks, turn
 
 # A colon-like lens that stays one-to-one over the frame, a pincushion, and two wide-angle
 # lenses whose polynomial turns back inside the frame's corners (k1 -0.35).
@@ -36,39 +38,6 @@ WIDE_TANGENTIAL = (-0.35, 0.05, 0.0015, -0.001, -0.004)
 
 def _camera(distortion: tuple[float, float, float, float, float]) -> Camera:
     return Camera(width=760, height=570, fx=561.3, fy=560.8, cx=384.1, cy=282.2, distortion=distortion)
-
-
-def _forward_px(camera: Camera, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV's distortion (Brown-Conrady, docs of cv::projectPoints), pinhole pixel -> raw pixel."""
-    k1, k2, p1, p2, k3 = camera.distortion
-    x = (u - camera.cx) / camera.fx
-    y = (v - camera.cy) / camera.fy
-    r2 = x**2 + y**2
-    gain = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-    xd = x * gain + 2 * p1 * x * y + p2 * (r2 + 2 * x**2)
-    yd = y * gain + p1 * (r2 + 2 * y**2) + 2 * p2 * x * y
-    return camera.fx * xd + camera.cx, camera.fy * yd + camera.cy
-
-
-def _forward_det(camera: Camera, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The forward model's Jacobian determinant (raw px per pinhole px), by central differences."""
-    h = 1e-3
-    du_x, dv_x = (a - b for a, b in zip(_forward_px(camera, u + h, v), _forward_px(camera, u - h, v), strict=True))
-    du_y, dv_y = (a - b for a, b in zip(_forward_px(camera, u, v + h), _forward_px(camera, u, v - h), strict=True))
-    det: np.ndarray = (du_x * dv_y - du_y * dv_x) / (2 * h) ** 2
-    return det
-
-
-def _turn(distortion: tuple[float, ...]) -> tuple[float, float]:
-    """Where the radial polynomial r (1 + k1 r^2 + k2 r^4 + k3 r^6) stops growing, by dense
-    sampling: (undistorted radius, distorted radius there); (inf, inf) if it never does."""
-    k1, k2, _, _, k3 = distortion
-    r = np.linspace(0.0, 3.0, 300_001)
-    g = r * (1 + k1 * r**2 + k2 * r**4 + k3 * r**6)
-    falling = np.flatnonzero(np.diff(g) <= 0)
-    if falling.size == 0:
-        return math.inf, math.inf
-    return float(r[falling[0]]), float(g[falling[0]])
 
 
 def _raw_grid(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -90,13 +59,13 @@ def test_raw_pixels_map_to_rays_that_the_forward_model_sends_back_to_them(distor
     # Back to the pinhole pixel of the undistorted grid, then forward through the lens.
     u = mx.astype(np.float64) - (grid.cx - cam.cx)
     v = my.astype(np.float64) - (grid.cy - cam.cy)
-    fu, fv = _forward_px(cam, u, v)
+    fu, fv = forward_px(cam, u, v)
     xs, ys = _raw_grid(cam)
     error = np.hypot(fu - xs, fv - ys)[valid]
     # float32 tables hold about 1e-4 px at these coordinates.
     assert error.max() < 2e-3, f"max error {error.max():.4f} px"
     assert np.all(mx[~valid] == OUTSIDE) and np.all(my[~valid] == OUTSIDE)
-    if math.isinf(_turn(distortion)[0]):
+    if math.isinf(turn(distortion)[0]):
         # One-to-one over the frame: every raw pixel, the four corners included, has its ray.
         assert valid.all()
         # ... and the padded grid holds them all.
@@ -108,7 +77,7 @@ def test_raw_pixels_beyond_the_lens_turn_are_invalid_not_wrapped(distortion: tup
     cam = _camera(distortion)  # type: ignore[arg-type]
     maps = lens_maps(cam)
     assert maps is not None
-    r_turn, rd_turn = _turn(distortion)
+    r_turn, rd_turn = turn(distortion)
     xs, ys = _raw_grid(cam)
     rd = np.hypot((xs - cam.cx) / cam.fx, (ys - cam.cy) / cam.fy)
     # A band of 2 px about the radial turn is left out, widened by as far as the tangential
@@ -133,10 +102,10 @@ def test_undistorted_pixels_sample_the_raw_frame_where_the_forward_model_says(di
     assert m1.shape == m2.shape == (grid.height, grid.width)
     gx, gy = np.meshgrid(np.arange(grid.width, dtype=np.float64), np.arange(grid.height, dtype=np.float64))
     u, v = gx - (grid.cx - cam.cx), gy - (grid.cy - cam.cy)
-    fu, fv = _forward_px(cam, u, v)
+    fu, fv = forward_px(cam, u, v)
     # Where the model is one-to-one: inside the radial turn, orientation kept.
-    det = _forward_det(cam, u, v)
-    r_turn, _ = _turn(distortion)
+    det = forward_det(cam, u, v)
+    r_turn, _ = turn(distortion)
     ru = np.hypot((gx - grid.cx) / grid.fx, (gy - grid.cy) / grid.fy)
     one_to_one = (ru < r_turn - 1e-3) & (det > 1e-3)
     error = np.hypot(m1 - fu, m2 - fv)[one_to_one]
@@ -151,7 +120,7 @@ def test_undistorted_pixels_sample_the_raw_frame_where_the_forward_model_says(di
 
 def test_monotonic_radius_is_where_the_radial_polynomial_turns() -> None:
     for distortion in (WIDE, WIDE_TANGENTIAL, (-0.2, 0.0, 0.0, 0.0, 0.0), (-0.1, 0.01, 0.0, 0.0, -0.02)):
-        r_turn, _ = _turn(distortion)
+        r_turn, _ = turn(distortion)
         assert monotonic_radius(distortion) == pytest.approx(r_turn, abs=2e-5)
     assert monotonic_radius(COLON) == math.inf
     assert monotonic_radius(PINCUSHION) == math.inf
@@ -187,13 +156,11 @@ def test_points_project_through_the_lens_and_beyond_the_turn_are_unseen() -> Non
     assert seen.tolist() == [True, True, False, False]
     u = cam.fx * p_cam[:2, 0] / p_cam[:2, 2] + cam.cx
     v = cam.fy * p_cam[:2, 1] / p_cam[:2, 2] + cam.cy
-    fu, fv = _forward_px(cam, u, v)
+    fu, fv = forward_px(cam, u, v)
     assert np.allclose(pix[:2], np.stack([fu, fv], axis=1), atol=1e-9)
 
 
 # ----------------------------------------------------------------------------- masks on the raw grid
-
-SPLAT = 3  # samples per undistorted pixel and axis in the reference
 
 
 def _arm(name: str, exit_mm: tuple[float, float, float], direction: tuple[float, float, float]) -> Arm:
@@ -207,39 +174,6 @@ def _arm(name: str, exit_mm: tuple[float, float, float], direction: tuple[float,
         tip_length_mm=6.0,
         joints=JointNames(f"{name}.r", f"{name}.i", f"{name}.b"),
     )
-
-
-def _reference_masks(cam: Camera, tubes: list[Tube]) -> tuple[list[np.ndarray], np.ndarray]:
-    """Each tube's mask on the raw grid by projecting through the lens: a pinhole silhouette
-    SPLAT times finer than the raw grid, every sample where the lens is one-to-one sent
-    forward by the formula above to the raw pixel it lands in; a raw pixel is tool when most
-    of the samples landing in it are. Also returns the raw pixels that some sample reaches."""
-    r_turn, _ = _turn(cam.distortion)
-    reach = min(r_turn, 1.6)
-    f = SPLAT * cam.fx
-    half_w = math.ceil(reach * f)
-    half_h = math.ceil(min(reach, 0.85) * SPLAT * cam.fy)
-    fine = Camera(
-        width=2 * half_w + 1, height=2 * half_h + 1, fx=f, fy=SPLAT * cam.fy, cx=float(half_w), cy=float(half_h)
-    )
-    silhouettes = [rasterize_tubes([t], fine, np.eye(4)) for t in tubes]
-    total = np.zeros(cam.width * cam.height)
-    hits = [np.zeros(cam.width * cam.height) for _ in tubes]
-    for row0 in range(0, fine.height, 256):
-        rows = np.arange(row0, min(row0 + 256, fine.height), dtype=np.float64)
-        gu, gv = np.meshgrid(np.arange(fine.width, dtype=np.float64), rows)
-        x, y = (gu - fine.cx) / fine.fx, (gv - fine.cy) / fine.fy
-        u, v = cam.fx * x + cam.cx, cam.fy * y + cam.cy
-        fu, fv = _forward_px(cam, u, v)
-        lens = (np.hypot(x, y) < r_turn) & (_forward_det(cam, u, v) > 0)
-        iu, iv = np.rint(fu).astype(np.int64), np.rint(fv).astype(np.int64)
-        keep = lens & (iu >= 0) & (iu < cam.width) & (iv >= 0) & (iv < cam.height)
-        where = (iv * cam.width + iu)[keep]
-        total += np.bincount(where, minlength=total.size)
-        for sil, hit in zip(silhouettes, hits, strict=True):
-            hit += np.bincount(where, weights=sil[row0 : row0 + len(rows)][keep].astype(np.float64), minlength=hit.size)
-    seen = (total > 0).reshape(cam.height, cam.width)
-    return [((hit > 0.5 * total) & (total > 0)).reshape(cam.height, cam.width) for hit in hits], seen
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -256,7 +190,7 @@ def test_labels_and_arm_maps_are_the_projection_through_a_strong_barrel_lens(dis
     joints = (ArmJoints(0.0, 40.0, 0.0), ArmJoints(math.radians(90.0), 40.0, math.radians(-12.0)))
     surgery = Surgery(name="wide", camera=cam, arms=arms, T_cam_robot_guess=np.eye(4), search_bounds=SearchBounds())
     tubes = tubes_for_frame(arms, joints)
-    reference, seen = _reference_masks(cam, tubes)
+    reference, seen = reference_masks(cam, tubes)
     union = reference[0] | reference[1]
     corners = np.zeros_like(union)
     corners[:80, :110] = corners[:80, -110:] = corners[-80:, -110:] = True

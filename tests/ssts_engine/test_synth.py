@@ -13,13 +13,16 @@ import cv2
 import numpy as np
 import pytest
 
-from ssts_engine.camera import lens_maps, mask_to_raw
+from ssts_engine.camera import lens_maps, mask_to_raw, project_points_distorted
 from ssts_engine.errors import SstsError
 from ssts_engine.geometry import pose_error, transform_points
+from ssts_engine.joints import joints_at_frames, parse_joint_log
 from ssts_engine.kinematics import ArmJoints
 from ssts_engine.render import Tube, rasterize_tubes, tubes_for_frame
 from ssts_engine.surgery import parse_surgery
 from ssts_engine.synth import SyntheticSurgery, generate, preset, write_synthetic_surgery
+
+from .lens_reference import reference_masks
 
 FRAMES = 16
 
@@ -337,7 +340,9 @@ def test_written_surgery_round_trips(tmp_path: Path) -> None:
     rot, trans = pose_error(surgery.T_cam_robot_guess, np.array(truth["T_cam_robot"]), np.array(truth["pivot_mm"]))
     assert (rot, trans) == (pytest.approx(9.0), pytest.approx(7.0))
     first = truth["frames"][0]
-    assert set(first) == {"index", "time_s", "joints", "in_contact", "occlusion_fraction"}
+    assert set(first) == {"index", "time_s", "joints", "in_contact", "occlusion_fraction", "exposure_gain"}
+    assert truth["field_of_view"] == {"shape": "frame", "mask": "field_of_view.png"}
+    assert (cv2.imread(str(files.field_of_view), cv2.IMREAD_GRAYSCALE) == 255).all()
     q = first["joints"]["left"]
     true = s.true_joints[0][0]
     assert (math.radians(q["rotation_deg"]), q["insertion_mm"], math.radians(q["bending_deg"])) == (
@@ -356,3 +361,187 @@ def test_written_invivo_surgery_has_the_second_arm_s_masks(tmp_path: Path) -> No
         assert np.array_equal(png, frame.distractor * 255)
         seen += int(np.count_nonzero(png))
     assert seen > 0
+
+
+# ----------------------------------------------------------------------------- other endoscopes' optics
+
+OPTICS_PRESETS = ("colon_stained", "wide_angle", "dark_tools")
+# A strong barrel lens whose polynomial turns back inside the frame, as a wide-angle one does.
+STRONG_BARREL = (-0.33, 0.02, 0.0011, -0.0009, -0.004)
+
+
+@pytest.fixture(scope="module")
+def wide() -> SyntheticSurgery:
+    # The image circle kept inside the lens' turn; no flaps, so the truth is every visible arm pixel.
+    return generate(
+        preset(
+            "wide_angle",
+            seed=1,
+            frame_count=FRAMES,
+            distortion=STRONG_BARREL,
+            fov_radius_px=300.0,
+            occlusions_partial=0,
+        )
+    )
+
+
+def test_optics_presets_draw_their_optics_from_the_seed() -> None:
+    for name in OPTICS_PRESETS:
+        specs = [preset(name, seed=s, frame_count=8) for s in range(4)]  # type: ignore[arg-type]
+        assert preset(name, seed=2, frame_count=8) == specs[2]  # type: ignore[arg-type]
+        assert len({s.distortion for s in specs}) == 4
+        assert len({s.vignetting for s in specs}) == 4 and len({s.auto_gain for s in specs}) == 4
+        assert all(s.view_check == "lens" and s.auto_gain > 0 for s in specs)
+    wide_specs = [preset("wide_angle", seed=s, frame_count=8) for s in range(12)]
+    assert all(-0.35 <= s.distortion[0] <= -0.1 and s.fov_shape == "circle" for s in wide_specs)
+    assert all(s.log_clock == "frame" for s in wide_specs)
+    stained = [preset("colon_stained", seed=s, frame_count=8) for s in range(12)]
+    assert {s.fov_shape for s in stained} == {"frame", "octagon"}
+    assert all(s.stain > 0 for s in stained)
+    assert all(0 < s.tool_sheath_albedo < 0.1 for s in (preset("dark_tools", seed=k) for k in range(4)))
+
+
+def test_the_first_presets_keep_their_optics() -> None:
+    for name in ("phantom", "colon", "invivo"):
+        s = preset(name, seed=0)  # type: ignore[arg-type]
+        assert (s.fov_shape, s.auto_gain, s.black_level, s.tool_sheath_albedo, s.stain) == ("frame", 0.0, 0.0, 0.0, 0.0)
+        assert (s.log_clock, s.view_check, s.vignetting_width) == ("time_s", "pinhole", 0.55)
+
+
+def test_every_lit_pixel_has_a_ray_through_the_lens() -> None:
+    for name in OPTICS_PRESETS:
+        for seed in range(6):
+            s = generate(preset(name, seed=seed, frame_count=2))  # type: ignore[arg-type]
+            maps = lens_maps(s.surgery.camera)
+            assert maps is not None
+            assert not np.any(s.field_of_view.astype(bool) & ~maps.raw_valid), (name, seed)
+    # A lens that turns back inside the frame cannot light the whole frame.
+    with pytest.raises(SstsError, match="beyond where the lens model"):
+        generate(preset("colon_stained", seed=0, frame_count=2, distortion=STRONG_BARREL, fov_shape="frame"))
+
+
+def test_ground_truth_is_the_projection_through_a_strong_lens_within_the_field_of_view(
+    wide: SyntheticSurgery,
+) -> None:
+    cam = wide.surgery.camera
+    fov = wide.field_of_view.astype(bool)
+    assert 0.5 < fov.mean() < 0.85 and not fov[0, 0] and not fov[-1, -1]
+    checked = 0
+    for i in range(0, FRAMES, 3):
+        f = wide.render(i)
+        tubes = [Tube.from_backbone(b) for b in wide.true_backbones(i)]
+        per_arm, _ = reference_masks(cam, tubes, wide.T_cam_robot_true)
+        arms = per_arm[0] | per_arm[1]
+        gt = f.ground_truth.astype(bool)
+        assert not gt[~fov].any()
+        if (arms & fov).sum() < 2000:
+            continue
+        # Arms drawn over one another hide each other in the frame, not in the reference's union.
+        assert _iou(gt, arms & fov) >= 0.98, f"frame {i}: IoU {_iou(gt, arms & fov):.4f}"
+        checked += 1
+    assert checked >= 3
+
+
+def test_beyond_the_field_of_view_is_black_noisy_and_soft_edged(wide: SyntheticSurgery) -> None:
+    f = wide.render(4)
+    fov = wide.field_of_view.astype(bool)
+    edge = cv2.dilate(fov.astype(np.uint8), np.ones((25, 25), np.uint8)).astype(bool)
+    far = ~edge
+    black = f.rgb[far].astype(np.float64)
+    assert abs(black.mean() - wide.spec.black_level) < 2.0
+    assert black.std() > 0.8  # the sensor's noise rides on the black level
+    inside = f.rgb[cv2.erode(fov.astype(np.uint8), np.ones((25, 25), np.uint8)).astype(bool)]
+    assert inside.mean() > black.mean() + 40
+    # The field stop's image is blurred: levels between black and the scene across the edge.
+    ring = edge & ~fov
+    assert np.count_nonzero(f.rgb[ring].max(axis=1) > wide.spec.black_level + 15) > 100
+
+
+def test_auto_exposure_undoes_a_change_of_light_and_changes_over_the_video() -> None:
+    def mean_level(exposure: float, auto_gain: float) -> float:
+        s = generate(
+            preset("dark_tools", seed=3, frame_count=20, exposure=exposure, auto_gain=auto_gain, exposure_drift=0.0)
+        )
+        return float(s.render(10).rgb[s.field_of_view.astype(bool)].mean())
+
+    # A full auto-exposure brings a dim and a bright light to the same level; none leaves them apart.
+    assert mean_level(0.4, 1.0) == pytest.approx(mean_level(1.0, 1.0), rel=0.05)
+    assert mean_level(0.4, 0.0) < 0.8 * mean_level(1.0, 0.0)
+    s = generate(preset("wide_angle", seed=0, frame_count=300))
+    gains = [s.render(i).exposure_gain for i in (0, 100, 200, 299)]
+    assert max(gains) / min(gains) > 1.05
+
+
+def test_dark_instruments_are_darker_than_grey_ones_and_than_the_tissue() -> None:
+    kw = dict(frame_count=12, smoke_phases=0, blur_events=0, occlusions_partial=0)
+    dark = generate(preset("dark_tools", seed=0, **kw))
+    grey = generate(preset("dark_tools", seed=0, tool_sheath_albedo=0.0, **kw))
+    f_dark, f_grey = dark.render(6), grey.render(6)
+    assert np.array_equal(f_dark.ground_truth, f_grey.ground_truth)
+    tool = f_dark.ground_truth.astype(bool)
+    tissue = dark.field_of_view.astype(bool) & ~cv2.dilate(f_dark.ground_truth, np.ones((15, 15), np.uint8)).astype(
+        bool
+    )
+    luma_dark = cv2.cvtColor(f_dark.rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    luma_grey = cv2.cvtColor(f_grey.rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    assert tool.sum() > 2000
+    assert np.median(luma_dark[tool]) < 0.7 * np.median(luma_grey[tool])
+    assert np.median(luma_dark[tool]) < np.median(luma_dark[tissue])
+
+
+def test_stain_turns_the_colon_wall_blue() -> None:
+    kw = dict(frame_count=4, auto_gain=0.0)
+    stained = generate(preset("colon_stained", seed=0, **kw)).render(0)
+    plain = generate(preset("colon_stained", seed=0, stain=0.0, **kw)).render(0)
+    wall = ~(stained.ground_truth.astype(bool))
+    ratio = [f.rgb[..., 2][wall].mean() / f.rgb[..., 0][wall].mean() for f in (stained, plain)]
+    assert ratio[0] > ratio[1] + 0.05
+
+
+def test_arms_leave_the_field_of_view_in_some_frames() -> None:
+    s = generate(preset("wide_angle", seed=0, frame_count=300))
+    cam = s.surgery.camera
+    out = []
+    for i in range(0, 300, 6):
+        for b in s.true_backbones(i):
+            tip = transform_points(s.T_cam_robot_true, b.points[-1:])
+            px, seen = project_points_distorted(cam, tip)
+            inside = seen[0] and s.fov.signed_distance(px[:, 0], px[:, 1])[0] < 0
+            out.append(not inside)
+    assert 0.03 < float(np.mean(out)) < 0.5
+
+
+def test_frame_clock_joint_log_has_a_row_per_frame_shown() -> None:
+    s = generate(preset("wide_angle", seed=0, frame_count=200))
+    text = s.joint_log_csv()
+    header = text.splitlines()[0].split(",")
+    assert header[0] == "frame"
+    table = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1)
+    frames = table[:, 0]
+    assert frames[0] == 0 and frames[-1] == 199 and np.all(np.diff(frames) >= 1)
+    assert np.all(frames == np.rint(frames)) and 150 < len(frames) < 200  # a few missed
+    log = parse_joint_log(text, s.surgery)
+    indices = np.arange(200)
+    fj = joints_at_frames(log, s.surgery, s.frame_times, indices)
+    for i in (0, 57, 133, 199):
+        for got, expected in zip(fj.for_frame(i), s.commanded_joints[i], strict=True):
+            assert got.bending == pytest.approx(expected.bending, abs=math.radians(0.5))
+            assert got.insertion == pytest.approx(expected.insertion, abs=0.05)
+
+
+def test_written_optics_surgery_has_its_field_of_view_and_lens(tmp_path: Path) -> None:
+    s = generate(preset("wide_angle", seed=2, frame_count=6))
+    files = write_synthetic_surgery(s, tmp_path / "wide")
+    png = cv2.imread(str(files.field_of_view), cv2.IMREAD_GRAYSCALE)
+    assert np.array_equal(png, s.field_of_view * 255)
+    truth = json.loads(files.truth.read_text())
+    fov = truth["field_of_view"]
+    assert fov["shape"] == "circle" and fov["mask"] == "field_of_view.png"
+    assert fov["radius_px"] == s.spec.fov_radius_px
+    assert truth["joint_log_clock"] == "frame"
+    assert all(f["exposure_gain"] > 0 for f in truth["frames"])
+    surgery = parse_surgery(files.surgery.read_text())
+    assert surgery.camera.distortion == s.spec.distortion and surgery.camera.has_distortion
+    for i in range(6):
+        gt = cv2.imread(str(files.ground_truth_dir / f"{i:05d}.png"), cv2.IMREAD_GRAYSCALE)
+        assert not np.any(gt[png == 0])
