@@ -49,9 +49,14 @@ def project(labelstudio: LabelStudioServer, description: dict[str, Any]) -> int:
     return labelstudio.create_project(label_config(arm_labels(description)))
 
 
-def unsigned(data: dict[str, Any]) -> dict[str, Any]:
+def unsigned_data(data: dict[str, Any]) -> dict[str, Any]:
     """A task's data with its image link's query dropped (a later export may sign anew)."""
     return {**data, "image": str(data["image"]).split("?")[0]}
+
+
+def unsigned(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The tasks with their image links' query dropped."""
+    return [{**t, "data": unsigned_data(t["data"])} for t in tasks]
 
 
 def ours(predictions: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -90,7 +95,7 @@ def test_push_with_a_legacy_token_reads_back_bit_exact(
     assert [t["data"]["frame"] for t in tasks] == [1, 2, 3]
     for task in tasks:
         frame = task["data"]["frame"]
-        assert unsigned(task["data"]) == unsigned(export[frame]["data"])
+        assert unsigned_data(task["data"]) == unsigned_data(export[frame]["data"])
         # Label Studio fetches the image without our token: the link is signed and opens.
         image = httpx.get(task["data"]["image"])
         assert image.status_code == 200 and image.headers["content-type"] == "image/jpeg"
@@ -203,7 +208,7 @@ def test_a_re_push_updates_the_tasks_and_replaces_only_our_predictions(
     for task in after:
         frame = task["data"]["frame"]
         assert "signature=" in task["data"]["image"]  # fresh data: the plain links are gone
-        assert unsigned(task["data"]) == unsigned(export[frame]["data"])
+        assert unsigned_data(task["data"]) == unsigned_data(export[frame]["data"])
         (prediction,) = ours(labelstudio.predictions(task["id"]))
         (expected,) = export[frame]["predictions"]
         assert prediction["model_version"] == expected["model_version"] != old["model_version"]
