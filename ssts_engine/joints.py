@@ -124,11 +124,11 @@ def parse_joint_log(source: str | bytes | IO[bytes], surgery: Surgery) -> JointL
         JointLogError: naming the row (and line of the file) and column at fault; a line of
             more than `MAX_LINE_CHARS` characters.
     """
-    stream = io.BytesIO(source.encode("utf-8", "surrogatepass")) if isinstance(source, str) else source
-    stream = io.BytesIO(stream) if isinstance(stream, bytes) else stream
+    if isinstance(source, str):
+        source = source.encode("utf-8", "surrogatepass")  # a lone surrogate is then refused as not UTF-8
     table: _Table | None = None
     line = 0
-    for text in _text_blocks(stream):
+    for text in _text_blocks(io.BytesIO(source) if isinstance(source, bytes) else source):
         lines = text.removeprefix("\ufeff").splitlines() if line == 0 else text.splitlines()
         _check_line_lengths(lines, line)
         kept = [k for k, row in enumerate(lines) if row.strip()]
