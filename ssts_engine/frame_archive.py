@@ -429,7 +429,8 @@ class FrameArchive:
 def _too_many_image_bytes(limits: FrameArchiveLimits, name: str, how: str) -> FrameArchiveTooLarge:
     return FrameArchiveTooLarge(
         f"the archive's frames hold more than {limits.max_image_bytes} bytes uncompressed ({how} up to member "
-        f"{_shown(name)}), this server's limit for all frames together; send fewer frames per upload",
+        f"{_shown(name)}), the limit for this archive's frames together (images barely compress, so an archive "
+        "that inflates far past its own size is refused); send fewer frames per upload, as PNG or JPEG files",
         limits.max_image_bytes,
         name,
     )

@@ -56,11 +56,14 @@ TIMESTAMP_DTYPE = np.dtype("<f8")
 DEFAULT_ARCHIVE_FPS = 25.0
 # A frame archive becomes FFV1 in Matroska (ssts_engine.io.write_lossless_video).
 LOSSLESS_CONTENT_TYPE = "video/x-matroska"
-# What a frame archive may unpack to, in multiples of SSTS_MAX_UPLOAD_BYTES. Its images
-# uncompressed: PNG and JPEG barely compress further, so 4 is generous. Its frames decoded
+# What a frame archive may unpack to. Its images uncompressed: 4 x SSTS_MAX_UPLOAD_BYTES (PNG and
+# JPEG barely compress further, so 4 is generous), and at most 32 x the archive's own size, so
+# that a small archive of zero-padded images is refused as soon as it inflates past that (a
+# zip of OpenCV's lightly compressed PNGs inflates 4-5 x). Its frames decoded, in multiples of SSTS_MAX_UPLOAD_BYTES
 # (at worst about the size of the lossless video): JPEG at quality 90 is about a tenth of
 # its pixels, so 16 takes any JPEG archive within the upload limit, and bounds a bomb.
 ARCHIVE_IMAGE_EXPANSION = 4
+ARCHIVE_IMAGE_RATIO = 32
 ARCHIVE_PIXEL_EXPANSION = 16
 _COPY_BYTES = 1024 * 1024
 
@@ -319,7 +322,7 @@ def _stage_frame_archive(
 ) -> StagedVideo:
     """Convert the archive beside its staging file, then stage the lossless video for storing."""
     limits = FrameArchiveLimits(
-        max_image_bytes=ARCHIVE_IMAGE_EXPANSION * max_upload_bytes,
+        max_image_bytes=min(ARCHIVE_IMAGE_EXPANSION * max_upload_bytes, ARCHIVE_IMAGE_RATIO * upload.size),
         max_pixel_bytes=ARCHIVE_PIXEL_EXPANSION * max_upload_bytes,
     )
     with tempfile.TemporaryDirectory(dir=upload.path.parent, prefix="frames-") as folder:

@@ -180,7 +180,7 @@ def test_unknown_format_is_400(client: TestClient, auth: Headers, segmented: Seg
     assert_problem(missing, 422, "invalid-request", "format")
 
 
-@pytest.mark.parametrize("frames", ["abc", "3-1", "0-30", "-2", "1,,x"])
+@pytest.mark.parametrize("frames", ["abc", "3-1", "0-30", "-2", "1,,x", "²", "9" * 5000, "0-999999999", "0-2,٣"])
 def test_bad_frame_selection_is_400(client: TestClient, auth: Headers, segmented: Segmented, frames: str) -> None:
     response = client.get(
         f"/v1/surgeries/{segmented.surgery_id}/masks", params={"format": "coco", "frames": frames}, headers=auth

@@ -421,15 +421,16 @@ class TestLimits:
         """A few kB that unpack to megabytes: refused on the size the member's header declares."""
         bomb = make_tar([("0.png", pngs[0]), ("1.png", pngs[1] + bytes(8_000_000))], mode="w:gz")
         assert len(bomb) < 100_000
+        limit = min(4 * 300_000, 32 * len(bomb))  # of the upload limit, and of the archive's own size
         response = small.put(video_url(surgery_id), content=bomb, headers=auth)
         body = assert_problem(
             response,
             413,
             "upload-too-large",
-            "more than 1200000 bytes uncompressed (declared up to member '1.png')",
-            "this server's limit for all frames together",
+            f"more than {limit} bytes uncompressed (declared up to member '1.png')",
+            "the limit for this archive's frames together",
         )
-        assert body["limit_bytes"] == 4 * 300_000
+        assert body["limit_bytes"] == limit
         assert_nothing_left(runtime, storage)
 
     def test_archive_over_the_upload_limit(
