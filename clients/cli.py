@@ -43,7 +43,9 @@ models_app = typer.Typer(no_args_is_help=True, help="A surgery's trained models 
 segmentations_app = typer.Typer(no_args_is_help=True, help="A surgery's segmentations.")
 masks_app = typer.Typer(no_args_is_help=True, help="A segmentation's masks as pre-annotations.")
 frames_app = typer.Typer(no_args_is_help=True, help="Frame images of a surgery's video.")
-labelstudio_app = typer.Typer(no_args_is_help=True, help="Push masks into a Label Studio project as predictions.")
+labelstudio_app = typer.Typer(
+    no_args_is_help=True, help="Make a Label Studio project for a surgery; push masks into it as predictions."
+)
 cvat_app = typer.Typer(no_args_is_help=True, help="Write masks as a file CVAT imports, or push them into a CVAT task.")
 for sub, name in (
     (surgeries_app, "surgeries"),
@@ -106,6 +108,17 @@ FramesOpt = Annotated[
 ]
 SegmentationOpt = Annotated[
     str | None, typer.Option("--segmentation", help="A segmentation's id; default the newest.", show_default=False)
+]
+LsUrlOpt = Annotated[
+    str, typer.Option("--ls-url", envvar="LABEL_STUDIO_URL", help="Label Studio's address.", show_default=False)
+]
+LsTokenOpt = Annotated[
+    str,
+    typer.Option(
+        "--ls-token", envvar="LABEL_STUDIO_API_KEY",
+        help="Label Studio API token: a Personal Access Token (exchanged for access tokens) or a legacy token.",
+        show_default=False,
+    ),
 ]
 LinksOpt = Annotated[
     Links | None,
@@ -633,21 +646,32 @@ def cvat_push(
     )
 
 
+@labelstudio_app.command("create-project")
+def labelstudio_create_project(
+    ctx: typer.Context,
+    surgery_id: SurgeryId,
+    ls_url: LsUrlOpt,
+    ls_token: LsTokenOpt,
+    title: Annotated[str, typer.Option("--title", help="The project's title; default the surgery's name.")] = "",
+    as_json: AsJson = False,
+) -> None:
+    """Make a Label Studio project whose labelling config shows the surgery's arms; print its id."""
+    with _settings(ctx).client() as client:
+        surgery = client.surgeries.get(surgery_id)
+    arms = [str(arm["name"]) for arm in ((surgery.description or {}).get("robot") or {}).get("arms") or []]
+    with labelstudio.LabelStudio(ls_url, ls_token) as ls:
+        made = ls.create_project(
+            title or surgery.name or f"surgery {surgery_id}", labelstudio.label_config(arms or ["tool"])
+        )
+    _render(as_json, made, lambda: print(made["id"]))
+
+
 @labelstudio_app.command("push")
 def labelstudio_push(
     ctx: typer.Context,
     surgery_id: SurgeryId,
-    ls_url: Annotated[
-        str, typer.Option("--ls-url", envvar="LABEL_STUDIO_URL", help="Label Studio's address.", show_default=False)
-    ],
-    ls_token: Annotated[
-        str,
-        typer.Option(
-            "--ls-token", envvar="LABEL_STUDIO_API_KEY",
-            help="Label Studio API token: a Personal Access Token (exchanged for access tokens) or a legacy token.",
-            show_default=False,
-        ),
-    ],
+    ls_url: LsUrlOpt,
+    ls_token: LsTokenOpt,
     project: Annotated[int, typer.Option("--project", help="The Label Studio project's id.", show_default=False)],
     frames: FramesOpt = None,
     segmentation: SegmentationOpt = None,

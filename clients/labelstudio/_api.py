@@ -62,6 +62,11 @@ class LabelStudio:
         doc: dict[str, Any] = self._call("GET", f"/api/projects/{project}")
         return doc
 
+    def create_project(self, title: str, label_config: str) -> dict[str, Any]:
+        """A new project (`POST /api/projects`) with this labelling config; Label Studio's answer, `id` included."""
+        doc: dict[str, Any] = self._call("POST", "/api/projects", json={"title": title, "label_config": label_config})
+        return doc
+
     def import_tasks(
         self, project: int, tasks: Sequence[dict[str, Any]], *, poll_s: float = 1.0, timeout: float = 600.0
     ) -> dict[str, Any]:

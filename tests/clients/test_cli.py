@@ -142,8 +142,14 @@ def test_labelstudio_push(
     """Against the session's real Label Studio: --json with a legacy token, text with a PAT from
     the environment, a re-push, Label Studio's refusal in one line, a bad --public-url."""
     sid = pipeline.surgery_id
-    project = str(labelstudio.create_project(label_config(arm_labels(description))))
-    legacy = ("--ls-url", labelstudio.url, "--ls-token", labelstudio.legacy_token, "--project", project)
+    account = ("--ls-url", labelstudio.url, "--ls-token", labelstudio.legacy_token)
+    status, out, _ = pipeline_cli("labelstudio", "create-project", sid, *account, "--title", "op-07")
+    assert status == 0 and out.strip().isdigit()
+    project = out.strip()
+    with labelstudio.api() as api:
+        made = api.get(f"/api/projects/{project}").json()
+    assert made["title"] == "op-07" and made["label_config"] == label_config(arm_labels(description))
+    legacy = (*account, "--project", project)
     pushed = pipeline_cli.json("labelstudio", "push", sid, *legacy, "--frames", "0-1")
     assert (pushed["task_count"], pushed["created"], pushed["prediction_count"]) == (2, 2, 2)
     monkeypatch.setenv("LABEL_STUDIO_URL", labelstudio.url)
