@@ -20,7 +20,7 @@ of status polls and exports, idle and during the soak (with errors and timeouts)
 process's resident memory before and after the soak, and what the trickling uploads got.
 Job states are read from the database, not the API, so the run goes on if the API starves.
 
-    .venv/bin/python bench/soak.py                       # the short run: about 5 minutes on 2 cores
+    .venv/bin/python bench/soak.py                       # the short run: 5-7 minutes on 2 cores
     .venv/bin/python bench/soak.py --frames 300 --epochs 20 --soak-s 1800 --clients 50
 """
 

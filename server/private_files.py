@@ -28,9 +28,12 @@ def private_folder(path: Path) -> Path:
 
 
 def private_file(path: Path) -> Path:
-    """`path` as a file, made empty and 0600 (in a private folder) if missing: for files that a library
-    creates with the umask's mode (SQLite), created here first so that they are never readable by others."""
-    private_folder(Path(path).parent)
+    """`path` as a file, made empty and 0600 if missing: for files that a library creates with the
+    umask's mode (SQLite), created here first so that they are never readable by others.
+
+    Raises:
+        FileNotFoundError: its folder does not exist (made by the caller, or a misconfiguration to report).
+    """
     with contextlib.suppress(FileExistsError):
         os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, FILE_MODE))
     return Path(path)

@@ -17,7 +17,7 @@ from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
 from ..config import Settings
-from ..private_files import private_file
+from ..private_files import private_file, private_folder
 
 log = logging.getLogger("ssts.jobs")
 
@@ -46,7 +46,7 @@ def make_huey(settings: Settings) -> Huey:
     # results=False: the jobs table holds results; Huey keeps only the queue.
     if settings.queue_url:
         return RedisHuey(settings.queue_name, url=settings.queue_url, results=False)
-    queue_file = private_file(settings.data_dir / "huey.sqlite3")  # 0600: SQLite would make it 0644
+    queue_file = private_file(private_folder(settings.data_dir) / "huey.sqlite3")  # SQLite would make it 0644
     return SqliteHuey(settings.queue_name, filename=str(queue_file), results=False)
 
 

@@ -15,6 +15,7 @@ import pytest
 
 from server.cli import main
 from server.config import Settings
+from server.db import migrate
 
 from .helpers import assert_problem
 from .testclient import TestClient
@@ -105,7 +106,7 @@ def test_db_upgrade_reports_the_revision(
     env: None, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     code, _, err = ssts(monkeypatch, capsys, "db", "upgrade")
-    assert code == 0 and "is at revision 0002" in err
+    assert code == 0 and f"is at revision {migrate.head_revision()}" in err
 
 
 def test_token_create_before_any_server_ran(
