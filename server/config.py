@@ -101,10 +101,10 @@ class Settings(BaseSettings):
         ),
     )
     max_body_bytes: int = Field(
-        default=1 * MiB, gt=0,
+        default=4 * MiB, gt=0,
         description=(
-            "Largest body of a route without a limit of its own (the JSON bodies: a surgery description, job "
-            "params); more is refused with 413 as it is read."
+            "Largest body of a route without a limit of its own (the JSON bodies: job params, whose frame "
+            "selection may hold 100,000 parts, up to 2.5 MB as text); more is refused with 413 as it is read."
         ),
     )
     max_labelstudio_body_bytes: int = Field(

@@ -20,9 +20,9 @@ that streams its body reads it after its transaction has ended (server/surgeries
 
 Body pace. A body that sends nothing for `idle_s`, or less than `min_rate` bytes a second over
 a window, is refused with 408 (`RequestBodyLimits`): the ASGI server itself never times out a
-body that trickles. An answer sent before its request's body was read to the end says
-`Connection: close`: the rest of the body is never read, so the connection cannot carry another
-request.
+body that trickles. A refusal sent before its request's body was read to the end says
+`Connection: close`: the rest of the body is not read, so the connection carries no other
+request, and the client learns it from the answer rather than from a reset.
 
 Uploads per token. `UploadTurns` lets one token stream a few uploads at once; one more is
 refused with 429 at once, before its body is read.
@@ -135,7 +135,7 @@ class _Turn:
 
 class RequestBodyLimits:
     """Refuses with 408 a body that sends nothing for `idle_s`, or less than `min_rate` bytes a second
-    over `window_s`; closes the connection of an answer sent before its body was read to the end;
+    over `window_s`; closes the connection of a refusal sent before its body was read to the end;
     renders the framework's plain-text refusal of a declared size over the limit as a problem."""
 
     def __init__(self, app: ASGIApp, *, idle_s: float, min_rate: int, window_s: float) -> None:
@@ -161,7 +161,7 @@ class RequestBodyLimits:
                     refusal.headers["Connection"] = "close"
                     await refusal(scope, receive, send)
                     return
-                if not body.done:
+                if not body.done and message["status"] >= 400:
                     MutableHeaders(scope=message)["Connection"] = "close"
             elif replaced and message["type"] == "http.response.body":
                 replaced = message.get("more_body", False)  # the refusal's own text, dropped

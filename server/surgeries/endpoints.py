@@ -46,8 +46,11 @@ from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, Vi
 
 router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
 # The routes that stream a body into storage, which check their own limits as it streams
-# (server/streaming.py); the others have the framework's (SSTS_MAX_BODY_BYTES).
+# (server/streaming.py); the others have the framework's.
 uploads_router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
+
+# A description is a few kB; its limit keeps a runaway body out of memory.
+DESCRIPTION_MAX_BYTES = 1024 * 1024
 
 _DESCRIPTION_EXAMPLE: dict[str, Any] = {
     "name": "porcine-07",
@@ -74,7 +77,7 @@ def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
 
 async def _description_text(request: Request) -> bytes:
     """The body, read before the token check: a route holds no database connection while its body
-    streams in (server/limits.py). FastAPI's body limit (SSTS_MAX_BODY_BYTES) cuts it as it is read."""
+    streams in (server/limits.py). FastAPI's body limit (`DESCRIPTION_MAX_BYTES`) cuts it as it is read."""
     return await request.body()
 
 
@@ -132,6 +135,7 @@ def _upload_body(what: str) -> dict[str, Any]:
     summary="Create a surgery from its description",
     description="The body is the surgery description JSON of docs/surgery-format.md, checked by the engine's parser.",
     responses=_errors(SurgeryDescriptionInvalid, PayloadTooLarge, RequestBodyTimeout),
+    max_body_size=DESCRIPTION_MAX_BYTES,
     openapi_extra={
         "requestBody": {
             "required": True,

@@ -140,11 +140,27 @@ class TestBodyLimits:
         with TestClient(create_app(limited)) as small_client:
             yield small_client
 
-    def test_a_declared_length_over_the_limit(self, small: TestClient, auth: Headers) -> None:
-        body = b'{"name": "' + b"x" * 20_000 + b'"}'
-        problem = assert_problem(small.post("/v1/surgeries", content=body, headers={**auth, **JSON}), 413,
-                                 "request-too-large", "limit of 10000 bytes (SSTS_MAX_BODY_BYTES)")
+    def test_a_declared_length_over_the_limit(self, small: TestClient, auth: Headers, surgery_id: str) -> None:
+        body = b'{"kind": "calibrate", "params": {"frames": "' + b"1," * 10_000 + b'1"}}'
+        response = small.post(f"/v1/surgeries/{surgery_id}/jobs", content=body, headers={**auth, **JSON})
+        problem = assert_problem(response, 413, "request-too-large", "limit of 10000 bytes (SSTS_MAX_BODY_BYTES)")
         assert problem["limit_bytes"] == 10_000
+        assert response.headers["connection"] == "close"
+
+    def test_a_description_has_its_own_smaller_limit(self, client: TestClient, auth: Headers) -> None:
+        body = b'{"name": "' + b"x" * (2 * 1024 * 1024) + b'"}'
+        response = client.post("/v1/surgeries", content=body, headers={**auth, **JSON})
+        assert_problem(response, 413, "request-too-large", "limit of 1048576 bytes")
+
+    def test_the_largest_frame_selection_fits_the_default_limit(
+        self, client: TestClient, auth: Headers, surgery_id: str
+    ) -> None:
+        # 100,000 parts (MAX_SELECTION_PARTS), each a 10-digit index: the largest params a job takes.
+        frames = ",".join(str(2**31 - 1 - i) for i in range(100_000))
+        body = json.dumps({"kind": "calibrate", "params": {"frames": frames}}).encode()
+        assert len(body) > 1024 * 1024
+        response = client.post(f"/v1/surgeries/{surgery_id}/jobs", content=body, headers={**auth, **JSON})
+        assert response.status_code not in (413, 500), response.text[:300]
 
     def test_a_route_without_a_body_refuses_one_over_the_limit(self, small: TestClient, auth: Headers) -> None:
         response = small.request("GET", "/v1/surgeries", content=b"x" * 20_000, headers=auth)

@@ -182,10 +182,13 @@ def test_a_body_at_a_good_pace_is_taken(impatient: Live, auth: Headers) -> None:
     assert _problem(answer)[1]["type"] == "/problems/surgery-description-invalid"
 
 
-def test_a_chunked_body_without_a_length_is_cut_at_the_limit_as_it_is_read(live: Live, auth: Headers) -> None:
+def test_a_chunked_body_without_a_length_is_cut_at_the_limit_as_it_is_read(
+    live: Live, auth: Headers, surgery_id: str
+) -> None:
     # Chunks of 64 KiB that never end: a server that read the body whole before judging its size
     # would never answer.
-    head = request_head("POST", "/v1/surgeries", {**auth, "Content-Type": "application/json"}, None)
+    head = request_head("POST", f"/v1/surgeries/{surgery_id}/jobs", {**auth, "Content-Type": "application/json"},
+                        None)
     piece = b"%x\r\n%s\r\n" % (65536, b" " * 65536)
     endless = Trickle(live, head, piece=piece, every=0.01).start()
     answer = endless.wait_answer(USUAL_S + 2)
@@ -194,4 +197,4 @@ def test_a_chunked_body_without_a_length_is_cut_at_the_limit_as_it_is_read(live:
     head_lines, problem = _problem(answer)
     assert b"connection: close" in head_lines
     assert problem["type"] == "/problems/request-too-large"
-    assert "limit of 1048576 bytes (SSTS_MAX_BODY_BYTES)" in problem["detail"]
+    assert "limit of 4194304 bytes (SSTS_MAX_BODY_BYTES)" in problem["detail"]
