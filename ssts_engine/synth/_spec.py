@@ -505,7 +505,7 @@ def _wide_angle(seed: int, frame_count: int) -> SynthSpec:
         contact_episodes=2,
         out_of_view_probability=0.3,
         view_check="lens",
-        **_circle(rng, (330.0, 430.0), distortion, intrinsics),
+        **_circle(rng, (270.0, 340.0), distortion, intrinsics),
         **_vignetting(rng, (0.6, 0.8), (0.3, 0.5), (1.0, 1.6)),
         **_exposure(rng, (0.3, 0.7), (0.05, 0.2)),
     )
@@ -548,7 +548,7 @@ def _dark_tools(seed: int, frame_count: int) -> SynthSpec:
         contact_episodes=2,
         out_of_view_probability=0.25,
         view_check="lens",
-        **_circle(rng, (300.0, 380.0), distortion, intrinsics),
+        **_circle(rng, (240.0, 300.0), distortion, intrinsics),
         **_vignetting(rng, (0.7, 0.85), (0.22, 0.4), (1.3, 2.0)),
         **_exposure(rng, (0.4, 0.8), (0.05, 0.2)),
     )
