@@ -13,7 +13,6 @@ import base64
 import hashlib
 import re
 
-from starlette.datastructures import MutableHeaders
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 SECURITY_HEADERS = {
@@ -40,6 +39,10 @@ def docs_policy(html: str) -> str:
     )
 
 
+_RAW_HEADERS = [(name.lower().encode(), value.encode()) for name, value in SECURITY_HEADERS.items()]
+_RAW_POLICY = (b"content-security-policy", API_POLICY.encode())
+
+
 class SecurityHeaders:
     """Adds `SECURITY_HEADERS` to every answer, and `API_POLICY` to those without a policy of their own."""
 
@@ -53,10 +56,12 @@ class SecurityHeaders:
 
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
-                headers = MutableHeaders(scope=message)
-                for name, value in SECURITY_HEADERS.items():
-                    headers.setdefault(name, value)
-                headers.setdefault("Content-Security-Policy", API_POLICY)
+                # Raw header lists, not MutableHeaders: this runs on every answer, the exports' included.
+                headers = list(message.get("headers", ()))
+                headers += _RAW_HEADERS
+                if not any(name.lower() == _RAW_POLICY[0] for name, _ in headers):
+                    headers.append(_RAW_POLICY)
+                message = {**message, "headers": headers}
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
