@@ -77,10 +77,9 @@ class Surgery:
 
 @dataclass(frozen=True)
 class JobError:
-    """Why a job failed: a one-line `message`, and the end of the worker's traceback."""
+    """Why a job failed: a one-line `message` that says what happened and what to do."""
 
     message: str
-    traceback: str | None
 
 
 @dataclass(frozen=True)
@@ -121,7 +120,7 @@ class Job:
             progress=float(doc.get("progress") or 0.0),
             phase=_str(doc.get("phase")),
             message=_str(doc.get("message")),
-            error=JobError(str(error.get("message", "")), _str(error.get("traceback"))) if error else None,
+            error=JobError(str(error.get("message", ""))) if error else None,
             result=doc.get("result"),
             params=dict(doc.get("params") or {}),
             attempts=int(doc.get("attempts") or 0),
