@@ -180,8 +180,8 @@ def preset(name: PresetName, seed: int = 0, frame_count: int = 300, **overrides:
     phantom: plastic digestive model, white rim and grey patches as grey as the tool.
     colon: silicone colon with folds, a dark lumen, strong lens distortion, two arms.
     invivo: porcine tissue, vessels, blood, smoke, occlusions and an unmodelled second arm.
-    colon_stained: a dye-stained colon, heavy off-centre vignetting, an octagonal mask or the
-    whole frame, auto-exposure, two arms.
+    colon_stained: a dye-stained colon, heavy off-centre vignetting, corners black (a video
+    processor's octagonal mask, or a lens barrel's soft cut-off), auto-exposure, two arms.
     wide_angle: a wide-angle lens (k1 -0.1 to -0.35) inside a black-bordered image circle, arms
     that leave it, auto-exposure, a joint log indexed by frame, porcine tissue, two arms.
     dark_tools: black-sheathed instruments with bare metal tips under a fibre-like image
@@ -407,6 +407,18 @@ def _octagon(rng: np.random.Generator, width: int, height: int) -> dict[str, Any
     }
 
 
+def _lens_barrel(rng: np.random.Generator, width: int, height: int) -> dict[str, Any]:
+    """Mechanical vignetting: the lens barrel cuts the light cone, so the corners fade to black
+    over a wide soft edge (an image circle a little smaller than the frame's diagonal)."""
+    half_diagonal = math.hypot(width, height) / 2.0
+    return {
+        "fov_shape": "circle",
+        "fov_centre_offset_px": (round(float(rng.uniform(-15.0, 15.0)), 1), round(float(rng.uniform(-12.0, 12.0)), 1)),
+        "fov_radius_px": round(float(rng.uniform(0.82, 0.98)) * half_diagonal, 1),
+        "fov_edge_px": round(float(rng.uniform(60.0, 140.0)), 1),
+    }
+
+
 def _exposure(rng: np.random.Generator, auto_gain: tuple[float, float], drift: tuple[float, float]) -> dict[str, Any]:
     return {
         "auto_gain": round(float(rng.uniform(*auto_gain)), 3),
@@ -432,7 +444,7 @@ def _colon_stained(seed: int, frame_count: int) -> SynthSpec:
     rng = _optics_rng("colon_stained", seed)
     intrinsics = _intrinsics(rng, (530.0, 590.0))
     distortion = _draw_lens(rng, (-0.25, -0.12), (0.02, 0.08), (-0.01, 0.01), 0.002)
-    fov = _octagon(rng, 760, 570) if rng.random() < 0.5 else {"fov_shape": "frame"}
+    fov = _octagon(rng, 760, 570) if rng.random() < 0.5 else _lens_barrel(rng, 760, 570)
     return SynthSpec(
         preset="colon_stained",
         seed=seed,

@@ -396,7 +396,8 @@ def test_optics_presets_draw_their_optics_from_the_seed() -> None:
     assert all(-0.35 <= s.distortion[0] <= -0.1 and s.fov_shape == "circle" for s in wide_specs)
     assert all(s.log_clock == "frame" for s in wide_specs)
     stained = [preset("colon_stained", seed=s, frame_count=8) for s in range(12)]
-    assert {s.fov_shape for s in stained} == {"frame", "octagon"}
+    assert {s.fov_shape for s in stained} == {"circle", "octagon"}
+    assert all(s.fov_edge_px >= 60 for s in stained if s.fov_shape == "circle")
     assert all(s.stain > 0 for s in stained)
     assert all(0 < s.tool_sheath_albedo < 0.1 for s in (preset("dark_tools", seed=k) for k in range(4)))
 
