@@ -196,17 +196,21 @@ def test_labels_and_arm_maps_are_the_projection_through_a_strong_barrel_lens(dis
     corners[:80, :110] = corners[:80, -110:] = corners[-80:, -110:] = True
     maps = lens_maps(cam)
     assert maps is not None
-    # The arms reach the corners, and, where the lens has a turn, run beyond it (out of view).
+    # The rim of the lens' view: pixels there are only partly in it.
+    rim = seen & ~cv2.erode(seen.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    # The arms reach the corners and leave the view: across the image circle's rim where the
+    # lens turns back, through the frame's top corners where not.
     assert np.count_nonzero(union & corners) > 500
-    assert all(r.any() and not r[0].all() for r in reference)
+    if not seen.all():
+        assert all(np.count_nonzero(r & rim) > 20 for r in reference)
+    else:
+        assert union[0, :110].any() and union[0, -110:].any()
 
     frame = CalibrationFrame(index=0, image=np.zeros((cam.height, cam.width, 3), np.uint8), joints=joints)
     labels = Problem(surgery, [frame]).labels(np.eye(4))[0] != 0
     assert not labels[~maps.raw_valid].any()
     assert _iou(labels, union) >= 0.99, f"IoU {_iou(labels, union):.4f}"
-    # In the corners, away from the image circle's rim (pixels there are only partly in the
-    # lens' view, and the test above checks where it lies).
-    rim = seen & ~cv2.erode(seen.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    # In the corners, away from the rim (the tests above check where it lies).
     assert _iou(labels & corners & ~rim, union & corners & ~rim) >= 0.98
 
     per_arm = ArmLabeller(surgery, np.eye(4)).label(union.astype(np.uint8), joints)
