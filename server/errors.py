@@ -125,13 +125,6 @@ class RequestBodyTimeout(ProblemError):
     title = "Request body too slow"
 
 
-class BodyUnreadable(BadRequest):
-    """The body is not JSON this server reads: not UTF-8, nested too deep, a number of too many digits."""
-
-    slug = "body-unreadable"
-    title = "Request body cannot be read"
-
-
 class TooManyRequests(ProblemError):
     status = 429
     slug = "too-many-requests"
@@ -225,8 +218,11 @@ def install_handlers(app: FastAPI) -> None:
         elif exc.status_code == 408:
             error = RequestBodyTimeout(str(exc.detail))
         elif exc.status_code == 400 and isinstance(exc.__cause__, ValueError | RecursionError):
-            # FastAPI's own JSON parse: json.JSONDecodeError is a 422 already; these are the rest.
-            error = BodyUnreadable(body_error_detail(exc.__cause__))
+            # FastAPI's own JSON parse makes a json.JSONDecodeError a 422 (`json_invalid`) and the
+            # other failures of Python's parser a bare 400: these are invalid JSON for us too.
+            error = validation_problem(
+                [{"loc": ("body",), "msg": body_error_detail(exc.__cause__), "type": "json_invalid"}]
+            )
         else:
             body = problem_body(exc.status_code, f"http-{exc.status_code}", "HTTP error", str(exc.detail))
             return ProblemResponse(body, status_code=exc.status_code, headers=headers)

@@ -65,11 +65,12 @@ def test_a_description_python_or_the_database_cannot_take_is_a_422(
         pytest.param(b'{"kind": "calibrate\xff"}', "not UTF-8", id="invalid-utf-8"),
     ],
 )
-def test_a_json_body_python_cannot_parse_is_a_400(
+def test_a_json_body_python_cannot_parse_is_a_422_like_invalid_json(
     client: TestClient, auth: Headers, surgery_id: str, body: bytes, fragment: str
 ) -> None:
     response = client.post(f"/v1/surgeries/{surgery_id}/jobs", content=body, headers={**auth, **JSON})
-    assert_problem(response, 400, "body-unreadable", fragment)
+    problem = assert_problem(response, 422, "invalid-request", "body: ", fragment)
+    assert problem["errors"][0]["type"] == "json_invalid"
 
 
 @pytest.mark.parametrize(

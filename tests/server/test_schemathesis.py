@@ -39,7 +39,8 @@ from ssts_engine.synth import SyntheticSurgeryFiles
 from .exports.conftest import build_mask, save_segmentation
 from .testclient import TestClient
 
-# Examples per operation and generation mode: about a minute for the whole API on two cores.
+# Examples per operation and generation mode: about a minute for the whole API on two cores
+# (70-110 s measured while other test runs shared them).
 MAX_EXAMPLES = int(os.environ.get("SSTS_SCHEMATHESIS_EXAMPLES", "15"))
 CHECKS = [not_a_server_error, status_code_conformance, response_schema_conformance, negative_data_rejection]
 # Operations whose bodies take a JSON boolean for an integer (pydantic's lax mode turns `false`
@@ -60,9 +61,11 @@ APP = create_app(Settings(data_dir=Path(_DATA_DIR.name), worker_in_process=False
                           queue_name=f"ssts-schemathesis-{os.getpid()}-{secrets.token_hex(4)}"))
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 # Unknown query parameters and body members are ignored, as most APIs do (Label Studio sends more
-# members than its protocol lists): not generated as invalid input.
+# members than its protocol lists): not generated as invalid input. Derandomized: every run sends
+# the same requests, so a failure is the code's, not the draw's; SSTS_SCHEMATHESIS_EXAMPLES=100
+# searches deeper.
 schema.config.generation.update(
-    max_examples=MAX_EXAMPLES, modes=["positive", "negative"], allow_extra_parameters=False
+    max_examples=MAX_EXAMPLES, modes=["positive", "negative"], allow_extra_parameters=False, deterministic=True
 )
 
 
