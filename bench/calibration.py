@@ -172,9 +172,10 @@ def run(args: argparse.Namespace) -> dict:
             run_rows.append({"guess": r, "guess_error_deg": g_rot, "guess_error_mm": g_trans, "iou_guess": g_iou,
                              "iou_tstar": iou, "iou_tstar_in_fov": mean_iou(result.labels, truth, fov),
                              "rotation_error_deg": rot, "translation_error_mm": trans, "ok": bool(ok),
-                             "wall_s": result.elapsed_s})
+                             "wall_s": result.elapsed_s, "verdict": verdict_of(result)})
             print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
-                  f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}  {result.elapsed_s:.1f} s", flush=True)
+                  f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}  verdict {verdict_of(result)}  "
+                  f"{result.elapsed_s:.1f} s", flush=True)
         if args.runs:
             entry["success_rate"] = float(np.mean(successes))
             entry["runs"] = args.runs
@@ -198,7 +199,29 @@ def run(args: argparse.Namespace) -> dict:
         print("|---|---|")
         for name, e in report["surgeries"].items():
             print(f"| {name} | {e['success_rate'] * 100:.0f}% of {e['runs']} |")
+        print()
+        print(verdict_shares([g for e in report["surgeries"].values() for g in e.get("random_guesses", [])]))
     return report
+
+
+def verdict_of(result) -> str:
+    return result.quality.verdict if result.quality is not None else "not judged"
+
+
+def verdict_shares(runs: list[dict]) -> str:
+    """How far the calibration's verdict can be trusted over these runs (`ok` and `verdict` each):
+    the share of runs judged ok that succeeded (target >= 98%) and the share of failed runs
+    judged doubtful or failed (target >= 90%)."""
+    judged_ok = [g for g in runs if g.get("verdict") == "ok"]
+    missed = [g for g in runs if not g["ok"]]
+    caught = [g for g in missed if g.get("verdict") in ("doubtful", "failed")]
+    right = [g for g in judged_ok if g["ok"]]
+
+    def share(part: list, whole: list) -> str:
+        return f"{len(part) / len(whole):.0%} ({len(part)} of {len(whole)})" if whole else "- (none)"
+
+    return (f"verdict: runs judged ok that succeeded {share(right, judged_ok)} (target >= 98%); "
+            f"failed runs judged doubtful or failed {share(caught, missed)} (target >= 90%)")
 
 
 def main() -> None:

@@ -5,9 +5,15 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import correction_between
 from ..surgery import Surgery
+from ._overview import contact_sheet
 from ._paper import PaperCost, calibrate_paper
 from ._problem import CalibrationFrame, Problem
+from ._quality import CalibrationQuality, assess_problem
 from ._robust import calibrate_robust
 from ._types import (
     CalibrationConfig,
@@ -22,12 +28,16 @@ __all__ = [
     "CalibrationConfig",
     "CalibrationFrame",
     "CalibrationProgress",
+    "CalibrationQuality",
     "CalibrationResult",
     "PaperCost",
     "PaperCostConfig",
     "Problem",
     "TraceEntry",
+    "assess_calibration",
     "calibrate",
+    "calibration_overview",
+    "contact_sheet",
 ]
 
 
@@ -47,6 +57,7 @@ def calibrate(
         # The robust judge's score is F'1 (with shortcuts that keep its answer) plus the motion contrast.
         x, score, f1, trace, evaluations = calibrate_robust(problem, config, progress)
     T = problem.transform(x)
+    labels = problem.labels(T)
     return CalibrationResult(
         T_cam_robot=T,
         score=score,
@@ -56,7 +67,32 @@ def calibrate(
         x=x,
         pivot_cam=problem.pivot,
         trace=trace,
-        labels=problem.labels(T),
+        labels=labels,
         elapsed_s=time.perf_counter() - started,
         evaluations=evaluations,
+        quality=assess_problem(problem, labels, x, trace, config),
     )
+
+
+def assess_calibration(
+    surgery: Surgery,
+    frames: Sequence[CalibrationFrame],
+    T_cam_robot: NDArray[np.float64],
+    trace: Sequence[TraceEntry] = (),
+    config: CalibrationConfig = CalibrationConfig(),
+) -> CalibrationQuality:
+    """The verdict on a pose `T_cam_robot` of these frames (as `calibrate` gives it for T*);
+    `trace` is the search's, for the ambiguity check (without it that check is left out)."""
+    problem = Problem(surgery, frames)
+    rotvec, translation = correction_between(problem.T_guess, T_cam_robot, problem.pivot)
+    return assess_problem(problem, problem.labels(T_cam_robot), np.concatenate([rotvec, translation]), trace, config)
+
+
+def calibration_overview(
+    surgery: Surgery, frames: Sequence[CalibrationFrame], result: CalibrationResult
+) -> NDArray[np.uint8]:
+    """The contact sheet (RGB) of a calibration: `frames` with the outlines at the surgery's
+    guess and at T*, the verdict and its reasons, and each frame's figures."""
+    at_guess = Problem(surgery, frames).labels(surgery.T_cam_robot_guess)
+    images = {f.index: f.image for f in frames}
+    return contact_sheet(images, at_guess, result.labels, result.quality)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from ._quality import CalibrationQuality
 
 Array = NDArray[np.float64]
 Method = Literal["robust", "paper"]
@@ -87,7 +90,8 @@ class CalibrationResult:
     """T* and what it was found from. `score` is the mean F'1 of T* under the cost that chose
     it (robust: the judge's GrabCut shortcuts; paper: the configured cost); `f1_prime` the same.
     `labels` are 0/1 masks on the raw frame grid, keyed by 0-based frame index; `x` is T*'s
-    correction of the guess about `pivot_cam`."""
+    correction of the guess about `pivot_cam`. `quality` is the verdict on T* from label-free
+    evidence (`ok`, `doubtful`, `failed`, with reasons and the checks it rests on)."""
 
     T_cam_robot: Array
     score: float
@@ -100,3 +104,4 @@ class CalibrationResult:
     labels: dict[int, NDArray[np.uint8]] = field(repr=False)
     elapsed_s: float = 0.0
     evaluations: int = 0
+    quality: CalibrationQuality | None = None

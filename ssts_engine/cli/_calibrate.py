@@ -9,11 +9,20 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from .. import io
-from ..calibration import CalibrationConfig, CalibrationFrame, CalibrationProgress, CalibrationResult, calibrate
+from ..calibration import (
+    CalibrationConfig,
+    CalibrationFrame,
+    CalibrationProgress,
+    CalibrationResult,
+    calibrate,
+    calibration_overview,
+)
 from ..errors import SstsError
 from ..surgery import Surgery
 from ._app import app, console
 from ._inputs import load_calibration_frames
+
+OVERVIEW = "overview.png"
 
 
 def run_calibration(
@@ -32,11 +41,16 @@ def run_calibration(
         return calibrate(surgery, frames, config, report)
 
 
-def write_calibration(out: Path, result: CalibrationResult) -> None:
+def write_calibration(
+    out: Path, result: CalibrationResult, surgery: Surgery | None = None, frames: list[CalibrationFrame] | None = None
+) -> None:
+    """calibration.json and labels/NNNNN.png; with the surgery and frames, overview.png (the contact sheet) too."""
     out.mkdir(parents=True, exist_ok=True)
     io.write_json(out / "calibration.json", calibration_document(result))
     for index, mask in result.labels.items():
         io.write_mask_png(out / "labels" / io.mask_filename(index), mask)
+    if surgery is not None and frames:
+        io.write_image(out / OVERVIEW, calibration_overview(surgery, frames, result))
 
 
 def calibration_document(result: CalibrationResult) -> dict[str, Any]:
@@ -50,6 +64,7 @@ def calibration_document(result: CalibrationResult) -> dict[str, Any]:
         "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
         "elapsed_s": round(result.elapsed_s, 3),
         "evaluations": result.evaluations,
+        "quality": result.quality.to_dict() if result.quality is not None else None,
         "trace": [
             {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
             for t in result.trace
@@ -70,7 +85,7 @@ def calibrate_command(
     refine: Annotated[bool, typer.Option(help="Local refinement after the global search")] = True,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
-    """Find T* (robot -> camera) without labels; write calibration.json and labels/NNNNN.png."""
+    """Find T* (robot -> camera) without labels; write calibration.json, labels/NNNNN.png and overview.png."""
     if method not in ("robust", "paper"):
         raise SstsError(f"--method must be 'robust' or 'paper', got '{method}'")
     if iterations is not None and iterations < 1:
@@ -79,10 +94,30 @@ def calibrate_command(
     chosen = load_calibration_frames(video, joints, desc, frames)
     config = CalibrationConfig(method=method, iterations=iterations, seed=seed, refine=refine)  # type: ignore[arg-type]
     result = run_calibration(desc, chosen, config, quiet)
-    write_calibration(out, result)
+    write_calibration(out, result, desc, chosen)
     console.print(
         f"T* found in {result.elapsed_s:.1f} s (score {result.score:.3f}, {len(result.frames)} frames); "
-        f"wrote {out / 'calibration.json'} and {len(result.labels)} labels in {out / 'labels'}"
+        f"wrote {out / 'calibration.json'}, {len(result.labels)} labels in {out / 'labels'} "
+        f"and the contact sheet {out / OVERVIEW}",
+        markup=False, highlight=False,
     )
+    print_verdict(result, out)
+
+
+def print_verdict(result: CalibrationResult, out: Path) -> None:
+    """The verdict on T* and its reasons; when it is not ok, what to do before training on the labels."""
+    if result.quality is None:
+        return
+    q = result.quality
+    console.print(f"verdict: {q.verdict}", markup=False, highlight=False)
+    for reason in q.reasons:
+        console.print(f"  - {reason}", markup=False, highlight=False)
+    if q.verdict != "ok":
+        console.print(
+            f"look at {out / OVERVIEW} before training on these labels"
+            + ("; then give a better hand_eye_guess or search_bounds and calibrate again" if q.verdict == "failed"
+               else ""),
+            markup=False, highlight=False,
+        )
 
 
