@@ -186,8 +186,22 @@ def _show_job(job: Job) -> None:
     if job.error is not None:
         pairs.append(("error", job.error.message))
     if job.result:
-        pairs.extend((k, v) for k, v in job.result.items())
+        pairs.extend((k, v) for k, v in job.result.items() if k != "calibration_quality")
+        quality = job.result.get("calibration_quality")
+        if isinstance(quality, dict):
+            pairs.append(("calibration verdict", _verdict(quality, job)))
     _kv(pairs)
+
+
+def _verdict(quality: dict[str, Any], job: Job) -> str:
+    """The calibration's verdict, its reasons, and where to look when it is not ok."""
+    verdict = str(quality.get("verdict"))
+    reasons = "; ".join(str(r) for r in quality.get("reasons") or [])
+    line = f"{verdict}: {reasons}" if reasons else verdict
+    calibration = (job.result or {}).get("calibration_id")
+    if verdict != "ok" and calibration:
+        line += f" (look at GET /v1/surgeries/{job.surgery_id}/calibrations/{calibration}/overview.png)"
+    return line
 
 
 def _when(t: dt.datetime | None) -> str | None:

@@ -1,4 +1,4 @@
-"""`/v1/surgeries/{id}/calibration`: T* of the surgery, its versions, traces and label masks."""
+"""`/v1/surgeries/{id}/calibration`: T* of the surgery, its versions, traces, label masks and contact sheets."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import CalibrationNotFound, FrameNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import get_surgery
+from .errors import OverviewMissing
 from .repository import CalibrationRepository
 from .schemas import CalibrationList, CalibrationOut
 
@@ -71,3 +72,24 @@ def get_label(
             f"calibration {calibration_id} drew no label for frame {frame}; its frames are {calibration.frames}"
         )
     return Response(storage.read_bytes(label.storage_key), media_type="image/png")
+
+
+@router.get(
+    "/calibrations/{calibration_id}/overview.png",
+    summary="The calibration's contact sheet: its frames with the outlines at the guess and at T*, and the verdict",
+    responses={200: {"content": {"image/png": {}}}, **_errors(CalibrationNotFound, OverviewMissing)},
+    response_class=Response,
+)
+def get_overview(
+    surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
+) -> Response:
+    surgery = get_surgery(session, org, surgery_id)
+    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
+    if calibration is None:
+        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+    if calibration.overview_key is None:
+        raise OverviewMissing(
+            f"calibration {calibration_id} was saved before contact sheets were kept: run a calibrate job "
+            f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'calibrate') for one with its contact sheet"
+        )
+    return Response(storage.read_bytes(calibration.overview_key), media_type="image/png")

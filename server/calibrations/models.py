@@ -16,7 +16,9 @@ class Calibration(Base):
     """T* (`T_cam_robot`, 4x4 row-major mm) found from `frames`; earlier versions stay.
 
     `trace_key` is the stored search trace (JSON); `config` the calibration settings used;
-    `job_id` the job that made it (a re-run of the job replaces its calibration).
+    `job_id` the job that made it (a re-run of the job replaces its calibration). `quality` is
+    the engine's verdict on T* (`CalibrationQuality.to_dict()`) and `overview_key` its stored
+    contact sheet (PNG); both None for calibrations saved before verdicts were kept.
     """
 
     __tablename__ = "calibrations"
@@ -35,6 +37,8 @@ class Calibration(Base):
     trace_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
     config: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     elapsed_s: Mapped[float | None] = mapped_column(Float, default=None)
+    quality: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    overview_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
     created_at: Mapped[dt.datetime] = created_at()
 
     labels: Mapped[list[CalibrationLabel]] = relationship(

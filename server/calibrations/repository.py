@@ -56,8 +56,7 @@ class CalibrationRepository:
     def delete(self, calibration: Calibration) -> set[str]:
         """Delete the calibration and its labels; returns the storage keys they referred to."""
         keys = {label.storage_key for label in calibration.labels}
-        if calibration.trace_key:
-            keys.add(calibration.trace_key)
+        keys.update(k for k in (calibration.trace_key, calibration.overview_key) if k)
         for label in list(calibration.labels):
             self.session.delete(label)
         self.session.delete(calibration)

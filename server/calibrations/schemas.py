@@ -4,11 +4,23 @@ from __future__ import annotations
 
 import datetime as dt
 import uuid
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
 from .models import Calibration
+
+
+class CalibrationQualityOut(BaseModel):
+    verdict: Literal["ok", "doubtful", "failed"] = Field(
+        description="ok: nothing label-free speaks against T*; doubtful: look at the contact sheet before "
+        "training; failed: T* lies beside the tool (a pipeline stops before training)."
+    )
+    reasons: list[str] = Field(description="What the verdict rests on, in sentences; empty when ok.")
+    checks: dict[str, float] = Field(description="The figures it rests on (docs/calibration.md).")
+    frames: dict[str, dict[str, float]] = Field(
+        default_factory=dict, description="Per-frame figures, keyed by the 0-based frame index."
+    )
 
 
 class CalibrationOut(BaseModel):
@@ -21,13 +33,19 @@ class CalibrationOut(BaseModel):
     frames: list[int] = Field(description="The 0-based frames it was found from (and drew labels for).")
     config: dict[str, Any]
     elapsed_s: float | None
+    quality: CalibrationQualityOut | None = Field(
+        description="The verdict on T* from label-free evidence; its contact sheet is "
+        "GET .../calibrations/{id}/overview.png. Null for calibrations saved before verdicts were kept."
+    )
     created_at: dt.datetime
 
     @classmethod
     def of(cls, c: Calibration) -> CalibrationOut:
         return cls(
             id=c.id, version=c.version, job_id=c.job_id, T_cam_robot=c.T_cam_robot, score=c.score,
-            method=c.method, frames=c.frames, config=c.config, elapsed_s=c.elapsed_s, created_at=c.created_at,
+            method=c.method, frames=c.frames, config=c.config, elapsed_s=c.elapsed_s,
+            quality=CalibrationQualityOut.model_validate(c.quality) if c.quality is not None else None,
+            created_at=c.created_at,
         )
 
 

@@ -12,6 +12,7 @@ request instead, never cached (`FORMATS`).
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import io as _io
 import json
@@ -35,6 +36,7 @@ from ssts_engine.frames import parse_frame_selection
 
 from ..auth.links import SignedLinks
 from ..auth.service import check_not_revoked, hash_token, unknown_token
+from ..calibrations.models import Calibration
 from ..db import references
 from ..db.engine import SessionFactory, on_rollback, transaction
 from ..errors import ProblemError
@@ -44,6 +46,7 @@ from ..segmentations.repository import SegmentationRepository
 from ..storage import StagedObject, Storage
 from ..surgeries import models as surgery_models
 from ..surgeries.service import frame_timestamps, surgery_not_found
+from ..trained_models.models import TrainedModel
 from . import store
 from .archives import zip_info
 from .cvat_formats import cvat_mask_zip, cvat_video_xml
@@ -270,7 +273,29 @@ def encodings_of(
     return CACHE.encodings(segmentation.id, lambda: _stored_or_encode(session, storage, segmentation, video))
 
 
+def calibration_quality(session: Session, segmentation: Segmentation) -> dict[str, Any] | None:
+    """The verdict on the calibration whose labels trained the segmentation's model, as the
+    exports' metadata gives it; None when there is none (no model, no calibration, not judged)."""
+    model = session.get(TrainedModel, segmentation.model_id) if segmentation.model_id is not None else None
+    calibration = session.get(Calibration, model.calibration_id) if model and model.calibration_id else None
+    if calibration is None or calibration.quality is None:
+        return None
+    return {
+        "calibration_id": str(calibration.id),
+        "version": calibration.version,
+        "verdict": calibration.quality.get("verdict"),
+        "reasons": list(calibration.quality.get("reasons", [])),
+    }
+
+
 def _stored_or_encode(
+    session: Session, storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
+) -> SegmentationEncodings:
+    encodings = _stored_or_encoded(session, storage, segmentation, video)
+    return dataclasses.replace(encodings, calibration_quality=calibration_quality(session, segmentation))
+
+
+def _stored_or_encoded(
     session: Session, storage: Storage, segmentation: Segmentation, video: surgery_models.Upload | None
 ) -> SegmentationEncodings:
     key = segmentation.encodings_key
@@ -435,6 +460,7 @@ def _coco(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
             "description": f"SSTS segmentation {enc.segmentation_id} (version {enc.version}) of surgery {surgery_id}",
             "version": str(enc.version),
             "frame_numbering": "0-based: images[].id is the frame index",
+            **({"calibration_quality": enc.calibration_quality} if enc.calibration_quality is not None else {}),
         },
         "images": images,
         "annotations": annotations,
@@ -506,6 +532,20 @@ def _labelstudio(
     return json.dumps(tasks, separators=(",", ":")).encode()
 
 
+def calibration_meta(meta: ET.Element, enc: SegmentationEncodings) -> None:
+    """`<ssts_calibration verdict= calibration= version=>` with a `<reason>` each (an element
+    CVAT's importer skips), when the segmentation's calibration was judged."""
+    quality = enc.calibration_quality
+    if quality is None:
+        return
+    element = ET.SubElement(meta, "ssts_calibration", {
+        "verdict": str(quality["verdict"]), "calibration": str(quality["calibration_id"]),
+        "version": str(quality["version"]),
+    })
+    for reason in quality["reasons"]:
+        ET.SubElement(element, "reason").text = str(reason)
+
+
 def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) -> bytes:
     root = ET.Element("annotations")
     ET.SubElement(root, "version").text = "1.1"
@@ -518,6 +558,7 @@ def _cvat(enc: SegmentationEncodings, frames: list[int], surgery_id: uuid.UUID) 
         label = ET.SubElement(labels, "label")
         ET.SubElement(label, "name").text = name
         ET.SubElement(label, "type").text = "mask"
+    calibration_meta(meta, enc)
     # The frame index -> timestamp mapping (an element CVAT's importer skips; frames are 0-based).
     mapping = ET.SubElement(meta, "ssts_frames", {"numbering": "0-based", "surgery": str(surgery_id)})
     for i in frames:

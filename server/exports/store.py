@@ -53,6 +53,9 @@ class SegmentationEncodings:
     height: int
     labels: tuple[str, ...]  # the categories: the arms' names (or "tool" for a binary segmentation)
     frames: dict[int, FrameEncoding]
+    # The verdict on the calibration whose labels trained the model (calibration_id, version, verdict,
+    # reasons): the exports' metadata carries it. Not stored in the file: read beside it.
+    calibration_quality: dict[str, Any] | None = None
 
 
 def encode_frame(

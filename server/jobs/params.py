@@ -115,6 +115,11 @@ class PipelineParams(_Params):
     calibrate: CalibrateParams = Field(default_factory=CalibrateParams)
     train: TrainParams = Field(default_factory=TrainParams)
     segment: SegmentParams = Field(default_factory=SegmentParams)
+    on_failed_calibration: Literal["stop", "continue"] = Field(
+        default="stop",
+        description="A calibration judged failed (quality.verdict): stop before training with its reasons "
+        "as the job's error, or train on its labels anyway.",
+    )
 
     @field_validator("train")
     @classmethod

@@ -197,7 +197,12 @@ def _run_phases(run: _Run, job: Job) -> None:
         if phase == "calibrate":
             p_cal = params.calibrate if isinstance(params, PipelineParams) else params
             assert isinstance(p_cal, CalibrateParams)
-            run.result["calibration_id"] = str(tasks.run_calibrate(ctx, p_cal))
+            saved = tasks.run_calibrate(ctx, p_cal)
+            run.result["calibration_id"] = str(saved.id)
+            if saved.quality is not None:
+                run.result["calibration_quality"] = {k: saved.quality[k] for k in ("verdict", "reasons")}
+            if isinstance(params, PipelineParams) and params.on_failed_calibration == "stop":
+                tasks.check_calibration_for_training(job.surgery_id, saved)
         elif phase == "train":
             p_train = params.train if isinstance(params, PipelineParams) else params
             assert isinstance(p_train, TrainParams)

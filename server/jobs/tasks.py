@@ -25,7 +25,13 @@ from sqlalchemy.orm import Session
 
 from ssts_engine import io
 from ssts_engine.arms import ArmLabeller, split_labels
-from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, CalibrationResult, calibrate
+from ssts_engine.calibration import (
+    CalibrationConfig,
+    CalibrationFrame,
+    CalibrationResult,
+    calibrate,
+    calibration_overview,
+)
 from ssts_engine.errors import SstsError, VideoError
 from ssts_engine.frames import default_calibration_frames
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log, require_coverage
@@ -92,6 +98,19 @@ class InputGone(SstsError):
     """An input the job was created with is no longer there (deleted meanwhile)."""
 
 
+class CalibrationFailed(SstsError):
+    """The pipeline's calibration was judged failed: it stops before training on labels beside the tool."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SavedCalibration:
+    """A calibrate phase's row: its id and version, and the verdict on its T* (None if not judged)."""
+
+    id: uuid.UUID
+    version: int
+    quality: dict[str, Any] | None
+
+
 @contextlib.contextmanager
 def stored_video(storage: Storage, key: str) -> Iterator[Path]:
     """The surgery's stored video as a local file. The engine's errors name the file by its path,
@@ -113,7 +132,7 @@ def _inputs(session: Session, surgery_id: uuid.UUID) -> tuple[Surgery, Upload | 
     return surgery, surgery.upload("video"), surgery.upload("joints")
 
 
-def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
+def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibration:
     with ctx.read() as session:
         surgery, video, joints = _inputs(session, ctx.surgery_id)
         if video is None or joints is None:
@@ -151,6 +170,8 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
     created: set[str] = set()
     trace = _put(ctx.storage, json.dumps(_trace_document(result)).encode(), created)
     labels = {index: _put(ctx.storage, encode_mask_png(mask), created) for index, mask in result.labels.items()}
+    overview = _put(ctx.storage, encode_image_png(calibration_overview(parsed, frames, result)), created)
+    quality = result.quality.to_dict() if result.quality is not None else None
     with ctx.save() as session:
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
         _lock_surgery(session, ctx.surgery_id)
@@ -168,11 +189,33 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> uuid.UUID:
                 trace_key=trace,
                 config={**dataclasses.asdict(config), "f1_prime": float(result.f1_prime)},
                 elapsed_s=float(result.elapsed_s),
+                quality=quality,
+                overview_key=overview,
             ),
             labels,
         )
         references.release(session, ctx.storage, old_keys)
-        return calibration.id
+        return SavedCalibration(calibration.id, version, quality)
+
+
+def check_calibration_for_training(surgery_id: uuid.UUID, saved: SavedCalibration) -> None:
+    """Refuse to train on a calibration judged failed (its labels lie beside the tool).
+
+    Raises:
+        CalibrationFailed: saying why, where to look, and what to change.
+    """
+    if saved.quality is None or saved.quality.get("verdict") != "failed":
+        return
+    reasons = "; ".join(saved.quality.get("reasons", ())) or "its label-free checks failed"
+    base = f"/v1/surgeries/{surgery_id}"
+    raise CalibrationFailed(
+        f"the calibration (version {saved.version}, id {saved.id}) failed its checks: {reasons}. The pipeline "
+        "stopped before training, since its labels would teach the network the wrong pixels. Look at its "
+        f"contact sheet (GET {base}/calibrations/{saved.id}/overview.png); then describe the surgery again "
+        "with a better hand_eye_guess or search_bounds that hold the true pose (POST /v1/surgeries), or choose "
+        "calibration frames where the arms move in free space (calibrate.frames), and run the pipeline again; "
+        "to train on this calibration anyway, post a train job with its calibration_id"
+    )
 
 
 def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> uuid.UUID:
@@ -357,6 +400,14 @@ def encode_mask_png(mask: NDArray[Any]) -> bytes:
     return bytes(png.tobytes())
 
 
+def encode_image_png(image_rgb: NDArray[np.uint8]) -> bytes:
+    """An (H, W, 3) RGB image as a PNG."""
+    ok, png = cv2.imencode(".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise SstsError("PNG encoding of an image failed")
+    return bytes(png.tobytes())
+
+
 def encode_label_png(labels: NDArray[np.uint8]) -> bytes:
     """A (H, W) label map (0 background, i + 1 arm i) as a single-channel PNG, values as they are."""
     ok, png = cv2.imencode(".png", np.ascontiguousarray(labels, dtype=np.uint8))
@@ -391,6 +442,7 @@ def _trace_document(result: CalibrationResult) -> dict[str, Any]:
         "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
         "elapsed_s": round(float(result.elapsed_s), 3),
         "evaluations": int(result.evaluations),
+        "quality": result.quality.to_dict() if result.quality is not None else None,
         "trace": [
             {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
             for t in result.trace

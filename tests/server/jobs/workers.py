@@ -20,7 +20,11 @@ from ..testclient import TestClient
 CALIBRATE: dict[str, Any] = {"frames": "0-4", "iterations": 1, "refine": False}
 TRAIN: dict[str, Any] = {"epochs": 1}
 SEGMENT: dict[str, Any] = {"frames": "0-4"}
-PIPELINE: dict[str, Any] = {"calibrate": CALIBRATE, "train": TRAIN, "segment": SEGMENT}
+# One search iteration from the surgery's guess lands beside the tool and may be judged failed,
+# which would stop a pipeline before training: these tests are about the lifecycle, so it goes on.
+PIPELINE: dict[str, Any] = {
+    "calibrate": CALIBRATE, "train": TRAIN, "segment": SEGMENT, "on_failed_calibration": "continue",
+}
 FINISHED = ("succeeded", "failed", "cancelled")
 
 
