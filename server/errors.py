@@ -239,6 +239,7 @@ def install_handlers(app: FastAPI) -> None:
         # server closes the connection after an unhandled error; the client learns it here rather than
         # from a reset connection under its next request.
         response.headers.update({**SECURITY_HEADERS, "Content-Security-Policy": API_POLICY, "Connection": "close"})
+        response.headers.update(_cors_headers(request))
         return response
 
     app.add_exception_handler(ProblemError, on_problem)
@@ -274,6 +275,19 @@ def body_error_detail(error: ValueError | RecursionError) -> str:
     if "digits" in str(error):
         return f"the JSON body holds a number of more digits than this server reads ({error}); send a smaller one"
     return f"the JSON body cannot be read ({error}); send valid JSON"
+
+
+def _cors_headers(request: Request) -> dict[str, str]:
+    """The CORS headers CORSMiddleware would have added: a browser hides an answer without them
+    from the page, and the labeller would see nothing of the error."""
+    origin = request.headers.get("origin")
+    runtime = getattr(request.app.state, "runtime", None)
+    origins = runtime.settings.cors_origins if runtime is not None else []
+    if origin is None or not origins:
+        return {}
+    if "*" in origins:
+        return {"Access-Control-Allow-Origin": "*"}
+    return {"Access-Control-Allow-Origin": origin, "Vary": "Origin"} if origin in origins else {}
 
 
 def _allowed_methods(request: Request) -> str:

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, status
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import MAX_OFFSET, RuntimeDep, SessionDep
-from ..errors import InvalidRequest, ProblemError, problem_responses
+from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
 from .errors import (
@@ -38,7 +38,10 @@ def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
         "Params mirror the CLI (docs/api.md). A job whose input is missing is refused with 409 naming what to "
         "run first. The job is queued once it is stored; poll GET /v1/jobs/{id}."
     ),
-    responses=_errors(SurgeryNotFound, JobParamsInvalid, JobInputMissing, CalibrationNotFound, ModelNotFound),
+    responses=_errors(
+        SurgeryNotFound, JobParamsInvalid, JobInputMissing, CalibrationNotFound, ModelNotFound, PayloadTooLarge,
+        RequestBodyTimeout,
+    ),
 )
 def create_job(
     surgery_id: uuid.UUID, body: JobCreate, org: CurrentOrg, session: SessionDep, runtime: RuntimeDep

@@ -19,7 +19,7 @@ from fastapi.responses import StreamingResponse
 from ..auth.deps import LabelStudioOrg
 from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
 from ..deps import SessionDep, SettingsDep, StorageDep
-from ..errors import InvalidRequest, ProblemError, problem_responses
+from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
 from .errors import ExtraParamsInvalid, TooManyTasks
@@ -29,6 +29,8 @@ router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
 log = logging.getLogger("ssts.server.labelstudio")
 
 _ERRORS = problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest)
+# Routes with a body: FastAPI's body limit and the slow-body timeout can answer too.
+_BODY_ERRORS = (PayloadTooLarge, RequestBodyTimeout)
 
 
 @router.get("/health", summary="Label Studio's health check", responses=_ERRORS)
@@ -44,7 +46,7 @@ def health(_: LabelStudioOrg) -> HealthResponse:
         "the version `/predict` gives the project's tasks, so that Label Studio skips tasks already holding it."
     ),
     responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, ExtraParamsInvalid,
-                                SurgeryNotFound),
+                                SurgeryNotFound, *_BODY_ERRORS),
 )
 def setup(body: SetupRequest, org: LabelStudioOrg, session: SessionDep) -> SetupResponse:
     project = str(body.project) if body.project is not None else None
@@ -66,7 +68,7 @@ def setup(body: SetupRequest, org: LabelStudioOrg, session: SessionDep) -> Setup
         "organisation has no stored mask for gets an empty prediction (`result: []`), not an error."
     ),
     response_model=PredictResponse,
-    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, TooManyTasks),
+    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, TooManyTasks, *_BODY_ERRORS),
 )
 def predict(
     body: PredictRequest, org: LabelStudioOrg, session: SessionDep, storage: StorageDep, settings: SettingsDep
@@ -92,7 +94,10 @@ def _results_json(predictions: Iterator[dict[str, Any]]) -> Iterator[bytes]:
     yield b"]}"
 
 
-@router.post("/webhook", summary="Label Studio's events (annotations, training): acknowledged", responses=_ERRORS)
+@router.post(
+    "/webhook", summary="Label Studio's events (annotations, training): acknowledged",
+    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, *_BODY_ERRORS),
+)
 def webhook(_: LabelStudioOrg) -> dict[str, Any]:
     # Nothing to train: the masks come from the robot's kinematics, not from the annotations.
     return {}

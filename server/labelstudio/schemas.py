@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr
 
 
 class PredictRequest(BaseModel):
@@ -20,7 +20,9 @@ class PredictRequest(BaseModel):
         default_factory=list,
         description="Label Studio tasks; those of a labelstudio export carry `data.surgery` and `data.frame`.",
     )
-    project: str | int | None = Field(default=None, description="Label Studio's `{project id}.{created timestamp}`.")
+    project: StrictStr | StrictInt | None = Field(
+        default=None, description="Label Studio's `{project id}.{created timestamp}`."
+    )
     label_config: str | None = None
     params: dict[str, Any] | None = None
 
@@ -51,7 +53,9 @@ class SetupRequest(BaseModel):
 
     model_config = ConfigDict(extra="allow")
 
-    project: str | int | None = Field(default=None, description="Label Studio's `{project id}.{created timestamp}`.")
+    project: StrictStr | StrictInt | None = Field(
+        default=None, description="Label Studio's `{project id}.{created timestamp}`."
+    )
     label_schema: str | None = Field(default=None, alias="schema", description="The project's labelling config.")
     extra_params: Any = Field(
         default=None,

@@ -43,15 +43,6 @@ from .testclient import TestClient
 # (70-110 s measured while other test runs shared them).
 MAX_EXAMPLES = int(os.environ.get("SSTS_SCHEMATHESIS_EXAMPLES", "15"))
 CHECKS = [not_a_server_error, status_code_conformance, response_schema_conformance, negative_data_rejection]
-# Operations whose bodies take a JSON boolean for an integer (pydantic's lax mode turns `false`
-# into 0): a job's `params.frames` items (server/jobs/params.py) and Label Studio's `project`
-# (server/labelstudio/schemas.py). Until those fields are strict integers, their invalid input is
-# checked for the other checks only.
-LAX_INTEGERS = {
-    ("POST", "/v1/surgeries/{surgery_id}/jobs"),
-    ("POST", "/labelstudio/setup"),
-    ("POST", "/labelstudio/predict"),
-}
 
 
 # Made when the module is imported: Schemathesis reads the schema to make one test per operation.
@@ -97,5 +88,4 @@ def test_the_api_holds_against_generated_requests(case: Any, api: Api) -> None:
     path = case.path_parameters or {}
     if "surgery_id" in path and case.method != "DELETE" and not case.meta.is_negative_at(ParameterLocation.PATH):
         path["surgery_id"] = api.surgery_id
-    lax = (case.method, case.operation.path) in LAX_INTEGERS
-    case.call_and_validate(headers=api.headers, checks=CHECKS[:-1] if lax else CHECKS)
+    case.call_and_validate(headers=api.headers, checks=CHECKS)

@@ -19,7 +19,7 @@ def test_a_server_error_closes_the_connection_and_the_next_request_is_served(tmp
     unreachable = "postgresql+psycopg://ssts@127.0.0.1:1/none"
     settings = Settings(data_dir=tmp_path, database_url=unreachable, migrate_on_startup=False,
                         worker_in_process=False)
-    headers = {"Authorization": "Bearer ssts_x"}
+    headers = {"Authorization": "Bearer ssts_x", "Origin": "http://labelstudio.example:8080"}
     with live_server(create_app(settings)) as live, httpx.Client(base_url=live.url, headers=headers) as api:
         for _ in range(5):  # each right after the one before, on the same keep-alive client
             failed = api.get("/v1/surgeries")
@@ -27,4 +27,5 @@ def test_a_server_error_closes_the_connection_and_the_next_request_is_served(tmp
             assert failed.headers["content-type"] == "application/problem+json"
             assert failed.headers["connection"] == "close"
             assert "127.0.0.1:1" not in failed.text and "Traceback" not in failed.text
+            assert failed.headers["access-control-allow-origin"] == "*"  # the page may read why
             assert api.get("/healthz").status_code == 200
