@@ -156,7 +156,7 @@ def run(args: argparse.Namespace) -> dict:
                   f"err {rot:5.2f} deg {trans:5.2f} mm  corr {m['correlation']:.2f}  "
                   f"{m['wall_s']:6.1f} s ({m['evaluations']} evaluations"
                   + (f", {m['wall_s_at_300']:.0f} s at 300 iterations)" if m["wall_s_at_300"] else ")"), flush=True)
-        successes, run_rows = [], []
+        successes, successes_fov, run_rows = [], [], []
         # Its own generator, so the guesses do not depend on which other rows were run.
         guess_rng = np.random.default_rng([args.seed, PRESETS.index(name)])
         for r in range(args.runs):
@@ -166,18 +166,25 @@ def run(args: argparse.Namespace) -> dict:
             iou = mean_iou(result.labels, truth)
             ok = iou >= iou_true - 0.05
             successes.append(ok)
+            # The same test with the labels clipped to the field of view (where the optics light
+            # only part of the frame, the unclipped labels at the true T already miss the truth).
+            iou_fov = mean_iou(result.labels, truth, fov)
+            ok_fov = iou_fov >= entry["iou_true_in_fov"] - 0.05
+            successes_fov.append(ok_fov)
             g_iou = mean_iou(g_problem.labels(guessed.T_cam_robot_guess), truth)
             g_rot, g_trans = pose_error(guessed.T_cam_robot_guess, T_true, synth.pivot_cam)
             rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
             run_rows.append({"guess": r, "guess_error_deg": g_rot, "guess_error_mm": g_trans, "iou_guess": g_iou,
-                             "iou_tstar": iou, "iou_tstar_in_fov": mean_iou(result.labels, truth, fov),
+                             "iou_tstar": iou, "iou_tstar_in_fov": iou_fov, "ok_in_fov": bool(ok_fov),
                              "rotation_error_deg": rot, "translation_error_mm": trans, "ok": bool(ok),
                              "wall_s": result.elapsed_s, "verdict": verdict_of(result)})
             print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
-                  f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}  verdict {verdict_of(result)}  "
+                  f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}; in the field of view {iou_fov:.3f} "
+                  f"(true {entry['iou_true_in_fov']:.3f}) {'ok' if ok_fov else 'MISS'}  verdict {verdict_of(result)}  "
                   f"{result.elapsed_s:.1f} s", flush=True)
         if args.runs:
             entry["success_rate"] = float(np.mean(successes))
+            entry["success_rate_in_fov"] = float(np.mean(successes_fov))
             entry["runs"] = args.runs
             entry["random_guesses"] = run_rows
         report["surgeries"][name] = entry
