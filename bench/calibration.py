@@ -1,4 +1,4 @@
-"""Calibration benchmark (issue 2, point 9) on generated surgeries.
+"""Calibration benchmark on generated surgeries.
 
 For each surgery (phantom-like, colon-like, in-vivo-like, and three with other endoscopes'
 optics: colon_stained, wide_angle, dark_tools) it writes the video and joint log,
