@@ -10,7 +10,16 @@ from __future__ import annotations
 import uuid
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    StrictInt,
+    Tag,
+    ValidationError,
+    field_validator,
+)
 from pydantic_core import ErrorDetails
 
 from ssts_engine import SstsError
@@ -35,8 +44,9 @@ def _frames_form(value: object) -> str | None:
     return "list" if isinstance(value, list) else "str" if isinstance(value, str) else None
 
 
+# Integers are strict (StrictInt) here and below: JSON's false is not frame 0, nor "7" frame 7.
 FrameList = Annotated[
-    list[Annotated[int, Field(ge=0, lt=MAX_FRAME_COUNT)]], Field(min_length=1, max_length=MAX_SELECTION_PARTS)
+    list[Annotated[StrictInt, Field(ge=0, lt=MAX_FRAME_COUNT)]], Field(min_length=1, max_length=MAX_SELECTION_PARTS)
 ]
 FrameText = Annotated[str, Field(max_length=MAX_SELECTION_CHARS)]
 # The form is told by the value's JSON type, so an error comes from that form only.
@@ -64,8 +74,8 @@ class CalibrateParams(_Params):
     frames: Frames | None = Field(
         default=None, description="0-based frames, e.g. [0, 7, 14] or \"0-59\"; default: 19 of the first fifth."
     )
-    iterations: int | None = Field(default=None, ge=1, le=1_000_000, description="Branch-and-bound iterations.")
-    seed: int = Field(default=0, ge=0, lt=SEED_LIMIT)
+    iterations: StrictInt | None = Field(default=None, ge=1, le=1_000_000, description="Branch-and-bound iterations.")
+    seed: StrictInt = Field(default=0, ge=0, lt=SEED_LIMIT)
     method: Literal["robust", "paper"] = "robust"
     refine: bool = Field(default=True, description="Local refinement after the global search.")
 
@@ -74,13 +84,13 @@ class CalibrateParams(_Params):
 
 class TrainParams(_Params):
     profile: Literal["fast", "paper"] = "fast"
-    epochs: int | None = Field(default=None, ge=1, le=100_000, description="Override the profile's epoch count.")
+    epochs: StrictInt | None = Field(default=None, ge=1, le=100_000, description="Override the profile's epoch count.")
     grabcut_labels: bool | None = Field(
         default=None,
         description="Refine the calibration's labels with GrabCut (seeded by each label) before training; "
         "default: the profile's (fast: on, paper: off).",
     )
-    seed: int = Field(default=0, ge=0, lt=SEED_LIMIT)
+    seed: StrictInt = Field(default=0, ge=0, lt=SEED_LIMIT)
     calibration_id: uuid.UUID | None = Field(
         default=None, description="The calibration whose labels to train on; default: the latest."
     )
