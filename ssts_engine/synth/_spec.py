@@ -181,9 +181,11 @@ def preset(name: PresetName, seed: int = 0, frame_count: int = 300, **overrides:
     colon: silicone colon with folds, a dark lumen, strong lens distortion, two arms.
     invivo: porcine tissue, vessels, blood, smoke, occlusions and an unmodelled second arm.
     colon_stained: a dye-stained colon, heavy off-centre vignetting, corners black (a video
-    processor's octagonal mask, or a lens barrel's soft cut-off), auto-exposure, two arms.
+    processor's octagonal mask, or a lens barrel's soft cut-off), auto-exposure, two arms,
+    grey or black-sheathed.
     wide_angle: a wide-angle lens (k1 -0.1 to -0.35) inside a black-bordered image circle, arms
-    that leave it, auto-exposure, a joint log indexed by frame, porcine tissue, two arms.
+    that leave it, auto-exposure, a joint log indexed by frame, porcine tissue, two arms, grey
+    or black-sheathed.
     dark_tools: black-sheathed instruments with bare metal tips under a fibre-like image
     circle, vignetting and auto-exposure, porcine tissue with blood, two arms.
     The optics of the last three are drawn from the seed.
@@ -440,6 +442,12 @@ def _vignetting(
     }
 
 
+def _instruments(rng: np.random.Generator) -> dict[str, Any]:
+    """Grey metal instruments or, as often, ones in a black plastic sheath with bare metal tips."""
+    sheathed, sheath, tip = rng.random() < 0.5, rng.uniform(0.025, 0.06), rng.uniform(0.4, 0.6)
+    return {"tool_sheath_albedo": round(float(sheath), 3) if sheathed else 0.0, "tool_tip_albedo": round(float(tip), 3)}
+
+
 def _colon_stained(seed: int, frame_count: int) -> SynthSpec:
     rng = _optics_rng("colon_stained", seed)
     intrinsics = _intrinsics(rng, (530.0, 590.0))
@@ -478,6 +486,7 @@ def _colon_stained(seed: int, frame_count: int) -> SynthSpec:
         **fov,
         **_vignetting(rng, (0.88, 0.97), (0.15, 0.3), (1.8, 2.6)),
         **_exposure(rng, (0.5, 0.85), (0.1, 0.25)),
+        **_instruments(rng),
     )
 
 
@@ -520,6 +529,7 @@ def _wide_angle(seed: int, frame_count: int) -> SynthSpec:
         **_circle(rng, (270.0, 340.0), distortion, intrinsics),
         **_vignetting(rng, (0.6, 0.8), (0.3, 0.5), (1.0, 1.6)),
         **_exposure(rng, (0.3, 0.7), (0.05, 0.2)),
+        **_instruments(rng),
     )
 
 

@@ -286,17 +286,21 @@ def _colon(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, flo
     )
 
 
-_DYE_RGB = np.array([0.20, 0.27, 0.52], np.float32)  # indigo carmine on mucosa
+# Indigo carmine: a thin blue film on the mucosa, dark navy where it pools.
+_DYE_FILM_RGB = np.array([0.30, 0.36, 0.58], np.float32)
+_DYE_POOL_RGB = np.array([0.07, 0.10, 0.28], np.float32)
 
 
 def _stained(rng: np.random.Generator, shape: tuple[int, int], albedo: F32, folds: F32, strength: float) -> F32:
-    """Chromoendoscopy: sprayed dye pools in the mucosa's fine grooves and below the folds,
-    in patches where more of it landed."""
+    """Chromoendoscopy: sprayed dye tints the mucosa in patches where more of it landed and
+    pools, dark, in the fine grooves and below the folds."""
     grooves = _smoothstep(-fbm(rng, shape, 30.0, 2), 0.1, 1.1)
     patches = _smoothstep(fbm(rng, shape, 3.0, 3), -0.8, 1.2)
     below_folds = np.clip(1.0 - folds, 0.0, 1.0)
-    cover = np.float32(strength) * np.clip(0.5 * patches + 0.6 * grooves * below_folds, 0.0, 1.0)
-    return _mix(albedo, _DYE_RGB, (0.85 * cover).astype(np.float32))
+    film = np.float32(strength) * patches
+    pool = np.float32(strength) * np.clip(grooves * below_folds * (0.4 + 0.6 * patches), 0.0, 1.0)
+    albedo = _mix(albedo, _DYE_FILM_RGB, (0.6 * film).astype(np.float32))
+    return _mix(albedo, _DYE_POOL_RGB, (0.9 * pool).astype(np.float32))
 
 
 def _invivo(rng: np.random.Generator, shape: tuple[int, int], c: tuple[float, float], spec: SynthSpec) -> _Layers:
