@@ -37,6 +37,7 @@ from ssts_engine import io
 from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, Problem, TraceEntry, calibrate
 from ssts_engine.calibration._quality import evidence
 from ssts_engine.cli import load_calibration_frames
+from ssts_engine.geometry import camera_correction, correction_between
 from ssts_engine.surgery import Surgery
 from ssts_engine.synth import generate, preset, write_synthetic_surgery
 
@@ -67,26 +68,46 @@ def load(name: str, seed: int, frame_count: int, cache: Path) -> Loaded:
     return Loaded(surgery, frames, truth, T_true, np.array(doc["pivot_mm"]), mean_iou(problem.labels(T_true), truth))
 
 
-def guess_of(loaded: Loaded, name: str, seed: int, run: int) -> Surgery:
-    """Guess `run` of the surgery: the `run`-th draw of bench/calibration.py's generator."""
+def guess_of(loaded: Loaded, name: str, seed: int, run: int, reach: float = 1.0) -> Surgery:
+    """Guess `run` of the surgery: the `run`-th draw of bench/calibration.py's generator, with
+    its error scaled by `reach` (beyond 1 the truth can lie outside the search box, as it does
+    after a bad guess)."""
     rng = np.random.default_rng([seed, PRESETS.index(name)])
     guessed = loaded.surgery
     for _ in range(run + 1):
         guessed = random_guess(loaded.surgery, loaded.T_true, loaded.pivot, rng)
-    return guessed
+    if reach == 1.0:
+        return guessed
+    rotvec, translation = correction_between(loaded.T_true, guessed.T_cam_robot_guess, loaded.pivot)
+    far = camera_correction(rotvec * reach, translation * reach, loaded.pivot) @ loaded.T_true
+    return replace(loaded.surgery, T_cam_robot_guess=far)
 
 
 def per_frame_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> dict[str, float]:
     return {str(i): mean_iou({i: labels[i]}, {i: truth[i]}) for i in truth}
 
 
-def run_one(loaded: Loaded, name: str, seed: int, run: int) -> dict[str, Any]:
-    guessed = guess_of(loaded, name, seed, run)
-    result = calibrate(guessed, loaded.frames, CalibrationConfig(seed=seed + run + 1))
+# A search a quarter as long: more of its runs end beside the tool, which the verdict must catch.
+SEARCHES = {
+    "default": CalibrationConfig(),
+    "short": CalibrationConfig(coarse_iterations=750, restarts=2, local_starts=4, candidates=4, rounds=1),
+}
+
+
+def run_name(name: str, seed: int, run: int, search: str, reach: float) -> str:
+    variant = "" if (search, reach) == ("default", 1.0) else f"-{search}-reach{reach:g}"
+    return f"{name}-seed{seed}{variant}-run{run}"
+
+
+def run_one(
+    loaded: Loaded, name: str, seed: int, run: int, search: str = "default", reach: float = 1.0
+) -> dict[str, Any]:
+    guessed = guess_of(loaded, name, seed, run, reach)
+    result = calibrate(guessed, loaded.frames, replace(SEARCHES[search], seed=seed + run + 1))
     iou = mean_iou(result.labels, loaded.truth)
     judged = [t for t in result.trace if t.stage.endswith("-judge")]
     return {
-        "preset": name, "seed": seed, "run": run,
+        "preset": name, "seed": seed, "run": run, "search": search, "reach": reach,
         "T_guess": guessed.T_cam_robot_guess.tolist(),
         "x": result.x.tolist(), "score": result.score, "f1_prime": result.f1_prime,
         "judged": [{"stage": t.stage, "iteration": t.iteration, "x": list(t.x), "score": t.score} for t in judged],
@@ -103,12 +124,12 @@ def command_run(args: argparse.Namespace) -> None:
         for seed in args.seeds:
             loaded: Loaded | None = None
             for run in range(args.first, args.first + args.runs):
-                path = args.results / f"{name}-seed{seed}-run{run}.json"
+                path = args.results / (run_name(name, seed, run, args.search, args.reach) + ".json")
                 if path.exists():
                     continue
                 loaded = loaded or load(name, seed, args.frame_count, args.cache)
                 started = time.perf_counter()
-                doc = run_one(loaded, name, seed, run)
+                doc = run_one(loaded, name, seed, run, args.search, args.reach)
                 path.write_text(json.dumps(doc, indent=1))
                 q = doc["quality"] or {}
                 print(f"{name} seed {seed} guess {run:2d}: IoU {doc['iou_tstar']:.3f} (true {doc['iou_true']:.3f}) "
@@ -130,7 +151,7 @@ def recompute(doc: dict[str, Any], loaded: Loaded) -> dict[str, Any]:
         f1 = cost.frame_scores(T)
     finally:
         cost.close()
-    checks, frames = evidence(problem, problem.labels(T), T, x, trace, f1)
+    checks, frames = evidence(problem, problem.labels(T), x, trace, f1)
     return {"checks": checks, "frames": {str(k): v for k, v in frames.items()}}
 
 
@@ -172,6 +193,8 @@ def main() -> None:
     r.add_argument("--seeds", nargs="+", type=int, default=[0], help="the generated surgeries' seeds")
     r.add_argument("--first", type=int, default=0, help="the first guess of this piece")
     r.add_argument("--runs", type=int, default=4, help="guesses in this piece")
+    r.add_argument("--search", choices=sorted(SEARCHES), default="default", help="the calibration's search")
+    r.add_argument("--reach", type=float, default=1.0, help="the guesses' error, in search bounds (default 1)")
     s = sub.add_parser("report", help="the figures over the kept runs")
     s.add_argument("--recompute", action="store_true", help="judge the kept runs again with the current code")
     s.add_argument("--json", type=Path, help="also write every run with its checks here")

@@ -1,16 +1,23 @@
 """How far a calibration can be trusted, from label-free evidence only.
 
-A calibration's own score does not tell a pose on the tool from one beside it (both can
-score alike, and a search that ended beside the tool often scores higher). What does is
-evidence the score does not optimise directly, measured on generated surgeries with known
-truth (bench/calibration_verdict.py, docs/calibration.md):
+A calibration's own score does not tell a pose on the tool from one beside it: a pose beside
+the tool, or one that draws the arms too far away and so thinner than they are, inside the
+tool, can score as well as the true pose or better. What tells them apart is evidence the
+search does not optimise, measured along each arm's projected outline (every millimetre of
+centreline, both sides of the tube):
 
-- whether the projected outlines lie on image edges (the gradient across the outline
-  against the same measure on parallel outlines a few pixels inside and outside it);
-- how much of the silhouette lies on pixels that show nothing (black borders of an image
-  circle, vignetted corners: dark in every calibration frame);
-- whether the frames agree (the per-frame F'1, its worst frame);
-- whether another pose, far from T* in what it draws, scored nearly as well (ambiguity).
+- whether the colour changes across the outline on both sides (tool inside, tissue outside):
+  a pose beside the tool has tissue on both sides of at least one outline, one inside the
+  tool has metal on both;
+- whether an image edge runs along both outlines;
+- how much of the drawn arms lies on pixels that show nothing (an image circle's black
+  border, a dark corner), where no evidence can be had;
+- whether the frames agree (the judge's F'1 per frame);
+- whether another pose that draws something else scored nearly as well (ambiguity);
+- whether T* lies at the wall of the search box.
+
+The thresholds of `judge` come from generated surgeries with known truth
+(bench/calibration_verdict.py); docs/calibration.md gives the measurements.
 """
 
 from __future__ import annotations
@@ -34,11 +41,26 @@ Verdict = Literal["ok", "doubtful", "failed"]
 Mask = NDArray[np.uint8]
 FloatImage = NDArray[np.float32]
 
-_EDGE_OFFSETS_PX = (-12.0, -8.0, 8.0, 12.0)  # the parallel outlines the outline is compared with
-_EDGE_HALF_WIDTH_PX = 1.5
-_DARK_BLUR_PX = 2.0
+_SPACING_MM = 1.0  # outline probes every millimetre of centreline
+_EDGE_SEARCH_PX = np.arange(-4.0, 4.5, 1.0)  # the kinematic model is inexact: an edge within 4 px counts
+_EDGE_OVER_TEXTURE = 2.0  # an edge: across-gradient at least twice the frame's median gradient
+_INSIDE_PX = np.linspace(4.0, 10.0, 4)  # colour samples inside the outline ...
+_OUTSIDE_PX = np.linspace(4.0, 12.0, 4)  # ... and outside it
+# A change of colour across the outline: a step of chromaticity (r, g = R, G over R + G + B),
+# which neither vignetting nor exposure changes: grey or black instruments against tissue.
+_CHROMATICITY_STEP = 2.0  # hundredths
+_UNSEEN_BLUR_PX = 2.0
+_BORDER_PX = 9  # probes this close to pixels that show nothing see the border's edge, not the tool's
 _DISTINCT_IOU = 0.5  # two poses whose silhouettes overlap less than this draw different things
 _DISTINCT_SCALE = 0.25
+_NO_RIVAL = 1.0  # the ambiguity gap when no judged pose draws something else
+
+# The verdict's thresholds, set on generated surgeries with known truth (docs/calibration.md).
+FAILED_COLOUR = 0.30  # colour_both_sides below this: failed
+OK_COLOUR = 0.45  # below this: doubtful
+RIVAL_GAP = 0.02  # a pose that draws something else within this of T*'s judged score: doubtful
+MIN_OUTLINE_POINTS = 30  # fewer outline points in view than this: too little to judge
+MAX_UNSEEN_SHARE = 0.9
 
 
 @dataclass(frozen=True)
@@ -61,212 +83,126 @@ class CalibrationQuality:
             "frames": {str(i): dict(v) for i, v in self.frames.items()},
         }
 
+
+@dataclass(frozen=True)
+class _Outline:
+    """One tube's projected centreline probes: pixel position, unit normal in the image,
+    projected radius (px), and whether the point lies in front of the lens."""
+
+    u: Array
+    v: Array
+    nx: Array
+    ny: Array
+    rho: Array
+    front: NDArray[np.bool_]
+
     @staticmethod
-    def from_dict(doc: dict[str, Any]) -> CalibrationQuality:
-        return CalibrationQuality(
-            verdict=doc["verdict"],
-            reasons=tuple(doc.get("reasons", ())),
-            checks={str(k): float(v) for k, v in doc.get("checks", {}).items()},
-            frames={int(i): {str(k): float(v) for k, v in f.items()} for i, f in doc.get("frames", {}).items()},
+    def of(tube: Tube, camera: Camera, T_cam_robot: Array) -> _Outline:
+        points, tangents = _resample(tube, _SPACING_MM)
+        p = points @ T_cam_robot[:3, :3].T + T_cam_robot[:3, 3]
+        d = tangents @ T_cam_robot[:3, :3].T
+        front = p[:, 2] > 1.0 + tube.radius_mm
+        z = np.where(front, p[:, 2], 1e6)
+        # The image-plane direction of the centreline: the projection's derivative along d.
+        du = camera.fx * (d[:, 0] * z - p[:, 0] * d[:, 2])
+        dv = camera.fy * (d[:, 1] * z - p[:, 1] * d[:, 2])
+        norm = np.hypot(du, dv) + 1e-12
+        return _Outline(
+            u=camera.fx * p[:, 0] / z + camera.cx, v=camera.fy * p[:, 1] / z + camera.cy,
+            nx=-dv / norm, ny=du / norm, rho=0.5 * (camera.fx + camera.fy) * tube.radius_mm / z, front=front,
         )
 
+    def pixels(self, offsets: NDArray[np.float64], usable: NDArray[np.bool_]) -> tuple[Any, Any, NDArray[np.bool_]]:
+        """Pixel indices (n, k) at signed distances `offsets` (n, k) along the normal, and
+        which points have all k of them in the image on usable pixels."""
+        h, w = usable.shape
+        x = np.rint(self.u[:, None] + offsets * self.nx[:, None]).astype(np.int64)
+        y = np.rint(self.v[:, None] + offsets * self.ny[:, None]).astype(np.int64)
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        x, y = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
+        return y, x, inside.all(axis=1) & usable[y, x].all(axis=1)
 
-def luminance(image_rgb: Image) -> FloatImage:
+
+def _luminance(image_rgb: Image) -> FloatImage:
     grey: FloatImage = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
     return grey
 
 
-def unseen_pixels(images_rgb: Sequence[Image]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Pixels that show nothing in any frame (out of view: an image circle's black border)
-    and pixels that are dark in every frame (those and vignetted corners), on the raw grid.
-
-    A pixel the arms cross is bright in some frame or the scene behind it is; a border
-    stays black whatever moves, so the brightest value a pixel takes over the frames
-    tells them apart."""
-    brightest = np.max(np.stack([cv2.GaussianBlur(luminance(im), (0, 0), _DARK_BLUR_PX) for im in images_rgb]), axis=0)
+def unseen_pixels(images_rgb: Sequence[Image]) -> NDArray[np.bool_]:
+    """Pixels that show nothing in any of the frames: an image circle's black border, a
+    corner vignetting blacks out. A pixel the arms cross is bright in some frame or the
+    scene behind it is; a border stays black whatever moves, so the brightest value a pixel
+    takes over the frames tells them apart."""
+    blurred = [cv2.GaussianBlur(_luminance(im), (0, 0), _UNSEEN_BLUR_PX) for im in images_rgb]
+    brightest = np.max(np.stack(blurred), axis=0)
     reference = max(float(np.percentile(brightest, 95)), 1.0)
-    out_of_view = brightest < max(12.0, 0.06 * reference)
-    dark = brightest < 0.2 * reference
-    return out_of_view, dark
+    unseen: NDArray[np.bool_] = brightest < max(12.0, 0.06 * reference)
+    return unseen
 
 
-def _signed_distance(mask: Mask) -> FloatImage:
-    """Distance to the mask's outline: negative inside, positive outside."""
-    outside = cv2.distanceTransform((mask == 0).astype(np.uint8), cv2.DIST_L2, 5)
-    inside = cv2.distanceTransform((mask != 0).astype(np.uint8), cv2.DIST_L2, 5)
-    return (outside - inside).astype(np.float32)
+def _usable(unseen: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    grown = cv2.dilate(unseen.astype(np.uint8), np.ones((_BORDER_PX, _BORDER_PX), np.uint8))
+    usable: NDArray[np.bool_] = grown == 0
+    return usable
 
 
-def outline_contrast(
-    gx: FloatImage, gy: FloatImage, mask: Mask, usable: NDArray[np.bool_]
-) -> tuple[float, float]:
-    """Mean image gradient across the mask's outline against the same across parallel
-    outlines inside and outside it; and the outline's share in `usable` pixels.
+@dataclass(frozen=True)
+class _FrameImage:
+    """What the outline probes read of one (undistorted) frame: its gradients, the median
+    gradient magnitude (its texture), its chromaticity, and the pixels that show something."""
 
-    The gradient is taken along the outline's normal (the signed distance's gradient), so
-    texture that runs along the outline counts for little; the ratio is about 1 where the
-    outline lies on no edge."""
-    if not mask.any() or mask.all():
-        return 0.0, 0.0
-    d = _signed_distance(mask)
-    nx = cv2.Sobel(d, cv2.CV_32F, 1, 0, ksize=3)
-    ny = cv2.Sobel(d, cv2.CV_32F, 0, 1, ksize=3)
-    norm = np.sqrt(nx * nx + ny * ny) + 1e-6
-    across = np.abs(gx * nx + gy * ny) / norm
-    on = (np.abs(d) <= _EDGE_HALF_WIDTH_PX)
-    on_usable = on & usable
-    share = float(np.count_nonzero(on_usable)) / max(1, int(np.count_nonzero(on)))
-    if np.count_nonzero(on_usable) < 10:
-        return 0.0, share
-    rings = [(np.abs(d - o) <= _EDGE_HALF_WIDTH_PX) & usable for o in _EDGE_OFFSETS_PX]
-    ring_values = [float(across[r].mean()) for r in rings if np.count_nonzero(r) >= 10]
-    if not ring_values:
-        return 0.0, share
-    return float(across[on_usable].mean()) / max(float(np.mean(ring_values)), 1e-3), share
+    gx: FloatImage
+    gy: FloatImage
+    texture: float
+    r: FloatImage  # chromaticity, in hundredths: R / (R + G + B) ...
+    g: FloatImage  # ... and G / (R + G + B)
+    usable: NDArray[np.bool_]
+
+    @staticmethod
+    def of(image_rgb: Image, usable: NDArray[np.bool_]) -> _FrameImage:
+        grey = cv2.GaussianBlur(_luminance(image_rgb), (0, 0), 1.0)
+        gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+        texture = max(float(np.median(np.hypot(gx, gy)[usable])) if usable.any() else 0.0, 1.0)
+        rgb = cv2.GaussianBlur(image_rgb, (0, 0), 1.5).astype(np.float32)
+        total = rgb.sum(axis=2) + 1.0
+        return _FrameImage(gx, gy, texture, 100.0 * rgb[..., 0] / total, 100.0 * rgb[..., 1] / total, usable)
 
 
-def image_gradients(image_rgb: Image) -> tuple[FloatImage, FloatImage]:
-    grey = cv2.GaussianBlur(luminance(image_rgb), (0, 0), 1.0)
-    return cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+@dataclass(frozen=True)
+class _Sides:
+    """Per arm, in one frame: outline points with both sides in view, and of those the ones
+    with an image edge, and with a change of colour, on both sides of the tube."""
+
+    points: NDArray[np.int64]
+    edges: NDArray[np.int64]
+    colour: NDArray[np.int64]
 
 
-_SIDE_SPACING_MM = 1.0
-_SIDE_SEARCH_PX = np.arange(-4.0, 4.5, 1.0)  # the model is inexact: an edge within 4 px counts
-_EDGE_OVER_TEXTURE = 2.0  # an edge: across-gradient at least this many times the frame's median gradient
-
-
-def side_edges(
-    image_rgb: Image, tubes: Sequence[Tube], camera: Camera, T_cam_robot: Array, usable: NDArray[np.bool_]
-) -> tuple[float, float, int]:
-    """Along each projected tube (every millimetre of centreline), whether an image edge runs
-    along its left and along its right outline: the share of points with edges on both sides,
-    the share with one on at least one side, and the number of points looked at.
-
-    A pose beside the tool can share one outline with it (a tube drawn one width off), which an
-    outline-wide average still rewards; both sides at once it cannot."""
-    gx, gy = image_gradients(image_rgb)
-    magnitude = np.sqrt(gx * gx + gy * gy)
-    level = max(float(np.median(magnitude[usable])) if usable.any() else 0.0, 1.0)
-    h, w = usable.shape
-    both = one = total = 0
+def outline_sides(frame: _FrameImage, tubes: Sequence[Tube], camera: Camera, T_cam_robot: Array) -> _Sides:
+    points, edges, colour = [], [], []
+    r, g = frame.r, frame.g
     for tube in tubes:
-        points, tangents = _resample(tube, _SIDE_SPACING_MM)
-        p = points @ T_cam_robot[:3, :3].T + T_cam_robot[:3, 3]
-        d = tangents @ T_cam_robot[:3, :3].T
-        z = p[:, 2]
-        front = z > 1.0 + tube.radius_mm
-        z = np.where(front, z, 1e6)
-        u = camera.fx * p[:, 0] / z + camera.cx
-        v = camera.fy * p[:, 1] / z + camera.cy
-        du = camera.fx * (d[:, 0] * z - p[:, 0] * d[:, 2])
-        dv = camera.fy * (d[:, 1] * z - p[:, 1] * d[:, 2])
-        norm = np.hypot(du, dv) + 1e-12
-        nx, ny = -dv / norm, du / norm
-        rho = 0.5 * (camera.fx + camera.fy) * tube.radius_mm / z
-        strengths = []
-        inside = front.copy()
+        o = _Outline.of(tube, camera, T_cam_robot)
+        seen = o.front & (o.rho > 1.0)
+        edge_sides, colour_sides = [], []
         for side in (1.0, -1.0):
-            offsets = side * rho[:, None] + _SIDE_SEARCH_PX[None, :]
-            x = np.rint(u[:, None] + offsets * nx[:, None]).astype(np.int64)
-            y = np.rint(v[:, None] + offsets * ny[:, None]).astype(np.int64)
-            ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
-            inside &= ok.all(axis=1) & usable[yc, xc].all(axis=1)
-            across = np.abs(gx[yc, xc] * nx[:, None] + gy[yc, xc] * ny[:, None])
-            strengths.append(across.max(axis=1) / level)
-        left, right = strengths
-        n = int(np.count_nonzero(inside))
-        total += n
-        both += int(np.count_nonzero(inside & (np.minimum(left, right) >= _EDGE_OVER_TEXTURE)))
-        one += int(np.count_nonzero(inside & (np.maximum(left, right) >= _EDGE_OVER_TEXTURE)))
-    if total == 0:
-        return 0.0, 0.0, 0
-    return both / total, one / total, total
+            y, x, ok = o.pixels(side * (o.rho[:, None] + _EDGE_SEARCH_PX[None, :]), frame.usable)
+            across = np.abs(frame.gx[y, x] * o.nx[:, None] + frame.gy[y, x] * o.ny[:, None]).max(axis=1)
+            edge_sides.append(across >= _EDGE_OVER_TEXTURE * frame.texture)
+            yi, xi, ok_in = o.pixels(side * np.maximum(o.rho[:, None] - _INSIDE_PX[None, :], 0.0), frame.usable)
+            yo, xo, ok_out = o.pixels(side * (o.rho[:, None] + _OUTSIDE_PX[None, :]), frame.usable)
+            dr = r[yi, xi].mean(axis=1) - r[yo, xo].mean(axis=1)
+            dg = g[yi, xi].mean(axis=1) - g[yo, xo].mean(axis=1)
+            colour_sides.append(np.hypot(dr, dg) >= _CHROMATICITY_STEP)
+            seen &= ok & ok_in & ok_out
+        points.append(np.count_nonzero(seen))
+        edges.append(np.count_nonzero(seen & edge_sides[0] & edge_sides[1]))
+        colour.append(np.count_nonzero(seen & colour_sides[0] & colour_sides[1]))
+    return _Sides(np.array(points), np.array(edges), np.array(colour))
 
 
-def side_contrast(
-    image_rgb: Image, tubes: Sequence[Tube], camera: Camera, T_cam_robot: Array, usable: NDArray[np.bool_],
-    inner_px: tuple[float, float] = (3.0, 8.0), outer_px: tuple[float, float] = (3.0, 8.0), threshold: float = 6.0,
-) -> tuple[float, int]:
-    """The share of centreline points whose two sides both differ in chroma (CIELAB a, b) from
-    just inside to just outside the projected outline."""
-    lab = cv2.cvtColor(cv2.GaussianBlur(image_rgb, (0, 0), 1.5), cv2.COLOR_RGB2LAB).astype(np.float32)
-    a, b = lab[..., 1], lab[..., 2]
-    h, w = usable.shape
-    both = total = 0
-    inner = np.linspace(inner_px[0], inner_px[1], 4)
-    outer = np.linspace(outer_px[0], outer_px[1], 4)
-    for tube in tubes:
-        points, tangents = _resample(tube, _SIDE_SPACING_MM)
-        p = points @ T_cam_robot[:3, :3].T + T_cam_robot[:3, 3]
-        d = tangents @ T_cam_robot[:3, :3].T
-        z = p[:, 2]
-        front = z > 1.0 + tube.radius_mm
-        z = np.where(front, z, 1e6)
-        u = camera.fx * p[:, 0] / z + camera.cx
-        v = camera.fy * p[:, 1] / z + camera.cy
-        du = camera.fx * (d[:, 0] * z - p[:, 0] * d[:, 2])
-        dv = camera.fy * (d[:, 1] * z - p[:, 1] * d[:, 2])
-        norm = np.hypot(du, dv) + 1e-12
-        nx, ny = -dv / norm, du / norm
-        rho = 0.5 * (camera.fx + camera.fy) * tube.radius_mm / z
-        ok_all = front.copy()
-        diffs = []
-        for side in (1.0, -1.0):
-            means = []
-            for offs in (rho[:, None] - inner[None, :], rho[:, None] + outer[None, :]):
-                off = side * np.maximum(offs, 0.0)
-                x = np.rint(u[:, None] + off * nx[:, None]).astype(np.int64)
-                y = np.rint(v[:, None] + off * ny[:, None]).astype(np.int64)
-                ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-                xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
-                ok_all &= ok.all(axis=1) & usable[yc, xc].all(axis=1)
-                means.append((a[yc, xc].mean(axis=1), b[yc, xc].mean(axis=1)))
-            (ai, bi), (ao, bo) = means
-            diffs.append(np.hypot(ai - ao, bi - bo))
-        n = int(np.count_nonzero(ok_all))
-        total += n
-        both += int(np.count_nonzero(ok_all & (np.minimum(diffs[0], diffs[1]) >= threshold)))
-    return (both / total if total else 0.0), total
-
-
-def side_widths(
-    image_rgb: Image, tubes: Sequence[Tube], camera: Camera, T_cam_robot: Array, usable: NDArray[np.bool_],
-    search: tuple[float, float] = (0.3, 2.5),
-) -> NDArray[np.float64]:
-    """Per centreline point and side, where along the normal (in units of the projected radius)
-    the strongest across-gradient lies, between search[0] and search[1] radii from the centreline."""
-    gx, gy = image_gradients(image_rgb)
-    h, w = usable.shape
-    out = []
-    steps = np.linspace(search[0], search[1], 45)
-    for tube in tubes:
-        points, tangents = _resample(tube, _SIDE_SPACING_MM)
-        p = points @ T_cam_robot[:3, :3].T + T_cam_robot[:3, 3]
-        d = tangents @ T_cam_robot[:3, :3].T
-        z = p[:, 2]
-        front = z > 1.0 + tube.radius_mm
-        z = np.where(front, z, 1e6)
-        u = camera.fx * p[:, 0] / z + camera.cx
-        v = camera.fy * p[:, 1] / z + camera.cy
-        du = camera.fx * (d[:, 0] * z - p[:, 0] * d[:, 2])
-        dv = camera.fy * (d[:, 1] * z - p[:, 1] * d[:, 2])
-        norm = np.hypot(du, dv) + 1e-12
-        nx, ny = -dv / norm, du / norm
-        rho = 0.5 * (camera.fx + camera.fy) * tube.radius_mm / z
-        for side in (1.0, -1.0):
-            off = side * rho[:, None] * steps[None, :]
-            x = np.rint(u[:, None] + off * nx[:, None]).astype(np.int64)
-            y = np.rint(v[:, None] + off * ny[:, None]).astype(np.int64)
-            ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
-            ok = ok.all(axis=1) & usable[yc, xc].all(axis=1) & front & (rho > 4.0)
-            across = np.abs(gx[yc, xc] * nx[:, None] + gy[yc, xc] * ny[:, None])
-            out.append(steps[np.argmax(across, axis=1)][ok])
-    return np.concatenate(out) if out else np.zeros(0)
-
-
-def _mean_iou(a: Sequence[Mask], b: Sequence[Mask]) -> float:
+def _mean_iou(a: Sequence[NDArray[np.bool_]], b: Sequence[NDArray[np.bool_]]) -> float:
     values = []
     for m, n in zip(a, b, strict=True):
         union = np.count_nonzero(m | n)
@@ -274,103 +210,97 @@ def _mean_iou(a: Sequence[Mask], b: Sequence[Mask]) -> float:
     return float(np.mean(values))
 
 
-def ambiguity(problem: Problem, T_cam_robot: Array, trace: Sequence[TraceEntry]) -> tuple[float, float]:
-    """The judge's score of T* minus that of the best pose the search judged that draws
-    something else (mean silhouette IoU with T*'s below one half), and that pose's IoU;
-    (1.0, 1.0) when every judged pose draws what T* draws."""
+def ambiguity(problem: Problem, T_cam_robot: Array, trace: Sequence[TraceEntry]) -> tuple[float, float] | None:
+    """The judged score of T* minus that of the best judged pose that draws something else
+    (mean silhouette IoU with T*'s below one half), and that IoU; None without judged poses.
+
+    The robust search's judge scores (F'1 plus the motion contrast) compare across rounds;
+    the paper's trace holds one cost throughout."""
     judged = [t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0]
+    if not judged:  # the paper's search: every entry is scored by the one cost
+        judged = sorted((t for t in trace if np.isfinite(t.score) and t.score > -1.0), key=lambda t: -t.score)[:20]
     if not judged:
-        judged = [t for t in trace if np.isfinite(t.score) and t.score > -1.0]
-        judged = sorted(judged, key=lambda t: -t.score)[:20]
-    if not judged:
-        return 1.0, 1.0
+        return None
     camera = problem.camera.scaled(_DISTINCT_SCALE)
 
-    def silhouettes(T: Array) -> list[Mask]:
-        return [problem.render(i, T, camera).astype(bool).view(np.uint8) for i in range(len(problem.frames))]
+    def silhouettes(T: Array) -> list[NDArray[np.bool_]]:
+        return [problem.render(i, T, camera) != 0 for i in range(len(problem.frames))]
 
     best = max(t.score for t in judged)
     star = silhouettes(T_cam_robot)
     for t in sorted(judged, key=lambda t: -t.score):
-        overlap = _mean_iou([s.astype(bool) for s in star],
-                            [s.astype(bool) for s in silhouettes(problem.transform(np.array(t.x)))])
+        overlap = _mean_iou(star, silhouettes(problem.transform(np.array(t.x))))
         if overlap < _DISTINCT_IOU:
             return float(best - t.score), overlap
-    return 1.0, 1.0
+    return _NO_RIVAL, 1.0
 
 
 def evidence(
-    problem: Problem, labels: dict[int, Mask], T_cam_robot: Array, x: Array, trace: Sequence[TraceEntry],
-    frame_f1: Sequence[float],
+    problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], frame_f1: Sequence[float]
 ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
-    """The label-free figures of a calibration (raw grid)."""
-    raw = [f.image for f in problem.frames]
-    out_of_view, dark = unseen_pixels(raw)
-    usable = ~cv2.dilate(out_of_view.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
-    working_out, _ = unseen_pixels(problem.images)
-    working_usable = ~cv2.dilate(working_out.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
-    per_frame: dict[int, dict[str, float]] = {}
-    area = unseen = darkened = 0
-    sides = []
+    """The label-free figures of the pose `x` (`labels`: its masks on the raw grid, `frame_f1`
+    its per-frame F'1): whole-calibration checks and per-frame figures."""
+    T = problem.transform(x)
+    unseen_raw = unseen_pixels([f.image for f in problem.frames])
+    usable = _usable(unseen_pixels(problem.images))  # the probes run on the undistorted grid
+    frames: dict[int, dict[str, float]] = {}
+    sides: list[_Sides] = []
+    area = unseen = 0
     for k, f in enumerate(problem.frames):
-        two, one, looked = side_edges(problem.images[k], problem.tubes[k], problem.camera, T_cam_robot, working_usable)
-        sides.append((two, one, looked))
-        mask = labels[f.index]
-        gx, gy = image_gradients(f.image)
-        contrast, share = outline_contrast(gx, gy, mask, usable)
-        m = mask.astype(bool)
-        n = int(np.count_nonzero(m))
-        area += n
-        unseen += int(np.count_nonzero(m & out_of_view))
-        darkened += int(np.count_nonzero(m & dark))
-        per_frame[f.index] = {
-            "outline_contrast": contrast,
-            "outline_in_view": share,
-            "f1_prime": float(frame_f1[k]),
-            "area_px": float(n),
-            "out_of_view_share": float(np.count_nonzero(m & out_of_view)) / max(1, n),
-            "edges_both_sides": two,
-            "edges_one_side": one,
+        s = outline_sides(_FrameImage.of(problem.images[k], usable), problem.tubes[k], problem.camera, T)
+        sides.append(s)
+        m = labels[f.index] != 0
+        n, hidden = int(np.count_nonzero(m)), int(np.count_nonzero(m & unseen_raw))
+        area, unseen = area + n, unseen + hidden
+        seen = max(1, int(s.points.sum()))
+        frames[f.index] = {
+            "colour_both_sides": float(s.colour.sum()) / seen, "edges_both_sides": float(s.edges.sum()) / seen,
+            "f1_prime": float(frame_f1[k]), "unseen_share": hidden / max(1, n),
         }
-    contrasts = np.array([v["outline_contrast"] for v in per_frame.values()])
+    points = np.sum([s.points for s in sides], axis=0)
+    colour = np.sum([s.colour for s in sides], axis=0)
+    edges = np.sum([s.edges for s in sides], axis=0)
+    per_arm = colour / np.maximum(points, 1)
     f1 = np.asarray(frame_f1, dtype=np.float64)
-    gap, other_iou = ambiguity(problem, T_cam_robot, trace)
-    width = problem.upper
-    looked_at = sum(t[2] for t in sides)
     checks = {
-        "edges_both_sides": sum(t[0] * t[2] for t in sides) / max(1, looked_at),
-        "edges_one_side": sum(t[1] * t[2] for t in sides) / max(1, looked_at),
-        "edges_both_sides_median": float(np.median([t[0] for t in sides if t[2] > 0] or [0.0])),
-        "outline_contrast": float(np.median(contrasts)),
-        "outline_contrast_low": float(np.percentile(contrasts, 20)),
-        "frames_on_edges": float(np.mean(contrasts >= 1.3)),
-        "out_of_view_share": unseen / max(1, area),
-        "dark_share": darkened / max(1, area),
+        "colour_both_sides": float(colour.sum()) / max(1, int(points.sum())),
+        "colour_worst_arm": float(per_arm[points > 0].min()) if (points > 0).any() else 0.0,
+        "edges_both_sides": float(edges.sum()) / max(1, int(points.sum())),
+        "outline_points": float(points.sum()),
+        "unseen_share": unseen / max(1, area),
         "f1_mean": float(f1.mean()),
-        "f1_worst": float(f1.min()),
-        "f1_spread": float(f1.std()),
-        "distinct_gap": gap,
-        "distinct_iou": other_iou,
-        "at_bounds": float(np.max(np.abs(x) / np.where(width > 0, width, 1.0))),
-        "empty_frames": float(sum(1 for v in per_frame.values() if v["area_px"] == 0) / len(per_frame)),
+        "f1_worst_frame": float(f1.min()),
+        "at_bounds": float(np.max(np.abs(x) / np.where(problem.upper > 0, problem.upper, 1.0))),
     }
-    return checks, per_frame
+    rival = ambiguity(problem, T, trace)
+    if rival is not None:
+        checks["rival_gap"], checks["rival_iou"] = rival
+    return checks, frames
 
 
 def judge(checks: dict[str, float]) -> tuple[Verdict, tuple[str, ...]]:
     """The verdict and its reasons from the checks (thresholds: docs/calibration.md)."""
     failed: list[str] = []
     doubtful: list[str] = []
-    if checks["out_of_view_share"] > 0.3:
-        failed.append(
-            f"{checks['out_of_view_share']:.0%} of the projected tool lies on pixels that show nothing "
-            "(a black border or a dark corner)"
-        )
-    if checks["outline_contrast"] < 1.1:
-        failed.append(f"the projected outlines lie on no image edge (contrast {checks['outline_contrast']:.2f})")
-    if checks["distinct_gap"] < 0.02:
+    colour = checks["colour_both_sides"]
+    if checks["outline_points"] < MIN_OUTLINE_POINTS or checks["unseen_share"] > MAX_UNSEEN_SHARE:
         doubtful.append(
-            f"another pose that draws something else scored nearly as well (gap {checks['distinct_gap']:.3f})"
+            f"too little of the drawn arms lies where the image shows anything ({checks['unseen_share']:.0%} of "
+            "them on pixels that show nothing) to judge T*"
+        )
+    elif colour < FAILED_COLOUR:
+        failed.append(
+            f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
+            "both sides: the arms are drawn beside the instruments, or inside them too thin"
+        )
+    elif colour < OK_COLOUR:
+        doubtful.append(
+            f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
+            "both sides: part of the drawn arms may lie beside the instruments"
+        )
+    if checks.get("rival_gap", _NO_RIVAL) < RIVAL_GAP:
+        doubtful.append(
+            f"another pose that draws the arms elsewhere scored nearly as well ({checks['rival_gap']:.3f} less)"
         )
     if failed:
         return "failed", tuple(failed + doubtful)
@@ -383,12 +313,11 @@ def assess_problem(
     problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], config: CalibrationConfig
 ) -> CalibrationQuality:
     """The verdict on the pose `x` of the problem (`labels`: its masks on the raw grid)."""
-    T = problem.transform(x)
     cost = PaperCost(problem, config.judge_cost, config.workers)
     try:
-        frame_f1 = cost.frame_scores(T)
+        frame_f1 = cost.frame_scores(problem.transform(x))
     finally:
         cost.close()
-    checks, frames = evidence(problem, labels, T, x, trace, frame_f1)
+    checks, frames = evidence(problem, labels, x, trace, frame_f1)
     verdict, reasons = judge(checks)
     return CalibrationQuality(verdict, reasons, checks, frames)

@@ -99,7 +99,7 @@ def calibrate_command(
         f"T* found in {result.elapsed_s:.1f} s (score {result.score:.3f}, {len(result.frames)} frames); "
         f"wrote {out / 'calibration.json'}, {len(result.labels)} labels in {out / 'labels'} "
         f"and the contact sheet {out / OVERVIEW}",
-        markup=False, highlight=False,
+        markup=False, highlight=False, soft_wrap=True,
     )
     print_verdict(result, out)
 
@@ -109,15 +109,15 @@ def print_verdict(result: CalibrationResult, out: Path) -> None:
     if result.quality is None:
         return
     q = result.quality
-    console.print(f"verdict: {q.verdict}", markup=False, highlight=False)
+    console.print(f"verdict: {q.verdict}", markup=False, highlight=False, soft_wrap=True)
     for reason in q.reasons:
-        console.print(f"  - {reason}", markup=False, highlight=False)
+        console.print(f"  - {reason}", markup=False, highlight=False, soft_wrap=True)
     if q.verdict != "ok":
         console.print(
             f"look at {out / OVERVIEW} before training on these labels"
             + ("; then give a better hand_eye_guess or search_bounds and calibrate again" if q.verdict == "failed"
                else ""),
-            markup=False, highlight=False,
+            markup=False, highlight=False, soft_wrap=True,
         )
 
 

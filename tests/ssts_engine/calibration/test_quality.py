@@ -1,0 +1,96 @@
+"""The verdict on a calibration, from label-free evidence: ok at the truth, failed beside it."""
+
+import numpy as np
+import pytest
+
+from ssts_engine.calibration import (
+    CalibrationConfig,
+    CalibrationQuality,
+    Problem,
+    TraceEntry,
+    assess_calibration,
+    calibrate,
+)
+from ssts_engine.calibration._quality import ambiguity, unseen_pixels
+from ssts_engine.geometry import camera_correction, correction_between
+
+from .conftest import Case, make_case
+
+
+@pytest.fixture(scope="module")
+def dark_case() -> Case:
+    """Black-sheathed tools under a fibre-like image circle with a black border (every third
+    calibration frame)."""
+    case = make_case("dark_tools")
+    frames = case.frames[::3]
+    return Case(case.synth, frames, {f.index: case.truth[f.index] for f in frames})
+
+
+def beside(case: Case, translation_mm: tuple[float, float, float]) -> np.ndarray:
+    """The true pose moved in the camera frame about the arms' workspace."""
+    shift = camera_correction(np.zeros(3), np.array(translation_mm), case.synth.pivot_cam)
+    return np.asarray(shift @ case.synth.T_cam_robot_true)
+
+
+def test_ok_at_the_true_pose(dark_case: Case) -> None:
+    q = assess_calibration(dark_case.synth.surgery, dark_case.frames, dark_case.synth.T_cam_robot_true)
+    assert q.verdict == "ok", q
+    assert q.reasons == ()
+    assert set(q.frames) == {f.index for f in dark_case.frames}
+    # Over half the true labels lie beyond the image circle (the arms come from outside it):
+    # that alone is no reason to doubt them.
+    assert q.checks["unseen_share"] > 0.4
+
+
+@pytest.mark.parametrize("translation_mm", [(8.0, 8.0, 0.0), (-8.0, 8.0, 0.0)])
+def test_failed_beside_the_tool_over_the_dark_border(dark_case: Case, translation_mm: tuple[float, ...]) -> None:
+    T = beside(dark_case, translation_mm)  # type: ignore[arg-type]
+    q = assess_calibration(dark_case.synth.surgery, dark_case.frames, T)
+    assert q.verdict == "failed", q
+    assert any("colour" in r and "beside the instruments" in r for r in q.reasons), q.reasons
+    assert q.checks["unseen_share"] > 0.4  # drawn over the black border as much as the truth is
+    truth = assess_calibration(dark_case.synth.surgery, dark_case.frames, dark_case.synth.T_cam_robot_true)
+    assert q.checks["colour_both_sides"] < truth.checks["colour_both_sides"] / 4
+
+
+def test_the_unseen_pixels_are_the_black_border(dark_case: Case) -> None:
+    unseen = unseen_pixels([f.image for f in dark_case.frames])
+    border = dark_case.synth.field_of_view == 0  # the generator's own field of view
+    assert border.mean() > 0.3
+    agree = np.count_nonzero(unseen & border) / np.count_nonzero(unseen | border)
+    assert agree > 0.95
+
+
+def test_a_rival_pose_that_draws_something_else_is_found(dark_case: Case) -> None:
+    problem = Problem(dark_case.synth.surgery, dark_case.frames)
+    T_true = dark_case.synth.T_cam_robot_true
+
+    def entry(T: np.ndarray, score: float) -> TraceEntry:
+        # The correction of the guess that gives T, about the problem's pivot, as the search keeps it.
+        rotvec, translation = correction_between(problem.T_guess, T, problem.pivot)
+        return TraceEntry("round0-judge", 0, tuple(np.concatenate([rotvec, translation])), score, score)
+
+    near = entry(beside(dark_case, (0.3, 0.0, 0.0)), 0.90)  # draws what T* draws
+    far = entry(beside(dark_case, (0.0, 12.0, 0.0)), 0.88)  # draws something else
+    gap_iou = ambiguity(problem, T_true, [entry(T_true, 0.91), near, far])
+    assert gap_iou is not None
+    gap, iou = gap_iou
+    assert gap == pytest.approx(0.03) and iou < 0.5
+    assert ambiguity(problem, T_true, [entry(T_true, 0.91), near]) == (1.0, 1.0)
+    assert ambiguity(problem, T_true, []) is None
+
+
+def test_calibrate_returns_its_verdict_and_the_same_every_time(dark_case: Case) -> None:
+    quick = CalibrationConfig(
+        coarse_iterations=100, restarts=2, local_starts=2, local_evaluations=40, candidates=2,
+        refine_evaluations=40, rounds=1, workers=1,
+    )
+    frames = dark_case.frames[:3]
+    a = calibrate(dark_case.synth.surgery, frames, quick)
+    b = calibrate(dark_case.synth.surgery, frames, quick)
+    assert isinstance(a.quality, CalibrationQuality) and a.quality == b.quality
+    assert "rival_gap" in a.quality.checks  # the robust search's judged poses were looked at
+    again = assess_calibration(dark_case.synth.surgery, frames, a.T_cam_robot, a.trace, quick)
+    assert again.checks == pytest.approx(a.quality.checks)
+    doc = a.quality.to_dict()
+    assert doc["verdict"] == a.quality.verdict and set(doc["frames"]) == {str(f.index) for f in frames}
