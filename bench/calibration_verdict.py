@@ -32,10 +32,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.calibration import PRESETS, mean_iou, random_guess
+from bench.calibration import PRESETS, mean_iou, random_guess, verdict_shares
 from ssts_engine import io
 from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, Problem, TraceEntry, calibrate
-from ssts_engine.calibration._quality import evidence
+from ssts_engine.calibration._quality import assess_problem
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import camera_correction, correction_between
 from ssts_engine.surgery import Surgery
@@ -138,21 +138,33 @@ def command_run(args: argparse.Namespace) -> None:
 
 
 def recompute(doc: dict[str, Any], loaded: Loaded) -> dict[str, Any]:
-    """The checks of a kept run, computed again with the current code."""
+    """The verdict on a kept run's T*, judged again with the current code."""
     guessed = replace(loaded.surgery, T_cam_robot_guess=np.array(doc["T_guess"]))
     problem = Problem(guessed, loaded.frames)
     x = np.array(doc["x"])
-    T = problem.transform(x)
     trace = [TraceEntry(j["stage"], j["iteration"], tuple(j["x"]), j["score"], j["score"]) for j in doc["judged"]]
-    from ssts_engine.calibration._paper import PaperCost
+    return assess_problem(problem, problem.labels(problem.transform(x)), x, trace, CalibrationConfig()).to_dict()
 
-    cost = PaperCost(problem, CalibrationConfig().judge_cost, 2)
-    try:
-        f1 = cost.frame_scores(T)
-    finally:
-        cost.close()
-    checks, frames = evidence(problem, problem.labels(T), x, trace, f1)
-    return {"checks": checks, "frames": {str(k): v for k, v in frames.items()}}
+
+def describe(rows: list[dict[str, Any]]) -> None:
+    """Each check's spread over successes and failures, then the verdict's shares."""
+    failures = sum(not d["success"] for d in rows)
+    print(f"{len(rows)} runs: {len(rows) - failures} successes, {failures} failures")
+    names = sorted({k for d in rows for k in d["quality"]["checks"]})
+    print("| check | successes (min / median / max) | failures (min / median / max) |")
+    print("|---|---|---|")
+    for k in names:
+        def spread(group: list[dict[str, Any]], key: str = k) -> str:
+            v = np.array([d["quality"]["checks"][key] for d in group if key in d["quality"]["checks"]])
+            return f"{v.min():.3f} / {np.median(v):.3f} / {v.max():.3f}" if len(v) else "-"
+
+        good, bad = spread([d for d in rows if d["success"]]), spread([d for d in rows if not d["success"]])
+        print(f"| {k} | {good} | {bad} |")
+    verdicts = [{"ok": d["success"], "verdict": d["quality"]["verdict"]} for d in rows]
+    for verdict in ("ok", "doubtful", "failed"):
+        judged = [v for v in verdicts if v["verdict"] == verdict]
+        print(f"judged {verdict}: {len(judged)} ({sum(v['ok'] for v in judged)} successes)")
+    print(verdict_shares(verdicts))
 
 
 def command_report(args: argparse.Namespace) -> None:
@@ -163,24 +175,19 @@ def command_report(args: argparse.Namespace) -> None:
             key = (doc["preset"], doc["seed"])
             if key not in cache:
                 cache[key] = load(key[0], key[1], args.frame_count, args.cache)
-            doc["quality"] = {**(doc.get("quality") or {}), **recompute(doc, cache[key])}
+            doc["quality"] = recompute(doc, cache[key])
     rows = [d for d in docs if d.get("quality")]
-    failures = sum(not d["success"] for d in rows)
-    print(f"{len(rows)} runs: {len(rows) - failures} successes, {failures} failures")
-    names = sorted({k for d in rows for k in d["quality"]["checks"]})
-    print("| check | successes (min / median / max) | failures (min / median / max) |")
-    print("|---|---|---|")
-    for k in names:
-        def spread(group: list[dict[str, Any]], key: str = k) -> str:
-            v = np.array([d["quality"]["checks"][key] for d in group])
-            return f"{v.min():.3f} / {np.median(v):.3f} / {v.max():.3f}" if len(v) else "-"
-        good, bad = spread([d for d in rows if d["success"]]), spread([d for d in rows if not d["success"]])
-        print(f"| {k} | {good} | {bad} |")
     for d in rows:
         c = d["quality"]["checks"]
-        print(f"{d['preset']:13s} s{d['seed']} r{d['run']:2d} {'ok  ' if d['success'] else 'MISS'} "
-              f"IoU {d['iou_tstar']:.3f}/{d['iou_true']:.3f} "
-              + " ".join(f"{k}={c[k]:.3f}" for k in names))
+        print(f"{d['preset']:13s} s{d['seed']} {d.get('search', 'default'):7s} r{d['run']:2d} "
+              f"{'ok  ' if d['success'] else 'MISS'} IoU {d['iou_tstar']:.3f}/{d['iou_true']:.3f} "
+              f"{d['quality']['verdict']:8s} colour {c['colour_both_sides']:.3f} edges {c['edges_both_sides']:.3f} "
+              f"unseen {c['unseen_share']:.2f} rival {c.get('rival_gap', float('nan')):.3f}")
+    for search in sorted({d.get("search", "default") for d in rows}):
+        print(f"\n{search} search:")
+        describe([d for d in rows if d.get("search", "default") == search])
+    print("\nevery run:")
+    describe(rows)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import cv2
@@ -189,7 +189,7 @@ def lens_maps(camera: Camera) -> LensMaps | None:
     """
     if not camera.has_distortion:
         return None
-    return _lens_maps(camera)
+    return _lens_maps(replace(camera, field_of_view=None))  # the field of view changes no ray
 
 
 @lru_cache(maxsize=8)
@@ -263,3 +263,53 @@ def mask_to_undistorted(mask: NDArray[np.uint8], maps: LensMaps | None) -> NDArr
         return mask
     m1, m2 = maps.raw_to_undistorted
     return cv2.remap(mask, m1, m2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def visible_pixels(camera: Camera) -> NDArray[np.bool_] | None:
+    """(H, W) True at the raw pixels that show the scene: inside the camera's field of view
+    and with a ray through its lens model; None when every pixel does (kept read-only, like
+    the lens maps)."""
+    if camera.field_of_view is None and not camera.has_distortion:
+        return None
+    return _visible_pixels(camera)
+
+
+@lru_cache(maxsize=8)
+def _visible_pixels(camera: Camera) -> NDArray[np.bool_]:
+    maps = lens_maps(camera)
+    visible = np.ones((camera.height, camera.width), bool) if maps is None else maps.raw_valid.copy()
+    if camera.field_of_view is not None:
+        visible &= camera.field_of_view.mask(camera.width, camera.height)
+    visible.flags.writeable = False
+    return visible
+
+
+def working_view(camera: Camera, maps: LensMaps | None) -> NDArray[np.bool_] | None:
+    """(h, w) of the working grid (`working_camera`): True where it shows a visible raw
+    pixel, False beyond the field of view and on the padding past the raw frame's edge;
+    None when every pixel of the grid does."""
+    visible = visible_pixels(camera)
+    if visible is None:
+        return None
+    on_grid = mask_to_undistorted(visible.astype(np.uint8), maps)
+    view: NDArray[np.bool_] = on_grid.astype(bool)
+    return view
+
+
+def keep_in_view(mask: NDArray[np.uint8], camera: Camera) -> NDArray[np.uint8]:
+    """A raw-grid mask with every pixel outside the camera's view cleared: no label, mask or
+    export covers pixels that show nothing."""
+    visible = visible_pixels(camera)
+    if visible is None:
+        return mask
+    return np.where(visible, mask, np.zeros((), mask.dtype)).astype(mask.dtype)
+
+
+def resized_view(view: NDArray[np.bool_] | None, camera: Camera) -> NDArray[np.bool_] | None:
+    """A working-grid view resized to a scaled camera's grid (a pixel is in view when most of
+    what it covers is)."""
+    if view is None:
+        return None
+    small = cv2.resize(view.astype(np.float32), (camera.width, camera.height), interpolation=cv2.INTER_AREA)
+    resized: NDArray[np.bool_] = small >= 0.5
+    return resized

@@ -85,11 +85,16 @@ def grabcut_score(
     projection: Mask,
     settings: GrabCutSettings = GrabCutSettings(),
     scale: float = 1.0,
+    view: NDArray[np.bool_] | None = None,
 ) -> FrameScore:
-    """F'1 of one frame. `scale` is the image's size relative to full resolution.
+    """F'1 of one frame. `scale` is the image's size relative to full resolution; `view`
+    (None: all of it) the pixels that show the scene: the projection is kept to it and only
+    its pixels are counted, so a pose gains nothing by covering pixels that show nothing.
 
     An empty projection (or one entirely outside the image) scores 0, never NaN.
     """
+    if view is not None:
+        projection = np.where(view, projection, np.uint8(0)).astype(np.uint8)
     empty = np.zeros(projection.shape, np.uint8)
     if not projection.any():
         return FrameScore(0.0, empty)
@@ -114,4 +119,6 @@ def grabcut_score(
     segmentation = empty.copy()
     segmentation[y0:y1, x0:x1] = np.isin(gc_mask, (cv2.GC_FGD, cv2.GC_PR_FGD))
     considered = tri != cv2.GC_BGD
+    if view is not None:
+        considered &= view
     return FrameScore(f1_prime(projection, segmentation, considered), segmentation)

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SurgeryFormatError
+from .field_of_view import MAX_POLYGON_POINTS, FieldOfView
 
 Array = NDArray[np.float64]
 
@@ -77,6 +78,8 @@ class Camera:
     cx: float
     cy: float
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    # None: the whole frame shows the scene (or the frames are to tell, see field_of_view.py).
+    field_of_view: FieldOfView | None = None
 
     @property
     def K(self) -> Array:
@@ -99,6 +102,7 @@ class Camera:
             cx=(self.cx + 0.5) * sx - 0.5,
             cy=(self.cy + 0.5) * sy - 0.5,
             distortion=self.distortion,
+            field_of_view=self.field_of_view.scaled(sx, sy) if self.field_of_view is not None else None,
         )
 
 
@@ -205,6 +209,7 @@ def surgery_to_dict(surgery: Surgery) -> dict[str, Any]:
         "camera": {
             "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
             "cx": cam.cx, "cy": cam.cy, "distortion": list(cam.distortion),
+            **({"field_of_view": _field_of_view_to_dict(cam.field_of_view)} if cam.field_of_view is not None else {}),
         },
         "robot": {"arms": [_arm_to_dict(a) for a in surgery.arms]},
         "hand_eye_guess": surgery.T_cam_robot_guess.tolist(),
@@ -215,6 +220,12 @@ def surgery_to_dict(surgery: Surgery) -> dict[str, Any]:
                if surgery.search_bounds.pivot_mm is not None else {}),
         },
     }
+
+
+def _field_of_view_to_dict(fov: FieldOfView) -> dict[str, Any]:
+    doc = fov.to_dict()
+    del doc["source"]
+    return doc
 
 
 def _arm_to_dict(arm: Arm) -> dict[str, Any]:
@@ -264,8 +275,55 @@ def _parse_camera(obj: _Obj) -> Camera:
                     f"{coefficient} must lie in [{limit.low:g}, {limit.high:g}], got {value:g} (the format's limit)",
                 )
         dist = (padded[0], padded[1], padded[2], padded[3], padded[4])
-    obj.reject_unknown({"width", "height", "fx", "fy", "cx", "cy", "distortion"})
-    return Camera(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy, distortion=dist)
+    fov_obj = obj.optional_obj("field_of_view")
+    fov = _parse_field_of_view(fov_obj, width, height) if fov_obj is not None else None
+    obj.reject_unknown({"width", "height", "fx", "fy", "cx", "cy", "distortion", "field_of_view"})
+    return Camera(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy, distortion=dist, field_of_view=fov)
+
+
+# A field of view must show at least this share of the frame: less is a wrong unit or a typo.
+MIN_FIELD_OF_VIEW_SHARE = 0.05
+
+
+def _parse_field_of_view(obj: _Obj, width: int, height: int) -> FieldOfView:
+    """A circle {"shape": "circle", "centre_px": [x, y], "radius_px": r} or a polygon
+    {"shape": "polygon", "points_px": [[x, y], ...]}, in raw pixels."""
+    shape = obj.string("shape")
+    reach = Limit(-2.0 * max(width, height), 3.0 * max(width, height), "pixels (within two frame sides of the frame)")
+    if shape == "circle":
+        centre = obj.numbers("centre_px")
+        if len(centre) != 2:
+            raise SurgeryFormatError(obj.path("centre_px"), f"expected [x, y] in raw pixels, got {len(centre)} numbers")
+        cx, cy = (reach.check(v, f"{obj.path('centre_px')}[{i}]") for i, v in enumerate(centre))
+        radius = obj.number("radius_px", positive=True, limit=Limit(0.0, 4.0 * max(width, height), "pixels",
+                                                                    low_open=True))
+        obj.reject_unknown({"shape", "centre_px", "radius_px"})
+        fov = FieldOfView("circle", centre_px=(cx, cy), radius_px=radius)
+    elif shape == "polygon":
+        points = obj.items("points_px")
+        if not 3 <= len(points.items) <= MAX_POLYGON_POINTS:
+            raise SurgeryFormatError(
+                obj.path("points_px"), f"expected 3 to {MAX_POLYGON_POINTS} [x, y] points, got {len(points.items)}"
+            )
+        parsed: list[tuple[float, float]] = []
+        for i, point in enumerate(points.items):
+            where = f"{obj.path('points_px')}[{i}]"
+            if not isinstance(point, list) or len(point) != 2:
+                raise SurgeryFormatError(where, f"expected [x, y] in raw pixels, got {_kind(point)}")
+            x, y = (reach.check(_as_number(v, f"{where}[{k}]"), f"{where}[{k}]") for k, v in enumerate(point))
+            parsed.append((x, y))
+        obj.reject_unknown({"shape", "points_px"})
+        fov = FieldOfView("polygon", points_px=tuple(parsed))
+    else:
+        raise SurgeryFormatError(obj.path("shape"), f"expected 'circle' or 'polygon', got '{shape}'")
+    share = float(np.mean(fov.mask(width, height)))
+    if share < MIN_FIELD_OF_VIEW_SHARE:
+        raise SurgeryFormatError(
+            obj.where,
+            f"the field of view covers {share:.1%} of the {width}x{height} frame (at least "
+            f"{MIN_FIELD_OF_VIEW_SHARE:.0%} expected): give its centre, radius or points in raw pixels of the frame",
+        )
+    return fov
 
 
 def _parse_arm(obj: _Obj) -> Arm:

@@ -19,6 +19,9 @@ class Calibration(Base):
     `job_id` the job that made it (a re-run of the job replaces its calibration). `quality` is
     the engine's verdict on T* (`CalibrationQuality.to_dict()`) and `overview_key` its stored
     contact sheet (PNG); both None for calibrations saved before verdicts were kept.
+    `field_of_view` is the camera's field of view the calibration used
+    (`FieldOfView.to_dict()`: the description's, or the one the frames showed); None when the
+    whole frame shows the scene. Training and segmentation keep to it.
     """
 
     __tablename__ = "calibrations"
@@ -39,6 +42,7 @@ class Calibration(Base):
     elapsed_s: Mapped[float | None] = mapped_column(Float, default=None)
     quality: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     overview_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
+    field_of_view: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     created_at: Mapped[dt.datetime] = created_at()
 
     labels: Mapped[list[CalibrationLabel]] = relationship(

@@ -23,6 +23,19 @@ class CalibrationQualityOut(BaseModel):
     )
 
 
+class FieldOfViewOut(BaseModel):
+    shape: Literal["circle", "polygon"]
+    centre_px: list[float] | None = Field(default=None, description="circle: its centre [x, y], raw pixels.")
+    radius_px: float | None = Field(default=None, description="circle: its radius, raw pixels.")
+    points_px: list[list[float]] | None = Field(
+        default=None, description="polygon: its corners [[x, y], ...] in order, raw pixels."
+    )
+    source: Literal["given", "detected"] = Field(
+        description="given: camera.field_of_view of the surgery description; detected: the calibration "
+        "frames showed it (pixels that stay dark in every frame)."
+    )
+
+
 class CalibrationOut(BaseModel):
     id: uuid.UUID
     version: int = Field(description="1, 2, ... per surgery; the highest is the latest.")
@@ -37,6 +50,11 @@ class CalibrationOut(BaseModel):
         description="The verdict on T* from label-free evidence; its contact sheet is "
         "GET .../calibrations/{id}/overview.png. Null for calibrations saved before verdicts were kept."
     )
+    field_of_view: FieldOfViewOut | None = Field(
+        default=None,
+        description="The part of the raw frame that shows the scene, as the calibration used it; its labels, "
+        "and the masks of models trained on them, lie inside it. Null: the whole frame.",
+    )
     created_at: dt.datetime
 
     @classmethod
@@ -45,6 +63,7 @@ class CalibrationOut(BaseModel):
             id=c.id, version=c.version, job_id=c.job_id, T_cam_robot=c.T_cam_robot, score=c.score,
             method=c.method, frames=c.frames, config=c.config, elapsed_s=c.elapsed_s,
             quality=CalibrationQualityOut.model_validate(c.quality) if c.quality is not None else None,
+            field_of_view=FieldOfViewOut.model_validate(c.field_of_view) if c.field_of_view is not None else None,
             created_at=c.created_at,
         )
 

@@ -28,11 +28,11 @@ from ssts_engine.arms import ArmLabeller, split_labels
 from ssts_engine.calibration import (
     CalibrationConfig,
     CalibrationFrame,
-    CalibrationResult,
     calibrate,
     calibration_overview,
 )
 from ssts_engine.errors import SstsError, VideoError
+from ssts_engine.field_of_view import recorded_view
 from ssts_engine.frames import default_calibration_frames
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log, require_coverage
 from ssts_engine.segmentation import (
@@ -168,7 +168,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
         ),
     )
     created: set[str] = set()
-    trace = _put(ctx.storage, json.dumps(_trace_document(result)).encode(), created)
+    trace = _put(ctx.storage, json.dumps(result.to_document()).encode(), created)
     labels = {index: _put(ctx.storage, encode_mask_png(mask), created) for index, mask in result.labels.items()}
     overview = _put(ctx.storage, encode_image_png(calibration_overview(parsed, frames, result)), created)
     quality = result.quality.to_dict() if result.quality is not None else None
@@ -191,6 +191,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
                 elapsed_s=float(result.elapsed_s),
                 quality=quality,
                 overview_key=overview,
+                field_of_view=result.field_of_view.to_dict() if result.field_of_view is not None else None,
             ),
             labels,
         )
@@ -234,6 +235,7 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
             "score": calibration.score,
             "method": calibration.method,
             "frames": calibration.frames,
+            **({"field_of_view": calibration.field_of_view} if calibration.field_of_view is not None else {}),
         }
         video_key = video.storage_key
     order = sorted(label_keys)
@@ -247,13 +249,16 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         changes["grabcut_labels"] = params.grabcut_labels
     config = dataclasses.replace(profile(params.profile), **changes)
     ctx.progress(0.0, f"training on {len(order)} labelled frames")
+    images = [frames[i] for i in order]
+    fov = recorded_view(facts, images[0])
     trained = train(
-        [frames[i] for i in order],
+        images,
         masks,
         config,
         lambda p: ctx.progress(
             p.epoch / p.total_epochs, f"epoch {p.epoch}/{p.total_epochs}, loss {p.train_loss:.4f}"
         ),
+        view=fov,
     )
     data = checkpoint_to_bytes(trained, facts)
     created: set[str] = set()
@@ -428,26 +433,6 @@ def decode_mask_png(data: bytes) -> NDArray[np.uint8]:
         raise SstsError("a stored mask PNG cannot be decoded")
     mask: NDArray[np.uint8] = (image >= 128).astype(np.uint8)
     return mask
-
-
-def _trace_document(result: CalibrationResult) -> dict[str, Any]:
-    """The search's trace and the facts beside T*, as the CLI's calibration.json has them."""
-    return {
-        "T_cam_robot": result.T_cam_robot.tolist(),
-        "score": float(result.score),
-        "f1_prime": float(result.f1_prime),
-        "method": result.method,
-        "frames": [int(i) for i in result.frames],
-        "pivot_mm": result.pivot_cam.tolist(),
-        "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
-        "elapsed_s": round(float(result.elapsed_s), 3),
-        "evaluations": int(result.evaluations),
-        "quality": result.quality.to_dict() if result.quality is not None else None,
-        "trace": [
-            {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
-            for t in result.trace
-        ],
-    }
 
 
 class _ResultRepository(Protocol):

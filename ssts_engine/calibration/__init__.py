@@ -71,6 +71,7 @@ def calibrate(
         elapsed_s=time.perf_counter() - started,
         evaluations=evaluations,
         quality=assess_problem(problem, labels, x, trace, config),
+        field_of_view=problem.surgery.camera.field_of_view,
     )
 
 

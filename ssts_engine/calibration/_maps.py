@@ -22,18 +22,19 @@ Image = NDArray[np.uint8]
 _BINS = 16  # colour histogram bins per RGB channel
 
 
-def greyness_map(image_rgb: Image) -> Map:
+def greyness_map(image_rgb: Image, view: NDArray[np.bool_] | None = None) -> Map:
     """Prior tool likelihood in [0, 1]: instruments are grey metal, tissue is saturated.
 
     Chroma is measured in CIELAB relative to the frame's median chroma (the tissue's), so
     the map adapts to the scene's white balance; dark pixels carry no colour information
-    and get a neutral 0.5.
+    and get a neutral 0.5. The median is taken over `view` (None: the whole frame): a black
+    border would make any tissue look saturated.
     """
     lab = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
     a = lab[..., 1] - 128.0
     b = lab[..., 2] - 128.0
     chroma = np.sqrt(a * a + b * b)
-    reference = max(float(np.median(chroma)), 4.0)
+    reference = max(float(np.median(chroma if view is None or not view.any() else chroma[view])), 4.0)
     grey = np.clip(1.0 - chroma / reference, 0.0, 1.0)
     lightness = lab[..., 0] / 255.0
     weight = np.clip((lightness - 0.08) / 0.17, 0.0, 1.0)
@@ -116,14 +117,17 @@ class SampledMapScore:
     pose costs a handful of vectorised array operations for all frames together: about a
     hundred times cheaper than rendering, which is what lets the coarse search try
     thousands of poses. A frame's contrast is weighted by the share of its inside probes
-    that fall in the image, so poses that push the arms out of view gain nothing.
+    that fall in the image, so poses that push the arms out of view gain nothing. `view`
+    (the maps' grid; None: all of it) is where the image shows the scene: a probe beyond it
+    counts as out of the image, so a pose gains nothing by covering an image circle's black
+    border or a blacked-out corner.
     """
 
     _INSIDE = np.array([-0.7, -0.35, 0.0, 0.35, 0.7])
 
     def __init__(self, maps: Sequence[Map], camera: Camera, tubes: Sequence[Sequence[Tube]],
                  ring_px: float, spacing_mm: float = 1.5, edge_px: float | None = None,
-                 hidden_points_robot: Array | None = None):
+                 hidden_points_robot: Array | None = None, view: NDArray[np.bool_] | None = None):
         # Points that cannot be in view (the instrument channel exits): a pose that shows one
         # scores the minimum, -1.
         self.hidden = hidden_points_robot
@@ -147,6 +151,7 @@ class SampledMapScore:
         self.radius = np.concatenate(radius)
         self.frame = np.concatenate(frame).astype(np.int64)
         self.flat_maps = self.maps.reshape(-1)
+        self.in_view = None if view is None else np.tile(view.reshape(-1), self.frame_count)
         self.frame_base = self.frame * (camera.width * camera.height)
         self._frame_of_probe: dict[int, NDArray[np.int64]] = {}
         per_point = len(self._INSIDE) if self.edge is None else 2 * len(self.edge)
@@ -199,8 +204,11 @@ class SampledMapScore:
         y = (v[:, None] + offsets * ny[:, None] + 0.5).astype(np.int32)
         ok = (x >= 0) & (x < w) & (y >= 0) & (y < h) & front[:, None]
         flat = (self.frame_base[:, None] + y * w + x)[ok]
-        values = self.flat_maps[flat]
         frame = self.frame_of_probe(offsets.shape[1])[ok]
+        if self.in_view is not None:
+            seen = self.in_view[flat]
+            flat, frame = flat[seen], frame[seen]
+        values = self.flat_maps[flat]
         sums = np.bincount(frame, weights=values, minlength=self.frame_count)
         counts = np.bincount(frame, minlength=self.frame_count).astype(np.float64)
         return sums.astype(np.float64), counts

@@ -65,7 +65,7 @@ def _caption(index: int, figures: Mapping[str, float] | None) -> list[str]:
         return [first, ""]
     first += f"  F'1 {figures.get('f1_prime', float('nan')):.2f}"
     second = (
-        f"colour step {figures.get('colour_both_sides', float('nan')):.0%}"
+        f"colour change {figures.get('colour_both_sides', float('nan')):.0%}"
         f"  edges {figures.get('edges_both_sides', float('nan')):.0%}"
         f"  unseen {figures.get('unseen_share', float('nan')):.0%}"
     )

@@ -6,6 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..camera import resized_view
 from ..grabcut_cost import GrabCutSettings, grabcut_score
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
 from ._problem import Array, Problem, resize_image
@@ -20,6 +21,7 @@ class PaperCost:
         self.problem = problem
         self.scale = config.scale
         self.camera = problem.camera.scaled(config.scale) if config.scale != 1.0 else problem.camera
+        self.view = problem.view if config.scale == 1.0 else resized_view(problem.view, self.camera)
         self.settings = GrabCutSettings(iterations=config.grabcut_iterations, crop_margin_px=config.crop_margin_px)
         images = problem.full_scale_images_bgr
         self.images = images if config.scale == 1.0 else [resize_image(im, self.camera) for im in images]
@@ -29,7 +31,7 @@ class PaperCost:
     def frame_scores(self, T_cam_robot: Array) -> list[float]:
         def one(i: int) -> float:
             projection = self.problem.render(i, T_cam_robot, self.camera)
-            return grabcut_score(self.images[i], projection, self.settings, self.scale).score
+            return grabcut_score(self.images[i], projection, self.settings, self.scale, self.view).score
 
         return list(self.pool.map(one, range(len(self.images))))
 

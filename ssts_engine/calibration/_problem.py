@@ -8,15 +8,24 @@ correction in the camera frame about the pivot, applied on the camera side of th
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import LensMaps, lens_maps, mask_to_raw, undistort_frame, working_camera
+from ..camera import (
+    LensMaps,
+    keep_in_view,
+    lens_maps,
+    mask_to_raw,
+    undistort_frame,
+    working_camera,
+    working_view,
+)
 from ..errors import SstsError
+from ..field_of_view import detect_field_of_view
 from ..geometry import camera_correction, transform_points
 from ..kinematics import ArmJoints, backbone
 from ..render.raster import Tube, rasterize_tubes
@@ -53,11 +62,14 @@ class Problem:
                 raise SstsError(
                     f"frame {f.index}: expected joint values for {len(surgery.arms)} arm(s), got {len(f.joints)}"
                 )
-        self.surgery = surgery
+        # The field of view is part of the camera: given by the description, or found here.
+        self.surgery = with_field_of_view(surgery, [f.image for f in frames])
         self.frames = list(frames)
         self.lens: LensMaps | None = lens_maps(cam)
         # The pinhole camera of the (padded) undistorted grid everything is computed on.
         self.camera = working_camera(cam, self.lens)
+        # Where that grid shows the scene (None: everywhere); nothing else takes part in a cost.
+        self.view = working_view(self.surgery.camera, self.lens)
         self.images = [undistort_frame(f.image, self.lens) for f in frames]
         self.tubes = [self._tubes(f.joints, bending_samples) for f in frames]
         self.T_guess = surgery.T_cam_robot_guess
@@ -99,8 +111,24 @@ class Problem:
         return rasterize_tubes(self.tubes[i] if tubes is None else tubes, camera or self.camera, T_cam_robot)
 
     def labels(self, T_cam_robot: Array) -> dict[int, Image]:
-        """0/1 label masks of the frames at `T_cam_robot`, on the raw (uploaded) pixel grid."""
-        return {f.index: mask_to_raw(self.render(i, T_cam_robot), self.lens) for i, f in enumerate(self.frames)}
+        """0/1 label masks of the frames at `T_cam_robot`, on the raw (uploaded) pixel grid,
+        kept to the field of view."""
+        camera = self.surgery.camera
+        return {
+            f.index: keep_in_view(mask_to_raw(self.render(i, T_cam_robot), self.lens), camera)
+            for i, f in enumerate(self.frames)
+        }
+
+
+def with_field_of_view(surgery: Surgery, images_rgb: Sequence[Image]) -> Surgery:
+    """The surgery with its camera's field of view: the description's, or else the one the
+    frames show (None still when they show the scene everywhere)."""
+    if surgery.camera.field_of_view is not None:
+        return surgery
+    found = detect_field_of_view(images_rgb)
+    if found is None:
+        return surgery
+    return replace(surgery, camera=replace(surgery.camera, field_of_view=found))
 
 
 def resize_image(image: Image, camera: Camera) -> Image:

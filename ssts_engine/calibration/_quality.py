@@ -2,22 +2,22 @@
 
 A calibration's own score does not tell a pose on the tool from one beside it: a pose beside
 the tool, or one that draws the arms too far away and so thinner than they are, inside the
-tool, can score as well as the true pose or better. What tells them apart is evidence the
-search does not optimise, measured along each arm's projected outline (every millimetre of
-centreline, both sides of the tube):
+tool along its highlights, can score as well as the true pose or better. What tells them
+apart is evidence the search does not optimise, measured along each arm's projected outline
+(every millimetre of centreline, both sides of the tube):
 
-- whether the colour changes across the outline on both sides (tool inside, tissue outside):
-  a pose beside the tool has tissue on both sides of at least one outline, one inside the
-  tool has metal on both;
-- whether an image edge runs along both outlines;
-- how much of the drawn arms lies on pixels that show nothing (an image circle's black
-  border, a dark corner), where no evidence can be had;
-- whether the frames agree (the judge's F'1 per frame);
-- whether another pose that draws something else scored nearly as well (ambiguity);
-- whether T* lies at the wall of the search box.
+- the verdict rests on whether the colour (chromaticity) changes across the outline on both
+  sides, instrument inside and tissue outside: a pose beside the tool has tissue on both
+  sides of at least one outline, one inside it has metal on both;
+- and on whether another pose that draws something else scored nearly as well (a rival), and
+  whether enough of the drawn arms lies where the image shows anything to judge at all;
+- the rest is reported for the person reading the contact sheet: edges along both outlines
+  (the highlights of a pose inside the tool have them too), the share of the drawn arms on
+  pixels that show nothing (an image circle's black border, where the true labels of arms
+  entering from beyond it lie too), the judge's F'1 per frame, T* at the search box's wall.
 
 The thresholds of `judge` come from generated surgeries with known truth
-(bench/calibration_verdict.py); docs/calibration.md gives the measurements.
+(bench/calibration_verdict.py); docs/calibration.md and docs/benchmarks.md give them.
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..camera import mask_to_raw, visible_pixels
+from ..field_of_view import dark_pixels
 from ..render.raster import Tube
 from ..surgery import Camera
 from ._maps import _resample
@@ -129,15 +131,8 @@ def _luminance(image_rgb: Image) -> FloatImage:
 
 
 def unseen_pixels(images_rgb: Sequence[Image]) -> NDArray[np.bool_]:
-    """Pixels that show nothing in any of the frames: an image circle's black border, a
-    corner vignetting blacks out. A pixel the arms cross is bright in some frame or the
-    scene behind it is; a border stays black whatever moves, so the brightest value a pixel
-    takes over the frames tells them apart."""
-    blurred = [cv2.GaussianBlur(_luminance(im), (0, 0), _UNSEEN_BLUR_PX) for im in images_rgb]
-    brightest = np.max(np.stack(blurred), axis=0)
-    reference = max(float(np.percentile(brightest, 95)), 1.0)
-    unseen: NDArray[np.bool_] = brightest < max(12.0, 0.06 * reference)
-    return unseen
+    """Pixels that show nothing in any of the frames (see `field_of_view.dark_pixels`)."""
+    return dark_pixels(images_rgb, _UNSEEN_BLUR_PX)
 
 
 def _usable(unseen: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -237,19 +232,26 @@ def ambiguity(problem: Problem, T_cam_robot: Array, trace: Sequence[TraceEntry])
 
 def evidence(
     problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], frame_f1: Sequence[float]
-) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
+) -> tuple[dict[str, float], dict[int, dict[str, float]], dict[str, float]]:
     """The label-free figures of the pose `x` (`labels`: its masks on the raw grid, `frame_f1`
-    its per-frame F'1): whole-calibration checks and per-frame figures."""
+    its per-frame F'1): whole-calibration checks, per-frame figures, and each arm's share of
+    outline with a change of colour on both sides (arms with no outline in view left out)."""
     T = problem.transform(x)
+    visible = visible_pixels(problem.surgery.camera)
     unseen_raw = unseen_pixels([f.image for f in problem.frames])
+    if visible is not None:
+        unseen_raw |= ~visible
     usable = _usable(unseen_pixels(problem.images))  # the probes run on the undistorted grid
+    if problem.view is not None:
+        usable &= problem.view
     frames: dict[int, dict[str, float]] = {}
     sides: list[_Sides] = []
     area = unseen = 0
     for k, f in enumerate(problem.frames):
         s = outline_sides(_FrameImage.of(problem.images[k], usable), problem.tubes[k], problem.camera, T)
         sides.append(s)
-        m = labels[f.index] != 0
+        # The drawn arms before they are kept to the field of view: how much lies beyond it.
+        m = mask_to_raw(problem.render(k, T), problem.lens) != 0
         n, hidden = int(np.count_nonzero(m)), int(np.count_nonzero(m & unseen_raw))
         area, unseen = area + n, unseen + hidden
         seen = max(1, int(s.points.sum()))
@@ -261,6 +263,7 @@ def evidence(
     colour = np.sum([s.colour for s in sides], axis=0)
     edges = np.sum([s.edges for s in sides], axis=0)
     per_arm = colour / np.maximum(points, 1)
+    arms = {arm.name: float(c) for arm, c, n in zip(problem.surgery.arms, per_arm, points, strict=True) if n > 0}
     f1 = np.asarray(frame_f1, dtype=np.float64)
     checks = {
         "colour_both_sides": float(colour.sum()) / max(1, int(points.sum())),
@@ -275,14 +278,16 @@ def evidence(
     rival = ambiguity(problem, T, trace)
     if rival is not None:
         checks["rival_gap"], checks["rival_iou"] = rival
-    return checks, frames
+    return checks, frames, arms
 
 
-def judge(checks: dict[str, float]) -> tuple[Verdict, tuple[str, ...]]:
-    """The verdict and its reasons from the checks (thresholds: docs/calibration.md)."""
+def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tuple[str, ...]]:
+    """The verdict and its reasons from the checks and the arms' colour figures (thresholds:
+    docs/calibration.md)."""
     failed: list[str] = []
     doubtful: list[str] = []
     colour = checks["colour_both_sides"]
+    by_arm = f" (by arm: {', '.join(f'{name} {c:.0%}' for name, c in arms.items())})" if len(arms) > 1 else ""
     if checks["outline_points"] < MIN_OUTLINE_POINTS or checks["unseen_share"] > MAX_UNSEEN_SHARE:
         doubtful.append(
             f"too little of the drawn arms lies where the image shows anything ({checks['unseen_share']:.0%} of "
@@ -291,12 +296,12 @@ def judge(checks: dict[str, float]) -> tuple[Verdict, tuple[str, ...]]:
     elif colour < FAILED_COLOUR:
         failed.append(
             f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
-            "both sides: the arms are drawn beside the instruments, or inside them too thin"
+            f"both sides{by_arm}: the arms are drawn beside the instruments, or inside them too thin"
         )
     elif colour < OK_COLOUR:
         doubtful.append(
             f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
-            "both sides: part of the drawn arms may lie beside the instruments"
+            f"both sides{by_arm}: part of the drawn arms may lie beside the instruments"
         )
     if checks.get("rival_gap", _NO_RIVAL) < RIVAL_GAP:
         doubtful.append(
@@ -318,6 +323,6 @@ def assess_problem(
         frame_f1 = cost.frame_scores(problem.transform(x))
     finally:
         cost.close()
-    checks, frames = evidence(problem, labels, x, trace, frame_f1)
-    verdict, reasons = judge(checks)
+    checks, frames, arms = evidence(problem, labels, x, trace, frame_f1)
+    verdict, reasons = judge(checks, arms)
     return CalibrationQuality(verdict, reasons, checks, frames)

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._parallel import run_jobs
+from ..camera import resized_view
 from ..geometry import camera_correction
 from ..render.raster import Tube
 from ..search import nelder_mead_refine, stochastic_branch_and_bound
@@ -66,6 +67,7 @@ class _CoarseJob:
     global_on_edges: bool
     blur_px: float
     hidden: Array | None
+    view: NDArray[np.bool_] | None
 
 
 @dataclass(frozen=True)
@@ -81,9 +83,10 @@ def _run_coarse(job: _CoarseJob) -> _CoarseResult:
     """Global search on the broad region score, then local searches on the sharper edge score
     from its best distinct poses. Runs in a worker process."""
     blurred = [cv2.GaussianBlur(m, (0, 0), job.blur_px) for m in job.maps] if job.blur_px > 0 else job.maps
-    region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px, hidden_points_robot=job.hidden)
+    region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px, hidden_points_robot=job.hidden,
+                             view=job.view)
     edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px,
-                           hidden_points_robot=job.hidden)
+                           hidden_points_robot=job.hidden, view=job.view)
 
     def pose(x: Array) -> Array:
         return camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess
@@ -134,6 +137,7 @@ class _FineStage:
     def __init__(self, problem: Problem, config: CalibrationConfig):
         self.problem = problem
         self.camera = problem.camera.scaled(config.fine_scale)
+        self.view = resized_view(problem.view, self.camera)
         self.images = [resize_image(im, self.camera) for im in problem.images]
         self.bins = [colour_bins(im) for im in self.images]
         self.ring_px = max(1, round(_RING_FULL_RES_PX * config.fine_scale))
@@ -150,14 +154,14 @@ class _FineStage:
             s = self.problem.render(i, T, self.camera)
             inner = cv2.erode(s, np.ones((3, 3), np.uint8))
             ring = cv2.dilate(s, self.kernel) - s
-            fg.append(inner.astype(bool))
-            bg.append(ring.astype(bool))
+            fg.append(_in_view(inner.astype(bool), self.view))
+            bg.append(_in_view(ring.astype(bool), self.view))
         return colour_model(self.bins, fg, bg)
 
     def score(self, maps: list[NDArray[np.float32]]) -> SampledMapScore:
         edge = self.config.edge_px * self.config.fine_scale
         return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge,
-                               hidden_points_robot=hidden_points(self.problem, self.config))
+                               hidden_points_robot=hidden_points(self.problem, self.config), view=self.view)
 
     def refine(self, x0: Array, score: SampledMapScore, trace: list[TraceEntry], label: str) -> Array:
         """Nelder-Mead on the edge contrast of the round's fine maps."""
@@ -174,16 +178,22 @@ class _FineStage:
         ).x
 
 
+def _in_view(mask: NDArray[np.bool_], view: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
+    return mask if view is None else mask & view
+
+
 def _coarse_round(
     problem: Problem, config: CalibrationConfig, maps: list[NDArray[np.float32]], round_: int,
     trace: list[TraceEntry],
 ) -> tuple[list[Array], int]:
     """One global round on the given coarse maps: candidates (best first) and evaluations."""
     iterations = config.coarse_iterations if config.iterations is None else config.iterations
+    camera = problem.camera.scaled(config.coarse_scale)
+    view = resized_view(problem.view, camera)
     jobs = [
         _CoarseJob(
             maps=maps,
-            camera=problem.camera.scaled(config.coarse_scale),
+            camera=camera,
             tubes=problem.tubes,
             ring_px=_RING_FULL_RES_PX * config.coarse_scale,
             edge_px=config.edge_px * config.coarse_scale,
@@ -198,6 +208,7 @@ def _coarse_round(
             global_on_edges=r % 2 == 1,
             blur_px=config.coarse_blur_px * config.coarse_scale,
             hidden=hidden_points(problem, config),
+            view=view,
         )
         for r in range(max(1, config.restarts))
     ]
@@ -220,6 +231,7 @@ def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
 ) -> tuple[Array, float, float, list[TraceEntry], int]:
     coarse_cam = problem.camera.scaled(config.coarse_scale)
+    coarse_view = resized_view(problem.view, coarse_cam)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
     coarse_bins = [colour_bins(im) for im in coarse_images]
     fine = _FineStage(problem, config)
@@ -231,8 +243,8 @@ def calibrate_robust(
         w = config.motion_weight
         return [((m + w * c) / (1.0 + w)).astype(np.float32) for m, c in zip(maps, moving, strict=True)]
 
-    coarse_maps = with_motion([greyness_map(im) for im in coarse_images], coarse_motion)
-    fine_maps = with_motion([greyness_map(im) for im in fine.images], fine_motion)
+    coarse_maps = with_motion([greyness_map(im, coarse_view) for im in coarse_images], coarse_motion)
+    fine_maps = with_motion([greyness_map(im, fine.view) for im in fine.images], fine_motion)
     # The paper's F'1 is a poor guide over the whole box but separates near-ties among
     # candidates that all lie on or beside the tool: it makes the final choice.
     f1_judge = PaperCost(problem, config.judge_cost, config.workers)
@@ -241,7 +253,7 @@ def calibrate_robust(
     # contrast on the motion maps (near zero for every candidate when nothing moves).
     motion = SampledMapScore(
         [cv2.GaussianBlur(m, (0, 0), config.coarse_blur_px * config.fine_scale) for m in fine_motion],
-        fine.camera, problem.tubes, fine.ring_px,
+        fine.camera, problem.tubes, fine.ring_px, view=fine.view,
     )
 
     hidden = hidden_points(problem, config)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ..field_of_view import FieldOfView
 
 if TYPE_CHECKING:
     from ._quality import CalibrationQuality
@@ -91,7 +93,10 @@ class CalibrationResult:
     it (robust: the judge's GrabCut shortcuts; paper: the configured cost); `f1_prime` the same.
     `labels` are 0/1 masks on the raw frame grid, keyed by 0-based frame index; `x` is T*'s
     correction of the guess about `pivot_cam`. `quality` is the verdict on T* from label-free
-    evidence (`ok`, `doubtful`, `failed`, with reasons and the checks it rests on)."""
+    evidence (`ok`, `doubtful`, `failed`, with reasons and the checks it rests on).
+    `field_of_view` is the camera's, as the calibration used it: the description's, or the
+    one the frames showed (`source` "detected"); None when the whole frame shows the scene.
+    The labels lie inside it; training and segmentation keep to it."""
 
     T_cam_robot: Array
     score: float
@@ -105,3 +110,25 @@ class CalibrationResult:
     elapsed_s: float = 0.0
     evaluations: int = 0
     quality: CalibrationQuality | None = None
+    field_of_view: FieldOfView | None = None
+
+    def to_document(self) -> dict[str, Any]:
+        """calibration.json: T*, the facts beside it, the verdict, the field of view and the
+        search's trace (the labels are written beside it)."""
+        return {
+            "T_cam_robot": self.T_cam_robot.tolist(),
+            "score": float(self.score),
+            "f1_prime": float(self.f1_prime),
+            "method": self.method,
+            "frames": [int(i) for i in self.frames],
+            "pivot_mm": self.pivot_cam.tolist(),
+            "correction": {"rotation_vector_rad": self.x[:3].tolist(), "translation_mm": self.x[3:].tolist()},
+            "elapsed_s": round(float(self.elapsed_s), 3),
+            "evaluations": int(self.evaluations),
+            "quality": self.quality.to_dict() if self.quality is not None else None,
+            "field_of_view": self.field_of_view.to_dict() if self.field_of_view is not None else None,
+            "trace": [
+                {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
+                for t in self.trace
+            ],
+        }

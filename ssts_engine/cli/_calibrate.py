@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -46,30 +46,11 @@ def write_calibration(
 ) -> None:
     """calibration.json and labels/NNNNN.png; with the surgery and frames, overview.png (the contact sheet) too."""
     out.mkdir(parents=True, exist_ok=True)
-    io.write_json(out / "calibration.json", calibration_document(result))
+    io.write_json(out / "calibration.json", result.to_document())
     for index, mask in result.labels.items():
         io.write_mask_png(out / "labels" / io.mask_filename(index), mask)
     if surgery is not None and frames:
         io.write_image(out / OVERVIEW, calibration_overview(surgery, frames, result))
-
-
-def calibration_document(result: CalibrationResult) -> dict[str, Any]:
-    return {
-        "T_cam_robot": result.T_cam_robot.tolist(),
-        "score": result.score,
-        "f1_prime": result.f1_prime,
-        "method": result.method,
-        "frames": list(result.frames),
-        "pivot_mm": result.pivot_cam.tolist(),
-        "correction": {"rotation_vector_rad": result.x[:3].tolist(), "translation_mm": result.x[3:].tolist()},
-        "elapsed_s": round(result.elapsed_s, 3),
-        "evaluations": result.evaluations,
-        "quality": result.quality.to_dict() if result.quality is not None else None,
-        "trace": [
-            {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
-            for t in result.trace
-        ],
-    }
 
 
 @app.command("calibrate")

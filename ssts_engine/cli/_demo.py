@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, get_args
 
 import numpy as np
 import typer
@@ -14,20 +14,31 @@ from numpy.typing import NDArray
 from .. import io
 from ..calibration import CalibrationConfig, Problem
 from ..errors import SstsError
+from ..field_of_view import recorded_view
 from ..geometry import pose_error
 from ..overlay import draw_overlay
 from ..report import html_report, picture_grid
 from ..segmentation import Segmenter, checkpoint_to_bytes
+from ..synth import PresetName
 from ._app import app, console
 from ._calibrate import run_calibration, write_calibration
 from ._inputs import load_calibration_frames
-from ._segment import arm_regions, calibration_facts, load_training_data, run_training, training_config
+from ._segment import (
+    arm_regions,
+    calibration_facts,
+    load_training_data,
+    run_training,
+    training_config,
+)
+
+PRESET_NAMES: tuple[str, ...] = get_args(PresetName)
+_PRESET_LIST = ", ".join(PRESET_NAMES)
 
 
 @app.command("synth")
 def synth_command(
     out: Annotated[Path, typer.Option(help="Output folder")],
-    preset: Annotated[str, typer.Option(help="phantom, colon or invivo")] = "invivo",
+    preset: Annotated[str, typer.Option(help=f"One of {_PRESET_LIST}")] = "invivo",
     seed: Annotated[int, typer.Option()] = 0,
     frame_count: Annotated[int, typer.Option("--frames", help="Number of frames")] = 300,
 ) -> None:
@@ -35,8 +46,8 @@ def synth_command(
     from ..synth import generate, write_synthetic_surgery
     from ..synth import preset as make_preset
 
-    if preset not in ("phantom", "colon", "invivo"):
-        raise SstsError(f"--preset must be phantom, colon or invivo, got '{preset}'")
+    if preset not in PRESET_NAMES:
+        raise SstsError(f"--preset must be one of {_PRESET_LIST}, got '{preset}'")
     started = time.perf_counter()
     spec = make_preset(preset, seed=seed, frame_count=frame_count)  # type: ignore[arg-type]
     write_synthetic_surgery(generate(spec), out)
@@ -54,7 +65,7 @@ def _iou(mask: NDArray[np.uint8], truth: NDArray[np.uint8]) -> float:
 @app.command("demo")
 def demo_command(
     out: Annotated[Path, typer.Option(help="Output folder")] = Path("out/demo"),
-    preset: Annotated[str, typer.Option(help="phantom, colon or invivo")] = "invivo",
+    preset: Annotated[str, typer.Option(help=f"One of {_PRESET_LIST}")] = "invivo",
     seed: Annotated[int, typer.Option()] = 0,
     epochs: Annotated[int | None, typer.Option(help="Override the fast profile's epoch count")] = None,
 ) -> None:
@@ -76,9 +87,12 @@ def demo_command(
     rot, trans = pose_error(result.T_cam_robot, np.array(truth_doc["T_cam_robot"]), result.pivot_cam)
 
     images, masks = load_training_data(video, calib_dir / "labels")
-    trained = run_training(images, masks, training_config("fast", epochs, seed, "auto"))
+    calibration = calibration_facts(calib_dir / "labels")
+    trained = run_training(
+        images, masks, training_config("fast", epochs, seed, "auto"), view=recorded_view(calibration, images[0])
+    )
     model_path = out / "model.ckpt"
-    io.write_checkpoint(model_path, checkpoint_to_bytes(trained, calibration_facts(calib_dir / "labels")))
+    io.write_checkpoint(model_path, checkpoint_to_bytes(trained, calibration))
 
     checkpoint = io.read_checkpoint(model_path)
     keep = arm_regions(checkpoint.calibration, video, surgery_dir / "joints.csv", surgery_dir / "surgery.json", None)

@@ -16,6 +16,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from .. import io
 from ..arms import ArmLabeller
 from ..errors import SstsError
+from ..field_of_view import recorded_view
 from ..frames import parse_frame_selection
 from ..joints import joints_at_frames, require_coverage
 from ..segmentation import (
@@ -55,7 +56,7 @@ def training_config(
 
 def run_training(
     images: list[NDArray[np.uint8]], masks: list[NDArray[np.uint8]], config: TrainingConfig,
-    pretrained: Path | None = None, quiet: bool = False,
+    pretrained: Path | None = None, quiet: bool = False, view: NDArray[np.bool_] | None = None,
 ) -> TrainedModel:
     """Train with a progress bar (epoch, loss); prints the training's notices."""
     weights = io.read_state_dict(pretrained) if pretrained is not None else None
@@ -69,7 +70,7 @@ def run_training(
             held = f", held-out IoU {p.heldout_iou:.3f}" if p.heldout_iou is not None else ""
             bar.update(task, completed=p.epoch, loss=f"loss {p.train_loss:.4f}{held}")
 
-        trained = train(images, masks, config, report, pretrained=weights)
+        trained = train(images, masks, config, report, pretrained=weights, view=view)
     for notice in trained.notices:
         console.print(f"note: {notice}", highlight=False)
     return trained
@@ -82,8 +83,8 @@ def calibration_facts(labels: Path) -> dict[str, Any]:
     if not document.is_file():
         return {"labels": str(labels)}
     doc = json.loads(io.read_text(document))
-    keep = ("T_cam_robot", "score", "f1_prime", "method", "frames")
-    return {"labels": str(labels), **{k: doc[k] for k in keep if k in doc}}
+    keep = ("T_cam_robot", "score", "f1_prime", "method", "frames", "field_of_view")
+    return {"labels": str(labels), **{k: doc[k] for k in keep if doc.get(k) is not None}}
 
 
 def load_training_data(video: Path, labels: Path) -> tuple[list[NDArray[np.uint8]], list[NDArray[np.uint8]]]:
@@ -131,8 +132,9 @@ def train_command(
     """Fine-tune the segmentation network on the calibration's labels; write a checkpoint."""
     config = training_config(profile_name, epochs, seed, device, grabcut_labels)
     images, masks = load_training_data(video, labels)
-    trained = run_training(images, masks, config, pretrained, quiet)
-    io.write_checkpoint(out, checkpoint_to_bytes(trained, calibration_facts(labels)))
+    facts = calibration_facts(labels)
+    trained = run_training(images, masks, config, pretrained, quiet, recorded_view(facts, images[0]))
+    io.write_checkpoint(out, checkpoint_to_bytes(trained, facts))
     h = trained.history
     console.print(
         f"trained on {len(trained.train_frames)} frames ({len(trained.heldout_frames)} held out) in "

@@ -18,6 +18,7 @@ import torch.nn.functional as nnf
 from numpy.typing import NDArray
 
 from ..errors import SstsError
+from ..field_of_view import field_of_view_from_dict
 from ._device import inference_precision, resolve_device
 from ._preprocess import check_frame, images_to_tensor
 from .checkpoint import Checkpoint
@@ -77,6 +78,9 @@ class Segmenter:
         mixed_precision: None: float16 on CUDA, float32 elsewhere; True: bfloat16 too on a CPU
             with AMX (about twice as fast); False: float32 everywhere (`inference_precision`).
 
+    Where the checkpoint's calibration records the camera's field of view, pixels outside
+    it are never tool (probability 0): they show nothing.
+
     Attributes:
         stats: totals over every `segment` call, for throughput.
         precision: the type the network runs in (torch.float16, torch.bfloat16), None for float32.
@@ -101,6 +105,9 @@ class Segmenter:
         self.model = checkpoint.model.to(self.device).eval()
         self.precision = inference_precision(self.device, mixed_precision)
         self.stats = InferenceStats()
+        fov = checkpoint.calibration.get("field_of_view")
+        self.field_of_view = field_of_view_from_dict(fov) if isinstance(fov, dict) else None
+        self._views: dict[tuple[int, int], NDArray[np.bool_]] = {}
 
     def segment(self, frames: Iterable[tuple[int, NDArray[np.uint8]]]) -> Iterator[SegmentedFrame]:
         """Segment (index, RGB uint8 (H, W, 3)) pairs lazily, in order.
@@ -120,6 +127,13 @@ class Segmenter:
             # Results are yielded after the clock stops: the caller's time is not ours.
             yield from results
 
+    def _view(self, width: int, height: int) -> NDArray[np.bool_] | None:
+        if self.field_of_view is None:
+            return None
+        if (width, height) not in self._views:
+            self._views[(width, height)] = self.field_of_view.mask(width, height)
+        return self._views[(width, height)]
+
     def _segment_batch(self, chunk: list[tuple[int, NDArray[np.uint8]]]) -> list[SegmentedFrame]:
         images = []
         for index, image in chunk:
@@ -137,5 +151,8 @@ class Segmenter:
                 h, w = image.shape[:2]
                 full = nnf.interpolate(p[None], size=(h, w), mode="bilinear", align_corners=False)[0, 0]
                 prob = full.clamp(0.0, 1.0).cpu().numpy().astype(np.float32, copy=False)
+                view = self._view(w, h)
+                if view is not None:
+                    prob = np.where(view, prob, np.float32(0.0))
                 out.append(SegmentedFrame(int(index), prob, (prob >= self.threshold).astype(np.uint8)))
         return out

@@ -213,10 +213,16 @@ class TrainedModel:
     notices: tuple[str, ...] = ()
 
 
-def weighted_bce(logits: Tensor, target: Tensor, pos_weight: float) -> Tensor:
-    """Eq. 4 without its L2 term: -mean(delta y log(p) + (1 - y) log(1 - p)), p = sigmoid(logits)."""
+def weighted_bce(logits: Tensor, target: Tensor, pos_weight: float, seen: Tensor | None = None) -> Tensor:
+    """Eq. 4 without its L2 term: -mean(delta y log(p) + (1 - y) log(1 - p)), p = sigmoid(logits);
+    with `seen` (0..1 per pixel), the mean over the pixels in view only."""
     weight = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
-    return nnf.binary_cross_entropy_with_logits(logits, target.to(logits.dtype), pos_weight=weight)
+    if seen is None:
+        return nnf.binary_cross_entropy_with_logits(logits, target.to(logits.dtype), pos_weight=weight)
+    per_pixel = nnf.binary_cross_entropy_with_logits(
+        logits, target.to(logits.dtype), pos_weight=weight, reduction="none"
+    )
+    return (per_pixel * seen).sum() / seen.sum().clamp_min(1.0)
 
 
 def train(
@@ -225,6 +231,7 @@ def train(
     config: TrainingConfig | None = None,
     progress: ProgressCallback | None = None,
     pretrained: Mapping[str, Tensor] | None = None,
+    view: NDArray[np.bool_] | None = None,
 ) -> TrainedModel:
     """Train the FCN on frames and their tool masks.
 
@@ -235,6 +242,8 @@ def train(
         progress: called after each epoch.
         pretrained: a torchvision resnet18 state dict for the encoder; None starts from
             random weights (and says so in `notices`).
+        view: (H, W) True where the frames show the scene (the camera's field of view); the
+            pixels outside take no part in the loss. None: every pixel does.
 
     Raises:
         TrainingDataError: fewer than 2 frames, counts or shapes that disagree, non-binary masks.
@@ -242,6 +251,11 @@ def train(
     """
     config = config if config is not None else TrainingConfig()
     _check_data(images, masks)
+    if view is not None and view.shape != images[0].shape[:2]:
+        raise TrainingDataError(
+            f"the view is {view.shape[1]}x{view.shape[0]} but the frames are "
+            f"{images[0].shape[1]}x{images[0].shape[0]}: give the field of view of the frames' own grid"
+        )
     device = resolve_device(config.device)
     start = time.perf_counter()
     if config.grabcut_labels:
@@ -269,6 +283,10 @@ def train(
 
     x_all = images_to_tensor(images, config.input_size)
     y_all = masks_to_tensor(masks, config.input_size)
+    if view is not None:
+        # The view travels as a second mask channel, through the same crops and flips.
+        view_plane = masks_to_tensor([view.astype(np.uint8)], config.input_size).expand(n, -1, -1, -1)
+        y_all = torch.cat([y_all, view_plane], dim=1)
     x_train, y_train = x_all[list(kept)].to(device), y_all[list(kept)].to(device)
     x_held, y_held = x_all[list(heldout)].to(device), y_all[list(heldout)].to(device)
 
@@ -297,7 +315,7 @@ def train(
             optimiser.zero_grad(set_to_none=True)
             with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=use_amp):
                 logits = model(xb)
-            loss = weighted_bce(logits.float(), yb, config.pos_weight)
+            loss = weighted_bce(logits.float(), yb[:, :1], config.pos_weight, _wholly_seen(yb))
             # Tensor.backward is untyped in torch's stubs; autograd.backward is the same call, typed.
             torch.autograd.backward(scaler.scale(loss))
             scaler.step(optimiser)
@@ -348,17 +366,31 @@ def train(
 
 
 def _evaluate(model: SstsFcn, x: Tensor, y: Tensor, config: TrainingConfig, use_amp: bool) -> tuple[float, float]:
-    """Held-out loss and mean per-frame IoU (an empty prediction of an empty mask counts 1)."""
+    """Held-out loss and mean per-frame IoU (an empty prediction of an empty mask counts 1);
+    `y` may carry the view as its second channel (see `train`)."""
     model.eval()
     with torch.inference_mode(), torch.autocast(device_type=x.device.type, dtype=torch.float16, enabled=use_amp):
         logits = torch.cat([model(x[i : i + 4]) for i in range(0, x.shape[0], 4)]).float()
-        loss = float(weighted_bce(logits, y, config.pos_weight))
+        seen = _wholly_seen(y)
+        target = y[:, :1]
+        loss = float(weighted_bce(logits, target, config.pos_weight, seen))
         predicted = torch.sigmoid(logits) >= config.threshold
-        truth = y >= 0.5
+        truth = target >= 0.5
+        if seen is not None:  # the IoU in view: a network that draws beyond it is not rewarded there
+            predicted &= seen >= 0.5
+            truth &= seen >= 0.5
         inter = (predicted & truth).sum(dim=(1, 2, 3)).double()
         union = (predicted | truth).sum(dim=(1, 2, 3)).double()
         iou = torch.where(union > 0, inter / union.clamp(min=1), torch.ones_like(union))
     return loss, float(iou.mean())
+
+
+def _wholly_seen(y: Tensor) -> Tensor | None:
+    """1 at the pixels whose resampled view is whole (none of their target comes from beyond
+    the view), 0 elsewhere; None when `y` carries no view."""
+    if y.shape[1] < 2:
+        return None
+    return (y[:, 1:] >= 1.0 - 1e-4).to(y.dtype)
 
 
 def _restart_batch_norm_statistics(model: SstsFcn) -> None:

@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
-from .conftest import PipelineRun
+import pytest
+
+from .conftest import LiveServer, PipelineRun
 from .test_cli import Cli
+
+
+@pytest.fixture
+def pipeline_cli(capsys: pytest.CaptureFixture[str], server: LiveServer, pipeline: PipelineRun) -> Cli:
+    return Cli(capsys, server.url, pipeline.token)
 
 
 def test_a_jobs_output_says_its_calibrations_verdict(pipeline_cli: Cli, pipeline: PipelineRun) -> None:

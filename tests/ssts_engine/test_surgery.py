@@ -323,3 +323,49 @@ def test_unit_given_as_a_list_is_a_format_error() -> None:
 def test_infinite_width_is_a_format_error() -> None:
     with pytest.raises(SurgeryFormatError):
         parse_surgery(EXAMPLE.replace('"width": 760', '"width": Infinity'))
+
+
+def test_a_field_of_view_is_part_of_the_camera_and_survives_a_round_trip() -> None:
+    doc = example()
+    doc["camera"]["field_of_view"] = {"shape": "circle", "centre_px": [380.0, 284.0], "radius_px": 300.0}
+    camera = parse_surgery(json.dumps(doc)).camera
+    assert camera.field_of_view is not None and camera.field_of_view.shape == "circle"
+    mask = camera.field_of_view.mask(camera.width, camera.height)
+    assert mask[284, 380] and not mask[0, 0] and not mask[569, 759]
+    again = surgery_from_dict(surgery_to_dict(parse_surgery(json.dumps(doc))))
+    assert again.camera == camera
+    octagon = [[80, 0], [680, 0], [759, 80], [759, 490], [680, 569], [80, 569], [0, 490], [0, 80]]
+    doc["camera"]["field_of_view"] = {"shape": "polygon", "points_px": octagon}
+    polygon = parse_surgery(json.dumps(doc)).camera
+    assert polygon.field_of_view is not None and len(polygon.field_of_view.points_px) == 8
+    assert surgery_from_dict(surgery_to_dict(parse_surgery(json.dumps(doc)))).camera == polygon
+    # A camera of a resized frame carries the field of view, resized.
+    half = polygon.scaled(0.5).field_of_view
+    assert half is not None and half.points_px[1] == (339.75, -0.25)
+
+
+@pytest.mark.parametrize(
+    ("fov", "where", "says"),
+    [
+        ({"shape": "ellipse"}, "camera.field_of_view.shape", "'circle' or 'polygon'"),
+        ({"shape": "circle", "centre_px": [380.0], "radius_px": 300.0}, "camera.field_of_view.centre_px", "[x, y]"),
+        ({"shape": "circle", "centre_px": [380.0, 284.0], "radius_px": 0}, "camera.field_of_view.radius_px",
+         "positive"),
+        ({"shape": "circle", "centre_px": [380.0, 284.0], "radius_px": 300.0, "edge": 2},
+         "camera.field_of_view.edge", "unknown field"),
+        ({"shape": "circle", "centre_px": [5000.0, 284.0], "radius_px": 300.0}, "camera.field_of_view.centre_px[0]",
+         "at most"),
+        ({"shape": "circle", "centre_px": [0.0, 0.0], "radius_px": 20.0}, "camera.field_of_view", "covers 0.1%"),
+        ({"shape": "polygon", "points_px": [[0, 0], [10, 10]]}, "camera.field_of_view.points_px", "3 to 256"),
+        ({"shape": "polygon", "points_px": [[0, 0], [700, 0], "x"]}, "camera.field_of_view.points_px[2]", "[x, y]"),
+        ({"shape": "polygon", "points_px": [[0, 0], [700, 0], [700, "a"]]},
+         "camera.field_of_view.points_px[2][1]", "number"),
+    ],
+)
+def test_a_bad_field_of_view_names_its_field(fov: dict[str, Any], where: str, says: str) -> None:
+    doc = example()
+    doc["camera"]["field_of_view"] = fov
+    with pytest.raises(SurgeryFormatError) as err:
+        parse_surgery(json.dumps(doc))
+    assert err.value.field == where, err.value
+    assert says in str(err.value)

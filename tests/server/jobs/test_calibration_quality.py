@@ -120,7 +120,7 @@ def test_a_pipeline_goes_on_after_a_doubtful_calibration_and_says_so(
     # The engine's own checks run; only their verdict is made doubtful, which a tiny calibration
     # cannot be made to earn.
     reason = "another pose that draws something else scored nearly as well"
-    monkeypatch.setattr(quality_module, "judge", lambda checks: ("doubtful", (reason,)))
+    monkeypatch.setattr(quality_module, "judge", lambda checks, arms: ("doubtful", (reason,)))
     job = run_job(api, uploaded, auth, "pipeline", TINY_PIPELINE)
     assert job["status"] == "succeeded", job
     assert job["result"]["calibration_quality"] == {"verdict": "doubtful", "reasons": [reason]}
@@ -134,3 +134,37 @@ def test_a_pipeline_goes_on_after_a_doubtful_calibration_and_says_so(
     assert element is not None and element.get("verdict") == "doubtful"
     assert element.get("calibration") == job["result"]["calibration_id"]
     assert [r.text for r in element.findall("reason")] == [reason]
+
+
+def test_a_described_field_of_view_bounds_the_labels_and_is_kept(
+    api: TestClient, auth: Headers, description: dict[str, Any], inputs: Any
+) -> None:
+    camera = description["camera"]
+    circle = {"shape": "circle", "centre_px": [camera["width"] / 2, camera["height"] / 2], "radius_px": 200.0}
+    doc = {**description, "camera": {**camera, "field_of_view": circle}}
+    created = api.post("/v1/surgeries", json=doc, headers=auth)
+    assert created.status_code == 201, created.text
+    surgery = created.json()["id"]
+    for kind, body in (("video", inputs.video), ("joints", inputs.joints)):
+        assert api.put(f"/v1/surgeries/{surgery}/{kind}", content=body, headers=auth).status_code == 200
+    job = run_job(api, surgery, auth, "calibrate", CALIBRATE)
+    assert job["status"] == "succeeded", job
+    latest = api.get(f"/v1/surgeries/{surgery}/calibration", headers=auth).json()["latest"]
+    assert latest["field_of_view"] == {**circle, "points_px": None, "source": "given"}
+    ys, xs = np.mgrid[0 : camera["height"], 0 : camera["width"]]
+    outside = (xs - camera["width"] / 2) ** 2 + (ys - camera["height"] / 2) ** 2 > 200.0**2
+    drawn = 0
+    for frame in latest["frames"]:
+        png = api.get(f"/v1/surgeries/{surgery}/calibrations/{latest['id']}/labels/{frame}.png", headers=auth)
+        label = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert not label[outside].any(), frame
+        drawn += int(np.count_nonzero(label))
+    assert drawn > 0
+
+
+def test_a_surgery_without_a_field_of_view_calibrates_on_the_whole_frame(
+    api: TestClient, auth: Headers, uploaded: str
+) -> None:
+    run_job(api, uploaded, auth, "calibrate", CALIBRATE)
+    latest = api.get(f"/v1/surgeries/{uploaded}/calibration", headers=auth).json()["latest"]
+    assert latest["field_of_view"] is None

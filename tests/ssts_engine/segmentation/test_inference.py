@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
@@ -124,3 +125,17 @@ def test_frame_confidence_checks_shapes() -> None:
 
     with pytest.raises(SstsError, match="one shape"):
         frame_confidence(np.zeros((4, 5), np.float32), np.zeros((5, 4), bool))
+
+
+def test_nothing_outside_the_calibrations_field_of_view_is_tool(checkpoint: Checkpoint) -> None:
+    from ssts_engine.field_of_view import FieldOfView
+
+    circle = FieldOfView("circle", centre_px=(22.0, 15.0), radius_px=12.0, source="detected")
+    seen = dataclasses.replace(checkpoint, calibration={"field_of_view": circle.to_dict()})
+    frame = np.full((30, 44, 3), 230, np.uint8)
+    everywhere = next(Segmenter(checkpoint, device="cpu", threshold=1e-6).segment([(0, frame)]))
+    assert everywhere.mask.all()  # at this threshold every pixel is tool ...
+    kept = next(Segmenter(seen, device="cpu", threshold=1e-6).segment([(0, frame)]))
+    inside = circle.mask(44, 30)
+    assert kept.mask[inside].all() and not kept.mask[~inside].any()  # ... but only in view
+    assert not kept.probability[~inside].any()

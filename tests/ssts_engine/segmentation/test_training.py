@@ -297,3 +297,38 @@ def test_training_on_a_synthetic_surgery_segments_unseen_frames() -> None:
         union = np.count_nonzero(result.mask | gt)
         ious.append(np.count_nonzero(result.mask & gt) / union)
     assert min(ious) > 0.7, ious
+
+
+# ----------------------------------------------------------------------------- field of view
+
+
+def test_pixels_outside_the_view_take_no_part_in_the_loss() -> None:
+    images, masks = frames(6)
+    view = np.zeros(masks[0].shape, bool)
+    view[4:36, 6:46] = True  # a frame's border shows nothing
+    # Labels that differ only beyond the view (a mask drawn over black pixels, or none) ...
+    drawn_over = [np.where(view, m, 1).astype(np.uint8) for m in masks]
+    config = dataclasses.replace(TINY, epochs=3, holdout_frames=2)
+
+    def weights(labels: list[np.ndarray], with_view: bool) -> list[torch.Tensor]:
+        trained = train(images, labels, config, view=view if with_view else None)
+        return [p.detach().clone() for p in trained.model.parameters()]
+
+    kept = weights(masks, True)
+    # ... train the same network when the view is given, and another one when it is not.
+    assert all(torch.equal(a, b) for a, b in zip(kept, weights(drawn_over, True), strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(weights(masks, False), weights(drawn_over, False), strict=True))
+
+
+def test_a_view_off_the_frames_grid_is_refused() -> None:
+    images, masks = frames(3)
+    with pytest.raises(TrainingDataError, match="field of view"):
+        train(images, masks, TINY, view=np.ones((10, 10), bool))
+
+
+def test_weighted_bce_in_view_is_the_mean_over_the_seen_pixels() -> None:
+    logits = torch.tensor([[0.0, 2.0], [-1.0, 3.0]]).view(1, 1, 2, 2)
+    target = torch.tensor([[1.0, 0.0], [1.0, 1.0]]).view(1, 1, 2, 2)
+    seen = torch.tensor([[1.0, 1.0], [0.0, 0.0]]).view(1, 1, 2, 2)
+    top = weighted_bce(logits[..., :1, :], target[..., :1, :], 2.0)
+    assert float(weighted_bce(logits, target, 2.0, seen)) == pytest.approx(float(top), rel=1e-6)
