@@ -17,7 +17,6 @@ from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any, Protocol
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 from sqlalchemy import select
@@ -36,14 +35,13 @@ from ssts_engine.field_of_view import recorded_view
 from ssts_engine.frames import default_calibration_frames
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log, require_coverage
 from ssts_engine.segmentation import (
-    CrfConfig,
     Segmenter,
     checkpoint_from_bytes,
     checkpoint_to_bytes,
-    dense_crf,
     frame_confidence,
-    profile,
+    segment_video,
     train,
+    training_config,
 )
 from ssts_engine.surgery import surgery_from_dict
 
@@ -62,8 +60,6 @@ from ..trained_models.models import TrainedModel
 from ..trained_models.repository import ModelRepository
 from .params import CalibrateParams, SegmentParams, TrainParams, frame_indices
 
-# The CRF runs at half resolution, as the CLI's (ssts_engine/cli/_segment.py).
-CRF = CrfConfig(scale=0.5)
 SEGMENT_BATCH = 4
 
 Progress = Callable[[float, str], None]
@@ -169,8 +165,8 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
     )
     created: set[str] = set()
     trace = _put(ctx.storage, json.dumps(result.to_document()).encode(), created)
-    labels = {index: _put(ctx.storage, encode_mask_png(mask), created) for index, mask in result.labels.items()}
-    overview = _put(ctx.storage, encode_image_png(calibration_overview(parsed, frames, result)), created)
+    labels = {index: _put(ctx.storage, io.encode_mask_png(mask), created) for index, mask in result.labels.items()}
+    overview = _put(ctx.storage, io.encode_png(calibration_overview(parsed, frames, result)), created)
     quality = result.quality.to_dict() if result.quality is not None else None
     with ctx.save() as session:
         on_rollback(session, lambda: _delete_unreferenced(ctx.storage, created))
@@ -239,15 +235,12 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         }
         video_key = video.storage_key
     order = sorted(label_keys)
-    masks = [decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
+    masks = [io.decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
     with stored_video(ctx.storage, video_key) as video_path:
         frames = io.read_frames(video_path, order)
-    changes: dict[str, Any] = {"seed": params.seed, "device": ctx.device}
-    if params.epochs is not None:
-        changes["epochs"] = params.epochs
-    if params.grabcut_labels is not None:
-        changes["grabcut_labels"] = params.grabcut_labels
-    config = dataclasses.replace(profile(params.profile), **changes)
+    config = training_config(
+        params.profile, epochs=params.epochs, seed=params.seed, device=ctx.device, grabcut_labels=params.grabcut_labels
+    )
     ctx.progress(0.0, f"training on {len(order)} labelled frames")
     images = [frames[i] for i in order]
     fov = recorded_view(facts, images[0])
@@ -337,17 +330,9 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
     ctx.progress(0.0, f"segmenting {len(wanted)} frames")
     with stored_video(ctx.storage, video_key) as video_path:
         chosen = set(wanted)
-        images: dict[int, NDArray[np.uint8]] = {}
-
-        def stream() -> Iterator[tuple[int, NDArray[np.uint8]]]:
-            for index, image in io.iter_frames(video_path, wanted[0], wanted[-1] + 1):
-                if index in chosen:
-                    if params.crf:
-                        images[index] = image  # the CRF needs the frame again; only a batch is held
-                    yield index, image
-
-        for result in segmenter.segment(stream()):
-            mask = dense_crf(images.pop(result.index), result.probability, CRF) if params.crf else result.mask
+        stream = (f for f in io.iter_frames(video_path, wanted[0], wanted[-1] + 1) if f[0] in chosen)
+        for result in segment_video(segmenter, stream, params.crf):
+            mask = result.mask
             tool = mask != 0
             if arm_joints is not None:
                 labels = labeller.label(
@@ -358,10 +343,10 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 labels = tool.astype(np.uint8)
             score = frame_confidence(result.probability, tool)
             parts = split_labels(labels, len(arm_names))
-            key = _put(ctx.storage, encode_label_png(labels), created)
+            key = _put(ctx.storage, io.encode_png(labels), created)
             masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))
             encoded.append(export_store.encode_frame(
-                result.index, encode_mask_png(tool), parts, score, float(timestamps[result.index]),
+                result.index, io.encode_mask_png(tool), parts, score, float(timestamps[result.index]),
                 [_mean_probability(result.probability, part) for part in parts],
             ))
             ctx.progress(len(masks) / len(wanted), f"segmented {len(masks)}/{len(wanted)} frames")
@@ -396,43 +381,9 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         return segmentation.id
 
 
-def encode_mask_png(mask: NDArray[Any]) -> bytes:
-    """A (H, W) 0/1 (or bool, or 0/255) mask as a 0/255 single-channel PNG."""
-    out = (np.asarray(mask) != 0).astype(np.uint8) * 255
-    ok, png = cv2.imencode(".png", out)
-    if not ok:
-        raise SstsError("PNG encoding of a mask failed")
-    return bytes(png.tobytes())
-
-
-def encode_image_png(image_rgb: NDArray[np.uint8]) -> bytes:
-    """An (H, W, 3) RGB image as a PNG."""
-    ok, png = cv2.imencode(".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise SstsError("PNG encoding of an image failed")
-    return bytes(png.tobytes())
-
-
-def encode_label_png(labels: NDArray[np.uint8]) -> bytes:
-    """A (H, W) label map (0 background, i + 1 arm i) as a single-channel PNG, values as they are."""
-    ok, png = cv2.imencode(".png", np.ascontiguousarray(labels, dtype=np.uint8))
-    if not ok:
-        raise SstsError("PNG encoding of a label map failed")
-    return bytes(png.tobytes())
-
-
 def _mean_probability(probability: NDArray[np.float32], where: NDArray[np.bool_]) -> float:
     """The prediction's score: the mean tool probability over the pixels it claims."""
     return float(probability[where].mean()) if where.any() else 0.0
-
-
-def decode_mask_png(data: bytes) -> NDArray[np.uint8]:
-    """A 0/255 mask PNG as (H, W) uint8 0/1."""
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise SstsError("a stored mask PNG cannot be decoded")
-    mask: NDArray[np.uint8] = (image >= 128).astype(np.uint8)
-    return mask
 
 
 class _ResultRepository(Protocol):

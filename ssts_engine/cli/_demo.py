@@ -26,9 +26,9 @@ from ._inputs import load_calibration_frames
 from ._segment import (
     arm_regions,
     calibration_facts,
+    cli_training_config,
     load_training_data,
     run_training,
-    training_config,
 )
 
 PRESET_NAMES: tuple[str, ...] = get_args(PresetName)
@@ -89,7 +89,7 @@ def demo_command(
     images, masks = load_training_data(video, calib_dir / "labels")
     calibration = calibration_facts(calib_dir / "labels")
     trained = run_training(
-        images, masks, training_config("fast", epochs, seed, "auto"), view=recorded_view(calibration, images[0])
+        images, masks, cli_training_config("fast", epochs, seed, "auto"), view=recorded_view(calibration, images[0])
     )
     model_path = out / "model.ckpt"
     io.write_checkpoint(model_path, checkpoint_to_bytes(trained, calibration))

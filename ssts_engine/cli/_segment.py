@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -21,37 +20,27 @@ from ..frames import parse_frame_selection
 from ..joints import joints_at_frames, require_coverage
 from ..segmentation import (
     PROFILES,
-    CrfConfig,
     Segmenter,
     TrainedModel,
     TrainingConfig,
     TrainingProgress,
     checkpoint_to_bytes,
-    dense_crf,
-    profile,
+    segment_video,
     train,
+    training_config,
 )
 from ._app import app, console
 
-# The CRF runs at half resolution: it keeps its effect at a quarter of the cost (docs/benchmarks.md).
-CLI_CRF = CrfConfig(scale=0.5)
 
-
-def training_config(
+def cli_training_config(
     profile_name: str, epochs: int | None, seed: int, device: str, grabcut_labels: bool | None = None
 ) -> TrainingConfig:
-    """The named profile with the command line's overrides (None keeps the profile's)."""
+    """The named profile with the command line's overrides, its refusals in the options' words."""
     if profile_name not in PROFILES:
         raise SstsError(f"--profile must be one of {', '.join(PROFILES)}, got '{profile_name}'")
     if epochs is not None and epochs < 1:
         raise SstsError(f"--epochs must be at least 1, got {epochs}")
-    base = profile(profile_name)
-    changes: dict[str, Any] = {"seed": seed, "device": device}
-    if epochs is not None:
-        changes["epochs"] = epochs
-    if grabcut_labels is not None:
-        changes["grabcut_labels"] = grabcut_labels
-    return dataclasses.replace(base, **changes)
+    return training_config(profile_name, epochs=epochs, seed=seed, device=device, grabcut_labels=grabcut_labels)
 
 
 def run_training(
@@ -130,7 +119,7 @@ def train_command(
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Fine-tune the segmentation network on the calibration's labels; write a checkpoint."""
-    config = training_config(profile_name, epochs, seed, device, grabcut_labels)
+    config = cli_training_config(profile_name, epochs, seed, device, grabcut_labels)
     images, masks = load_training_data(video, labels)
     facts = calibration_facts(labels)
     trained = run_training(images, masks, config, pretrained, quiet, recorded_view(facts, images[0]))
@@ -218,23 +207,14 @@ def segment_command(
         checkpoint, device=device, batch_size=batch_size, threshold=threshold, mixed_precision=mixed_precision
     )
     stream, total = selected_frames(video, frames)
-    images: dict[int, NDArray[np.uint8]] = {}
-
-    def remembered(source: Iterator[tuple[int, NDArray[np.uint8]]]) -> Iterator[tuple[int, NDArray[np.uint8]]]:
-        # The CRF needs each frame's image again; only the current batch is held.
-        for index, image in source:
-            images[index] = image
-            yield index, image
-
     written = 0
     with Progress(
         TextColumn("segmenting"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
         console=console, disable=quiet,
     ) as bar:
         task = bar.add_task("segmenting", total=total)
-        for result in segmenter.segment(remembered(stream) if crf else stream):
-            mask = dense_crf(images.pop(result.index), result.probability, CLI_CRF) if crf else result.mask
-            io.write_mask_png(out / io.mask_filename(result.index), keep(result.index, mask))
+        for result in segment_video(segmenter, stream, crf):
+            io.write_mask_png(out / io.mask_filename(result.index), keep(result.index, result.mask))
             written += 1
             bar.update(task, completed=written)
     precision = f" in {str(segmenter.precision).removeprefix('torch.')}" if segmenter.precision else ""

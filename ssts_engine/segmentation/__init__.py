@@ -17,9 +17,11 @@ from .training import (
     profile,
     train,
 )
+from .workflows import VIDEO_CRF, segment_video, training_config
 
 __all__ = [
     "PROFILES",
+    "VIDEO_CRF",
     "AugmentConfig",
     "Checkpoint",
     "ConfusionCounts",
@@ -47,5 +49,7 @@ __all__ = [
     "parameter_count",
     "profile",
     "refine_probability",
+    "segment_video",
     "train",
+    "training_config",
 ]

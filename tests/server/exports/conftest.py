@@ -17,10 +17,10 @@ import pytest
 from numpy.typing import NDArray
 
 from server.db.engine import transaction
-from server.jobs.tasks import encode_label_png, encode_mask_png
 from server.runtime import Runtime
 from server.segmentations.models import Segmentation, SegmentationMask
 from server.segmentations.repository import SegmentationRepository
+from ssts_engine.io import encode_mask_png, encode_png
 
 from ..helpers import Inputs
 from ..testclient import TestClient
@@ -69,7 +69,7 @@ def save_segmentation(
             SegmentationMask(
                 frame_index=i,
                 storage_key=runtime.storage.put_bytes(
-                    encode_label_png(np.asarray(m, np.uint8)) if encoding == "arms" else encode_mask_png(m)
+                    encode_png(np.asarray(m, np.uint8)) if encoding == "arms" else encode_mask_png(m)
                 ).key,
                 score=0.5 + i / 100,
             )

@@ -25,10 +25,10 @@ from server.app import create_app
 from server.calibrations.models import Calibration
 from server.config import Settings
 from server.db.engine import transaction
-from server.jobs.tasks import decode_mask_png
 from server.runtime import Runtime
 from server.segmentations.models import Segmentation
 from server.trained_models.models import TrainedModel
+from ssts_engine.io import decode_mask_png
 from ssts_engine.segmentation import checkpoint_from_bytes
 
 from ..helpers import Inputs, api_processes
@@ -204,11 +204,12 @@ def test_the_api_runs_jobs_in_process_by_default(
     assert rows(runtime, Calibration) == 1
 
 
-def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
+def test_serve_with_several_workers_runs_the_jobs_in_the_supervisor(
     auth: Headers, uploaded: str, settings: Settings, runtime: Runtime, tmp_path: Path
 ) -> None:
-    """`ssts serve --processes 2`: two API processes answer on one port; the command's own process
-    migrated the database before they started and is the one queue consumer that runs the jobs."""
+    """`ssts serve --workers 2`: two API processes under uvicorn's supervisor answer on one port;
+    the command's own process migrated the database before they started (they do not migrate)
+    and is the one queue consumer that runs the jobs."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -216,7 +217,7 @@ def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
     env = settings_env(settings.model_copy(update={"worker_in_process": True}))
     with log.open("ab") as out:
         server = subprocess.Popen(
-            [sys.executable, "-m", "server", "serve", "--port", str(port), "--processes", "2"],
+            [sys.executable, "-m", "server", "serve", "--port", str(port), "--workers", "2"],
             env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
         )
     try:
@@ -226,6 +227,10 @@ def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
                 assert server.poll() is None, log.read_text()[-3000:]
                 assert time.monotonic() < deadline, f"not serving after 120 s\n{log.read_text()[-3000:]}"
                 time.sleep(0.2)
+            for pid in api_processes(server.pid):
+                environment = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+                assert b"SSTS_WORKER_IN_PROCESS=false" in environment
+                assert b"SSTS_MIGRATE_ON_STARTUP=false" in environment
             job_id = post_job(api, uploaded, auth, "calibrate", {**CALIBRATE, "frames": "0-2"})
             job = wait_for(api, job_id, auth, log=log)
             assert job["status"] == "succeeded", job
@@ -236,7 +241,7 @@ def test_serve_with_several_processes_runs_the_jobs_in_the_supervisor(
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
-    assert "stopping the API processes" in log.read_text()
+    assert "Stopping parent process" in log.read_text()
 
 
 def _ready(api: httpx.Client) -> bool:

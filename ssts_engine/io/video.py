@@ -1,48 +1,27 @@
-"""The engine's file access: video, frame archives, masks, JSON and the text inputs.
-
-Everything else in the engine takes arrays, text, bytes or open files
-(`frame_archive` reads an archive from a file object). Video goes through PyAV: frame
-indices are 0-based in presentation order, and timestamps come from the container
-(pts * time_base relative to the stream's start), never from an assumed frame rate.
-"""
+"""Video through PyAV: frame indices are 0-based in presentation order, and timestamps come
+from the container (pts * time_base relative to the stream's start), never from an assumed
+frame rate."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO, Literal
+from typing import Any, Literal
 
 import av
 import av.error
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import (
-    CheckpointError,
-    FrameArchiveError,
-    JointLogError,
-    PretrainedWeightsError,
-    SstsError,
-    SurgeryFormatError,
-    VideoError,
-)
-from .frame_archive import SNIFF_BYTES, ArchiveFormat, FrameArchive, FrameArchiveInfo, FrameArchiveLimits, sniff_archive
-from .joints import JointLog, compact_ranges, parse_joint_log
-from .surgery import Surgery, parse_surgery
-
-if TYPE_CHECKING:
-    from .segmentation.checkpoint import Checkpoint
-
-PathLike = str | os.PathLike[str]
-Image = NDArray[np.uint8]
+from ..errors import VideoError
+from ..joints import compact_ranges
+from ._files import Image, PathLike
 
 # Demuxers that read a still image: FFmpeg opens a PNG or JPEG as a one-frame "video".
 _IMAGE_FORMATS = ("image2", "_pipe")
@@ -217,56 +196,6 @@ def write_lossless_video(path: PathLike, frames: Iterable[Image], fps: float | F
     )
 
 
-def frame_archive_format(path: PathLike) -> ArchiveFormat | None:
-    """The file's archive format by its content, not its name: "zip", "tar", "tar.gz", or None."""
-    with _open_binary(path) as f:
-        return sniff_archive(f.read(SNIFF_BYTES), os.fstat(f.fileno()).st_size)
-
-
-def convert_frame_archive(
-    archive: PathLike,
-    video: PathLike,
-    fps: float | Fraction,
-    *,
-    frame_size: tuple[int, int] | None = None,
-    limits: FrameArchiveLimits = FrameArchiveLimits(),
-) -> FrameArchiveInfo:
-    """Make a zip or tar of numbered PNG/JPEG frames a lossless video (`write_lossless_video`).
-
-    The archive is read member by member, never extracted (`ssts_engine.frame_archive`);
-    frames are decoded one at a time. Frame i of the video is the i-th image in order of
-    the number in its name, at i / fps seconds. A gzipped tar is unpacked to an anonymous
-    temporary file beside `video`.
-
-    Args:
-        frame_size: (width, height) every frame must have, checked on each image's header
-            before anything is decoded; None: the first frame's.
-
-    Raises:
-        FrameArchiveError: not an archive, or the archive or a member is at fault (`member`).
-        FrameSizeMismatch: a frame is not `frame_size`.
-        FrameArchiveTooLarge: the archive unpacks past `limits`.
-        VideoError: a bad fps.
-    """
-    if not (isinstance(fps, Fraction) or math.isfinite(fps)) or fps <= 0:
-        raise VideoError(f"fps must be a positive number, got {fps}")
-    target = Path(video)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with _open_binary(archive) as f, ExitStack() as stack:
-        fmt = sniff_archive(f.read(SNIFF_BYTES), os.fstat(f.fileno()).st_size)
-        f.seek(0)
-        if fmt is None:
-            raise FrameArchiveError(f"{archive}: not a zip or tar archive")
-        scratch = stack.enter_context(tempfile.TemporaryFile(dir=target.parent)) if fmt == "tar.gz" else None
-        try:
-            frames = stack.enter_context(FrameArchive(f, fmt, frame_size=frame_size, limits=limits, scratch=scratch))
-            write_lossless_video(target, frames.frames(), fps)
-        except FrameArchiveError as exc:
-            exc.args = (f"{archive}: {exc}",)
-            raise
-        return frames.info
-
-
 def _write_frames(
     path: PathLike,
     frames: Iterable[Image],
@@ -324,178 +253,6 @@ def _write_frames(
             container.close()
         tmp.unlink(missing_ok=True)
         raise
-
-
-def read_text(path: PathLike) -> str:
-    """A UTF-8 text file (a BOM is dropped).
-
-    Raises:
-        SstsError: the file cannot be read or is not UTF-8; the message names the file.
-    """
-    return _read_text(path, SstsError)
-
-
-def load_surgery(path: PathLike) -> Surgery:
-    """Read and parse a surgery description; errors name the file and the field."""
-    text = _read_text(path, lambda msg: SurgeryFormatError("$", msg))
-    try:
-        return parse_surgery(text)
-    except SurgeryFormatError as exc:
-        raise SurgeryFormatError(exc.field, f"{exc.message} (in {path})") from exc
-
-
-def load_joint_log(path: PathLike, surgery: Surgery) -> JointLog:
-    """Read and parse a joint log CSV for `surgery`, a block at a time; errors name the file."""
-    try:
-        with Path(path).open("rb") as f:
-            return parse_joint_log(f, surgery)
-    except OSError as exc:
-        raise JointLogError(f"{path}: cannot read: {exc.strerror}") from exc
-    except JointLogError as exc:
-        raise JointLogError(f"{path}: {exc}") from exc
-
-
-def write_mask_png(path: PathLike, mask: NDArray[Any]) -> None:
-    """Write a (H, W) mask (bool, 0/1 or 0/255) as a 0/255 single-channel PNG, atomically.
-
-    Raises:
-        ValueError: the mask is not 2-D or holds other values.
-    """
-    m = np.asarray(mask)
-    if m.ndim != 2:
-        raise ValueError(f"a mask must have shape (H, W), got {m.shape}")
-    values = np.unique(m)
-    if m.dtype == np.bool_ or set(values.tolist()) <= {0, 1}:
-        out = (m != 0).astype(np.uint8) * 255
-    elif set(values.tolist()) <= {0, 255}:
-        out = m.astype(np.uint8)
-    else:
-        raise ValueError(
-            f"a mask must hold 0/1 or 0/255 values, got {values[:6].tolist()}" + ("..." if values.size > 6 else "")
-        )
-    ok, png = cv2.imencode(".png", out)
-    if not ok:
-        raise SstsError(f"{path}: PNG encoding failed")
-    _write_atomic(path, png.tobytes())
-
-
-def read_mask_png(path: PathLike) -> Image:
-    """A mask PNG as (H, W) uint8 0/1: non-zero is foreground in a 0/1 mask, >= 128 in 0/255.
-
-    A colour PNG counts its alpha channel if it has one (as Label Studio does), otherwise its
-    brightest channel.
-
-    Raises:
-        SstsError: the file is missing or not an image; the message names the file.
-    """
-    data = _read_bytes(path, SstsError)
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise SstsError(f"{path}: not a readable image")
-    if image.ndim == 3:
-        image = image[..., 3] if image.shape[2] == 4 else image.max(axis=2)
-    top = int(image.max()) if image.size else 0
-    threshold = 1 if top <= 1 else (int(np.iinfo(image.dtype).max) + 1) // 2
-    return (image >= threshold).astype(np.uint8)
-
-
-def read_mask_folder(path: PathLike) -> dict[int, Image]:
-    """The masks of a labels folder (`NNNNN.png`, named by 0-based frame index) as 0/1 uint8, by index.
-
-    Raises:
-        SstsError: the folder is missing, holds no mask, or a PNG whose name is not a frame index.
-    """
-    folder = Path(path)
-    if not folder.is_dir():
-        raise SstsError(f"{folder}: no such folder; give the labels folder that `ssts calibrate` wrote (OUT/labels)")
-    masks: dict[int, Image] = {}
-    for file in sorted(folder.glob("*.png")):
-        if not file.stem.isdigit():
-            raise SstsError(f"{file}: mask files are named by their 0-based frame index, e.g. 00042.png")
-        masks[int(file.stem)] = read_mask_png(file)
-    if not masks:
-        raise SstsError(f"{folder}: holds no NNNNN.png mask")
-    return masks
-
-
-def write_image(path: PathLike, image_rgb: Image) -> None:
-    """Write an RGB uint8 (H, W, 3) picture as PNG or JPEG (by the suffix), atomically."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in (".png", ".jpg", ".jpeg"):
-        raise ValueError(f"{path}: pictures are written as .png or .jpg, not {suffix or 'no suffix'}")
-    ok, data = cv2.imencode(suffix, cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise SstsError(f"{path}: {suffix} encoding failed")
-    _write_atomic(path, data.tobytes())
-
-
-def write_text(path: PathLike, text: str) -> None:
-    """Write UTF-8 text atomically."""
-    _write_atomic(path, text.encode("utf-8"))
-
-
-def write_json(path: PathLike, obj: Any) -> None:
-    """Write `obj` as JSON (indent 2, numpy arrays and scalars as lists and numbers), atomically.
-
-    Raises:
-        ValueError: `obj` holds NaN or infinity, which JSON cannot hold.
-        TypeError: `obj` holds a type JSON cannot hold.
-    """
-    text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default) + "\n"
-    _write_atomic(path, text.encode("utf-8"))
-
-
-def read_state_dict(path: PathLike) -> dict[str, Any]:
-    """A torch state dict file (e.g. torchvision's resnet18 .pth) as {key: tensor} on the CPU.
-
-    Loaded with `weights_only=True`: tensors and plain containers only, no pickled code.
-
-    Raises:
-        PretrainedWeightsError: the file is missing, not a torch file, or not a dict of tensors.
-    """
-    import torch  # here, not at the top: the rest of io does not need torch's import time
-
-    if not Path(path).is_file():
-        raise PretrainedWeightsError(f"{path}: no such file")
-    try:
-        state = torch.load(str(path), weights_only=True, map_location="cpu")
-    except Exception as exc:  # torch raises pickle, zip, EOF and runtime errors alike
-        raise PretrainedWeightsError(
-            f"{path}: not a readable torch state dict ({type(exc).__name__}: {exc}); expected a file saved "
-            "with torch.save(model.state_dict(), path), such as torchvision's resnet18 weights"
-        ) from exc
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise PretrainedWeightsError(
-            f"{path}: holds a {type(state).__name__}, not a state dict of tensors; save model.state_dict()"
-        )
-    return {str(k): v for k, v in state.items()}
-
-
-def write_checkpoint(path: PathLike, data: bytes) -> None:
-    """Write segmentation checkpoint bytes (`checkpoint_to_bytes`) atomically."""
-    _write_atomic(path, data)
-
-
-def read_checkpoint(path: PathLike) -> Checkpoint:
-    """Read a segmentation checkpoint; errors name the file.
-
-    Raises:
-        CheckpointError: the file is missing, unreadable or not an SSTS checkpoint.
-    """
-    from .segmentation.checkpoint import checkpoint_from_bytes
-
-    data = _read_bytes(path, CheckpointError)
-    try:
-        return checkpoint_from_bytes(data)
-    except CheckpointError as exc:
-        raise CheckpointError(f"{path}: {exc}") from exc
-
-
-def mask_filename(frame_index: int) -> str:
-    """The file name of a frame's mask: 0-based index on 5 digits, "00042.png"."""
-    if frame_index < 0:
-        raise ValueError(f"frame indices are 0-based, got {frame_index}")
-    return f"{frame_index:05d}.png"
 
 
 @contextmanager
@@ -654,49 +411,3 @@ def _check_h264_frame(image: NDArray[Any], path: PathLike) -> None:
         raise VideoError(
             f"{path}: H.264 yuv420p needs an even width and height, got {w}x{h}; crop or pad the frames by one pixel"
         )
-
-
-def _open_binary(path: PathLike) -> BinaryIO:
-    try:
-        return Path(path).open("rb")
-    except OSError as exc:
-        raise VideoError(f"{path}: cannot read: {exc.strerror}") from exc
-
-
-def _read_bytes(path: PathLike, error: Callable[[str], Exception]) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror}") from exc
-
-
-def _read_text(path: PathLike, error: Callable[[str], Exception]) -> str:
-    data = _read_bytes(path, error)
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from exc
-
-
-def _write_atomic(path: PathLike, data: bytes) -> None:
-    """Write to a temporary file beside `path`, then rename: readers never see half a file."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
