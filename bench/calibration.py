@@ -6,10 +6,11 @@ reads them back as a user's would be, calibrates from the surgery's own guess, a
 label IoU against ground truth at the guess, at T* and at the true T; the pose error of T*;
 the Pearson correlation between the search's score and the label IoU along its trace; the
 wall time; the same for the paper's unaccelerated recipe (full-resolution 5-iteration
-GrabCut F'1, plain branch-and-bound), and the success rate from random guesses. Where the
-optics light only part of the frame, the ground truth is 0 beyond the field of view while the
-labels are not clipped to it: the JSON also gives each IoU with the labels clipped to the
-field of view (`*_in_fov`) and the share of the labels that lies beyond it.
+GrabCut F'1, plain branch-and-bound), the success rate from random guesses and the verdict's
+shares. Where the optics light only part of the frame, the calibration keeps its labels to
+the field of view it finds from the frames; the JSON also gives each IoU with the labels
+clipped to the true field of view (`*_in_fov`), which differs from the plain IoU by what the
+found field of view gets wrong.
 
     .venv/bin/python bench/calibration.py                  # everything (long: ~1.5 h)
     .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0 --paper-full-iterations 0

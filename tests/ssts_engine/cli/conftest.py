@@ -23,6 +23,20 @@ def surgery_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def calibrated(
+    surgery_dir: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """`ssts calibrate` run once on five frames of the surgery: its output folder and the process."""
+    out = tmp_path_factory.mktemp("calibration") / "calib"
+    done = run(
+        "calibrate", "--video", str(surgery_dir / "video.mp4"), "--joints", str(surgery_dir / "joints.csv"),
+        "--surgery", str(surgery_dir / "surgery.json"), "--frames", "0,4,8,12,16", "--iterations", "200",
+        "--out", str(out), "--quiet",
+    )
+    return out, done
+
+
 def one_line_error(done: subprocess.CompletedProcess[str]) -> str:
     assert done.returncode != 0
     lines = [line for line in done.stderr.splitlines() if line.strip()]

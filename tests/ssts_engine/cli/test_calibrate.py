@@ -1,6 +1,7 @@
 """`ssts synth` and `ssts calibrate` as a user runs them."""
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +19,10 @@ def test_synth_writes_what_a_user_uploads(surgery_dir: Path) -> None:
     assert len(list((surgery_dir / "ground_truth").glob("*.png"))) == 40
 
 
-def test_calibrate_writes_calibration_and_labels(surgery_dir: Path, tmp_path: Path) -> None:
-    out = tmp_path / "calib"
-    done = run(
-        "calibrate", "--video", str(surgery_dir / "video.mp4"), "--joints", str(surgery_dir / "joints.csv"),
-        "--surgery", str(surgery_dir / "surgery.json"), "--frames", "0,4,8,12,16", "--iterations", "200",
-        "--out", str(out), "--quiet",
-    )
+def test_calibrate_writes_calibration_and_labels(
+    calibrated: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
+    out, done = calibrated
     assert done.returncode == 0, done.stderr
     doc = json.loads((out / "calibration.json").read_text())
     T = np.array(doc["T_cam_robot"])
@@ -32,6 +30,7 @@ def test_calibrate_writes_calibration_and_labels(surgery_dir: Path, tmp_path: Pa
     assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
     assert doc["frames"] == [0, 4, 8, 12, 16]
     assert isinstance(doc["score"], float) and doc["trace"]
+    assert doc["field_of_view"] is None  # the phantom's frames show the scene everywhere
     names = sorted(p.name for p in (out / "labels").glob("*.png"))
     assert names == ["00000.png", "00004.png", "00008.png", "00012.png", "00016.png"]
     import cv2

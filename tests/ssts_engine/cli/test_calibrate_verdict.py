@@ -2,21 +2,17 @@
 the contact sheet overview.png beside it."""
 
 import json
+import subprocess
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from .conftest import run
 
-
-def test_calibrate_prints_its_verdict_and_writes_the_contact_sheet(surgery_dir: Path, tmp_path: Path) -> None:
-    out = tmp_path / "calib"
-    done = run(
-        "calibrate", "--video", str(surgery_dir / "video.mp4"), "--joints", str(surgery_dir / "joints.csv"),
-        "--surgery", str(surgery_dir / "surgery.json"), "--frames", "0,4,8,12,16", "--iterations", "200",
-        "--out", str(out), "--quiet",
-    )
+def test_calibrate_prints_its_verdict_and_writes_the_contact_sheet(
+    calibrated: tuple[Path, subprocess.CompletedProcess[str]],
+) -> None:
+    out, done = calibrated
     assert done.returncode == 0, done.stderr
     quality = json.loads((out / "calibration.json").read_text())["quality"]
     assert quality["verdict"] in ("ok", "doubtful", "failed")
