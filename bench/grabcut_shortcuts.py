@@ -1,4 +1,4 @@
-"""Does each GrabCut shortcut change the answer? (issue 2, point 6)
+"""Does each GrabCut shortcut change the answer?
 
 On each generated surgery, a fixed set of poses (half drawn over the search box, half near
 the true pose, where the search ends) is scored with the paper's cost (full resolution,

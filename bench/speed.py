@@ -1,4 +1,4 @@
-"""Speed of the whole pipeline on one generated surgery, run alone (issue 3, point 6 targets).
+"""Speed of the whole pipeline on one generated surgery, run alone (targets: docs/benchmarks.md).
 
 Calibrates from the surgery's guess, trains the network on the labels at T* with the fast
 profile, then segments the whole video streamed from disk, and runs the CRF on 30 frames.

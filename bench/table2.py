@@ -1,4 +1,4 @@
-"""The paper's Table II on generated surgeries (issue 3, point 6).
+"""The paper's Table II on generated surgeries.
 
 For each surgery (phantom-like, colon-like, in-vivo-like) it writes the video and joint log,
 reads them back as a user's would be, calibrates on 19 frames of the first 20% (robust

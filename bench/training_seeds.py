@@ -1,4 +1,4 @@
-"""Table II's target ratio over several training seeds (issue 3, point 6).
+"""Table II's target ratio over several training seeds.
 
 `bench/table2.py` trains each network once, from one seed. Training from 19 frames is a
 stochastic process (initial weights, augmentations, batch order), so one run's SSTS / FSL

@@ -1,1 +1,1 @@
-"""The SSTS web service (FastAPI) around the engine; built in issue 4."""
+"""The SSTS web service (FastAPI) around the engine."""
