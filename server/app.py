@@ -17,12 +17,11 @@ from .client_text import refuse_unstorable_json
 from .config import Settings
 from .errors import Problem, install_handlers
 from .exports.endpoints import router as exports_router
-from .exports.lane import ExportLane
 from .health.endpoints import router as health_router
 from .hosts import AllowedHosts
 from .jobs.endpoints import router as jobs_router
 from .labelstudio.endpoints import router as labelstudio_router
-from .limits import UNQUEUED_PATHS, ConcurrencyLimit, RequestBodyLimits, RequestSlots, UploadTurns
+from .limits import UNQUEUED_PATHS, ConcurrencyLimit, RequestBodyLimits, UploadTurns
 from .runtime import Runtime
 from .security import SecurityHeaders
 from .segmentations.endpoints import router as segmentations_router
@@ -82,10 +81,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.upload_turns = UploadTurns(settings.max_uploads_per_token)
     install_handlers(app)
     install_docs(app)
-    # The lane runs ahead of the limit and takes a slot only while it builds an export.
-    slots = RequestSlots(settings.max_concurrent_requests)
-    app.add_middleware(ConcurrencyLimit, slots=slots)
-    app.add_middleware(ExportLane, slots=slots)
+    app.add_middleware(ConcurrencyLimit, max_requests=settings.max_concurrent_requests)
     app.add_middleware(AuthFailureLimit, failures=AuthFailures(settings.auth_failures_max,
                                                                  settings.auth_failures_window_s))
     app.add_middleware(RequestBodyLimits, idle_s=settings.body_idle_timeout_s,
@@ -94,7 +90,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AllowedHosts, allowed_hosts=settings.trusted_hosts, exempt_paths=UNQUEUED_PATHS)
     app.add_middleware(SecurityHeaders)
     if settings.cors_origins:
-        # Outermost, so that every answer carries it, the export lane's and errors included:
+        # Outermost, so that every answer carries it, errors included:
         # labelling tools' editors fetch frames and masks with crossorigin="anonymous".
         app.add_middleware(
             CORSMiddleware,

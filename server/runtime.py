@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from sqlalchemy import Engine
@@ -35,11 +34,6 @@ class Runtime:
     queue: JobQueue
     # name -> check, run by GET /readyz besides the database and storage (the queue's is here).
     readiness_checks: dict[str, ReadinessCheck] = field(default_factory=dict)
-    # Threads of the export lane (server/exports/lane.py), one per request it may have in flight:
-    # a plain executor costs a request less than AnyIO's thread-pool hop, which FastAPI's routes take.
-    export_threads: ThreadPoolExecutor = field(
-        default_factory=lambda: ThreadPoolExecutor(thread_name_prefix="ssts-export"), repr=False
-    )
     _signer: LinkSigner | None = field(default=None, init=False, repr=False)
     _signer_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
@@ -59,14 +53,7 @@ class Runtime:
             storage=storage,
             queue=queue,
             readiness_checks={"queue": queue.check},
-            export_threads=ThreadPoolExecutor(settings.max_concurrent_requests, thread_name_prefix="ssts-export"),
         )
-
-    @property
-    def exports_inline(self) -> bool:
-        """Whether the export lane may answer a cached export in the event loop: its one query
-        then reads a local SQLite file. A networked database keeps it on the lane's threads."""
-        return self.engine.dialect.name == "sqlite"
 
     def link_signer(self) -> LinkSigner:
         """The signer of frame and mask links; its key is read (or made) on first use, not at start-up,
@@ -81,6 +68,5 @@ class Runtime:
         migrate.upgrade(self.settings.database_url)
 
     def close(self) -> None:
-        self.export_threads.shutdown(wait=False, cancel_futures=True)
         self.queue.close()
         self.engine.dispose()

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
-from starlette.concurrency import run_in_threadpool
 from starlette.responses import StreamingResponse
 
 from ..auth.deps import BearerToken, CurrentOrg, FrameReader
@@ -170,7 +169,7 @@ def post_frame_link(
     },
     response_class=Response,
 )
-async def get_masks(
+def get_masks(
     surgery_id: uuid.UUID,
     request: Request,
     token: BearerToken,
@@ -185,12 +184,12 @@ async def get_masks(
         Query(description="labelstudio: image URLs signed (no token needed until they expire) or plain."),
     ] = "signed",
 ) -> Response:
-    # One thread-pool hop for the token check, the lookups and the (cached) body: the export is
-    # what labelling tools fetch many of at once, and each hop costs more than the lookups.
-    # Well-formed requests rarely get here: `ExportLane` answers them through `masks_response`.
+    # A plain `def`: one thread-pool hop for the token check, the lookups and the (cached) body.
+    # The export is what labelling tools fetch many of at once, and each hop costs more than the
+    # lookups: the token is checked here, in the route's one query, not by a dependency of its own.
     gzipped = service.accepts_gzip(", ".join(request.headers.getlist("accept-encoding")))
     query = MasksQuery(token, surgery_id, format, frames, segmentation_id, links, gzipped)
-    return await run_in_threadpool(masks_response, runtime, query, public_base_url(request))
+    return masks_response(runtime, query, public_base_url(request))
 
 
 @dataclass(frozen=True)
@@ -206,20 +205,15 @@ class MasksQuery:
     gzipped: bool  # the client accepts gzip
 
 
-def masks_response(runtime: Runtime, query: MasksQuery, base_url: str, *, build_missing: bool = True) -> Response:
+def masks_response(runtime: Runtime, query: MasksQuery, base_url: str) -> Response:
     """The export (raises the route's ProblemErrors). Its one query reads no ORM object; a
-    process that has not cached the segmentation's encodings loads them once.
-    `build_missing=False`: raise service.NotCached rather than load encodings or render a body
-    (always for `dataset`, which decodes the video: never in the event loop)."""
+    process that has not cached the segmentation's encodings loads them once, and a body once
+    rendered is answered from the cache (`service.render`)."""
     surgery_id, segmentation_id = query.surgery_id, query.segmentation_id
     source = service.export_source(runtime.engine, query.token, surgery_id, segmentation_id)
     fmt = service.check_format(query.format)
     spec = service.FORMATS[fmt]
-    if spec.render is None and not build_missing:
-        raise service.NotCached
-    encodings = service.source_encodings(
-        runtime.sessions, runtime.storage, source, surgery_id, segmentation_id, build_missing=build_missing
-    )
+    encodings = service.source_encodings(runtime.sessions, runtime.storage, source, surgery_id, segmentation_id)
     segmented = list(encodings.frames)
     video = source.video_info
     frame_count = int(video["frame_count"]) if video is not None else max(segmented, default=-1) + 1
@@ -236,7 +230,7 @@ def masks_response(runtime: Runtime, query: MasksQuery, base_url: str, *, build_
             raise video_missing(surgery_id)
         staged = service.write_dataset_file(runtime.sessions, runtime.storage, rendering)
         return StagedFileResponse(staged, media_type=spec.media_type, headers=headers)  # PNGs: no gzip
-    body = service.render(fmt, rendering, gzipped=query.gzipped, build_missing=build_missing)
+    body = service.render(fmt, rendering, gzipped=query.gzipped)
     if query.gzipped:
         headers["Content-Encoding"] = "gzip"
     return Response(body, media_type=spec.media_type, headers=headers)

@@ -23,7 +23,7 @@ import zipfile
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, NoReturn
+from typing import Any
 
 import cv2
 import numpy as np
@@ -143,14 +143,6 @@ CACHE = EncodingCache()
 FRAME_CACHE = EncodingCache(segmentations=0, bodies=256)  # JPEG frames, by (video key, index)
 
 
-class NotCached(Exception):
-    """What an export needs is not in this process's cache, and the caller asked not to build it."""
-
-
-def _not_cached() -> NoReturn:
-    raise NotCached
-
-
 def latest_segmentation(
     session: Session, surgery: surgery_models.Surgery, segmentation_id: uuid.UUID | None
 ) -> Segmentation:
@@ -241,13 +233,10 @@ def export_source(
 def source_encodings(
     sessions: SessionFactory, storage: Storage, source: ExportSource, surgery_id: uuid.UUID,
     segmentation_id: uuid.UUID | None,
-    *,
-    build_missing: bool = True,
 ) -> SegmentationEncodings:
     """The encodings of the source's segmentation (SurgeryNotFound, NoSegmentation or
     SegmentationNotFound as `get_surgery` and `latest_segmentation` raise them). Only a process
-    that has not cached them yet opens a session, to load or encode them; `build_missing=False`
-    raises NotCached instead."""
+    that has not cached them yet opens a session, to load or encode them."""
     if source.surgery_id is None:
         raise surgery_not_found(surgery_id, source.organisation_name)
     if source.segmentation_id is None:
@@ -262,7 +251,7 @@ def source_encodings(
                 raise segmentation_missing(surgery_id, segmentation_id)
             return _stored_or_encode(session, storage, segmentation, surgery.upload("video"))
 
-    return CACHE.encodings(found, build if build_missing else _not_cached)
+    return CACHE.encodings(found, build)
 
 
 def encodings_of(
@@ -370,18 +359,15 @@ def _png(mask255: NDArray[np.uint8]) -> bytes:
     return bytes(png.tobytes())
 
 
-def render(fmt: str, rendering: Rendering, *, gzipped: bool = False, build_missing: bool = True) -> bytes:
+def render(fmt: str, rendering: Rendering, *, gzipped: bool = False) -> bytes:
     """The export body of a format with a `render`; cached per (segmentation, format, frames,
     the video's frame count, and for labelstudio the base URL and links). `links`: sign the
     labelstudio image URLs (their expiry is rounded, so bodies of one hour share a key).
     `gzipped`: the body gzip-compressed, also cached, so a client that accepts gzip costs the
-    server no compression and moves 1.8 (png-zip) to 5 (labelstudio) times fewer bytes.
-    `build_missing=False`: raise NotCached rather than render a body that is not cached."""
+    server no compression and moves 1.8 (png-zip) to 5 (labelstudio) times fewer bytes."""
     r = rendering
     key: tuple[Any, ...] = (r.enc.segmentation_id, fmt, tuple(r.frames), r.frame_count)
     key += (r.base_url, r.links) if fmt == "labelstudio" else ("",)
-    if not build_missing:
-        return CACHE.body((*key, "gzip") if gzipped else key, _not_cached)
     if gzipped:
         return CACHE.body((*key, "gzip"), lambda: gzip.compress(render(fmt, r), compresslevel=6, mtime=0))
     build = FORMATS[fmt].render
