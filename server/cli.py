@@ -9,7 +9,8 @@ server first runs.
 
 from __future__ import annotations
 
-from typing import Annotated
+import os
+from typing import Annotated, Any
 
 import typer
 from pydantic import ValidationError
@@ -137,35 +138,69 @@ def db_upgrade() -> None:
 def serve(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port to listen on.")] = 8000,
-    processes: Annotated[
+    workers: Annotated[
         int,
         typer.Option(
-            "--processes", min=1, max=64,
-            help="API processes sharing the port, about one a core (jobs still run in this one, or in `ssts worker`).",
+            "--workers", min=1, max=64,
+            help="API processes under uvicorn's supervisor, about one a core. Not SSTS_WORKERS (jobs run at "
+            "once): jobs still run once, in this command's own process, or in `ssts worker`.",
         ),
     ] = 1,
 ) -> None:
     """Run the API server with an in-process job worker (SSTS_WORKER_IN_PROCESS=false: the API alone)."""
-    if processes > 1:
-        from .processes import serve_processes
-
-        runtime = _runtime()
-        try:
-            serve_processes(runtime, host, port, processes)
-        finally:
-            runtime.close()
-        return
     import uvicorn
 
-    from .app import create_app
     from .logs import LOG_CONFIG
 
     settings = _settings()
     # Behind a reverse proxy, X-Forwarded-Proto/-For from its address make the links https.
-    uvicorn.run(
-        create_app(settings), host=host, port=port, log_config=LOG_CONFIG, proxy_headers=True,
-        forwarded_allow_ips=settings.forwarded_allow_ips,
-    )
+    options: dict[str, Any] = {
+        "host": host, "port": port, "log_config": LOG_CONFIG, "proxy_headers": True,
+        "forwarded_allow_ips": settings.forwarded_allow_ips,
+    }
+    if workers == 1:
+        from .app import create_app
+
+        uvicorn.run(create_app(settings), **options)
+        return
+    _serve_workers(workers, options)
+
+
+# What each of several API processes is told: this command's own process migrated and runs the jobs.
+API_PROCESS_ENVIRONMENT = {"SSTS_WORKER_IN_PROCESS": "false", "SSTS_MIGRATE_ON_STARTUP": "false"}
+
+
+def _serve_workers(workers: int, options: dict[str, Any]) -> None:
+    """`workers` API processes under uvicorn's supervisor, each building the app from the environment
+    (`create_app()`). What must happen once happens here first: the migrations (processes migrating
+    at once would race over the schema) and the link-signing key file; and the in-process worker
+    runs here, beside the supervisor, so the queue has one consumer however many API processes serve."""
+    import uvicorn
+
+    from .logs import configure_logging
+
+    configure_logging()  # this process's own lines: the worker's, before uvicorn's supervisor starts
+    runtime = _runtime()
+    try:
+        if runtime.settings.url_signing_key is None:
+            runtime.link_signer()  # the key file exists before the API processes read it
+        worker = None
+        if runtime.settings.worker_in_process:
+            from .jobs.worker import InProcessWorker  # the engine (torch): the API processes need none of it
+
+            worker = InProcessWorker(runtime, runtime.settings.workers)
+        os.environ.update(API_PROCESS_ENVIRONMENT)  # inherited by the spawned API processes
+        if worker is not None:
+            worker.start()
+        try:
+            # timeout_worker_healthcheck: an API process still importing on a loaded machine is not hung.
+            uvicorn.run("server.app:create_app", factory=True, workers=workers, timeout_worker_healthcheck=30,
+                        **options)
+        finally:
+            if worker is not None:
+                worker.stop()
+    finally:
+        runtime.close()
 
 
 @app.command("worker")

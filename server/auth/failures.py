@@ -9,7 +9,7 @@ that does not wait stays refused). A valid token is
 never refused: one misconfigured client cannot lock out the others behind the same address (a
 proxy, a NAT). Tokens are 32 random bytes, so this is about scripts that hammer with a revoked
 or mistyped token, not about guessing. The counts are per API process, in memory: with
-`ssts serve --processes N`, an address may fail up to N times the limit before every process
+`ssts serve --workers N`, an address may fail up to N times the limit before every process
 refuses it. The address is the one uvicorn reports: behind a proxy listed in
 SSTS_FORWARDED_ALLOW_IPS, the client's own (X-Forwarded-For).
 """

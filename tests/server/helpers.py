@@ -53,8 +53,8 @@ def stored_files(storage: LocalStorage) -> list[str]:
 
 
 def api_processes(supervisor: int) -> list[int]:
-    """The API processes that `ssts serve --processes N` (pid `supervisor`) spawned, not
-    multiprocessing's resource tracker."""
+    """The API processes that `ssts serve --workers N` (pid `supervisor`: uvicorn's supervisor)
+    spawned, not multiprocessing's resource tracker."""
     children = []
     for task in Path(f"/proc/{supervisor}/task").iterdir():
         for child in (task / "children").read_text().split():

@@ -192,7 +192,7 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
 
 
 def test_an_api_process_without_the_worker_does_not_import_torch(tmp_path: Path) -> None:
-    """The API processes of `ssts serve --processes N` start without the engine's torch, which
+    """The API processes of `ssts serve --workers N` start without the engine's torch, which
     only the job worker needs (it doubles their start-up)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SSTS_")} | {
         "SSTS_DATA_DIR": str(tmp_path), "SSTS_WORKER_IN_PROCESS": "false"}
