@@ -146,7 +146,8 @@ def run(args: argparse.Namespace) -> dict:
                 "correlation": trace_correlation(problem, result.trace, truth, args.trace_samples, rng),
                 "wall_s": result.elapsed_s,
                 "evaluations": result.evaluations,
-                "iterations": config.iterations or (300 if config.method == "paper" else config.coarse_iterations),
+                "iterations": config.iterations
+                or (300 if config.method == "paper" else config.search.coarse_iterations),
                 # Seconds 300 iterations would take at this run's cost per evaluation.
                 "wall_s_at_300": result.elapsed_s / result.evaluations * 601 if config.method == "paper" else None,
             }

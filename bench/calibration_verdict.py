@@ -34,7 +34,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.calibration import PRESETS, mean_iou, random_guess, verdict_shares
 from ssts_engine import io
-from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, Problem, TraceEntry, calibrate
+from ssts_engine.calibration import (
+    CalibrationConfig,
+    CalibrationFrame,
+    Problem,
+    SearchConfig,
+    TraceEntry,
+    calibrate,
+)
 from ssts_engine.calibration._quality import assess_problem
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import camera_correction, correction_between
@@ -90,7 +97,9 @@ def per_frame_iou(labels: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -
 # A search a quarter as long: more of its runs end beside the tool, which the verdict must catch.
 SEARCHES = {
     "default": CalibrationConfig(),
-    "short": CalibrationConfig(coarse_iterations=750, restarts=2, local_starts=4, candidates=4, rounds=1),
+    "short": CalibrationConfig(
+        search=SearchConfig(coarse_iterations=750, restarts=2, local_starts=4, candidates=4, rounds=1)
+    ),
 }
 
 

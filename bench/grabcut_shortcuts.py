@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.calibration import PRESETS, mean_iou
 from ssts_engine import io
-from ssts_engine.calibration import CalibrationConfig, PaperCost, PaperCostConfig, Problem, calibrate
+from ssts_engine.calibration import CalibrationConfig, JudgeConfig, PaperCost, PaperCostConfig, Problem, calibrate
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import correction_between
 from ssts_engine.synth import generate, preset, write_synthetic_surgery
@@ -97,7 +97,7 @@ def judge_comparison(args: argparse.Namespace) -> None:
                     iou = kept_runs[key]["iou"]
                     wall = (f"{kept_wall:.1f}" if kept_wall is not None else "-") + " (kept)"
                 else:
-                    result = calibrate(surgery, frames, CalibrationConfig(seed=seed, judge_cost=judge))
+                    result = calibrate(surgery, frames, CalibrationConfig(seed=seed, judge=JudgeConfig(cost=judge)))
                     iou, wall = mean_iou(result.labels, truth), f"{result.elapsed_s:.1f}"
                     if args.results is not None:
                         kept_runs[key] = {"iou": iou, "wall_s": result.elapsed_s}

@@ -31,15 +31,13 @@ from ..db.base import utcnow
 from ..db.engine import transaction
 from ..errors import ProblemError
 from ..runtime import Runtime
-from . import tasks
+from .kinds import KINDS
 from .models import Job
-from .params import CalibrateParams, PipelineParams, SegmentParams, TrainParams, parse_params
+from .phases import PhaseContext
 from .repository import JobRepository
 
 log = logging.getLogger("ssts.jobs")
 
-PHASES = {"calibrate": ("calibrate",), "train": ("train",), "segment": ("segment",),
-          "pipeline": ("calibrate", "train", "segment")}
 ERROR_CHARS = 2000
 # An absolute file path (two levels at least) as the engine writes it into a message: the
 # server's own layout, which means nothing to the client (API paths, /v1/..., are kept).
@@ -67,7 +65,7 @@ class _Run:
         self.runtime = runtime
         self.job_id = job.id
         self.me = me
-        self.phases = PHASES[job.kind]
+        self.phases = tuple(phase.name for phase in KINDS[job.kind].phases)
         self.phase_index = 0
         self.result: dict[str, Any] = dict(job.result or {})
         settings = runtime.settings
@@ -144,9 +142,9 @@ class _Run:
                 raise LostJob(f"job {self.job_id} was given to another worker")
             yield session
 
-    def context(self, surgery_id: uuid.UUID) -> tasks.PhaseContext:
+    def context(self, surgery_id: uuid.UUID) -> PhaseContext:
         settings = self.runtime.settings
-        return tasks.PhaseContext(
+        return PhaseContext(
             job_id=self.job_id,
             surgery_id=surgery_id,
             storage=self.runtime.storage,
@@ -190,29 +188,12 @@ def execute(runtime: Runtime, job_id: uuid.UUID) -> None:
 
 
 def _run_phases(run: _Run, job: Job) -> None:
-    params = parse_params(job.kind, job.params)
+    kind = KINDS[job.kind]
+    params = kind.parse(job.params)
     ctx = run.context(job.surgery_id)
-    for index, phase in enumerate(run.phases):
+    for index, phase in enumerate(kind.phases):
         run.begin_phase(index)
-        if phase == "calibrate":
-            p_cal = params.calibrate if isinstance(params, PipelineParams) else params
-            assert isinstance(p_cal, CalibrateParams)
-            saved = tasks.run_calibrate(ctx, p_cal)
-            run.result["calibration_id"] = str(saved.id)
-            if saved.quality is not None:
-                run.result["calibration_quality"] = {k: saved.quality[k] for k in ("verdict", "reasons")}
-            if isinstance(params, PipelineParams) and params.on_failed_calibration == "stop":
-                tasks.check_calibration_for_training(job.surgery_id, saved)
-        elif phase == "train":
-            p_train = params.train if isinstance(params, PipelineParams) else params
-            assert isinstance(p_train, TrainParams)
-            calibration = p_train.calibration_id or uuid.UUID(run.result["calibration_id"])
-            run.result["model_id"] = str(tasks.run_train(ctx, p_train, calibration))
-        else:
-            p_seg = params.segment if isinstance(params, PipelineParams) else params
-            assert isinstance(p_seg, SegmentParams)
-            model = p_seg.model_id or uuid.UUID(run.result["model_id"])
-            run.result["segmentation_id"] = str(tasks.run_segment(ctx, p_seg, model))
+        phase.run(ctx, params, run.result)
 
 
 def _finish(runtime: Runtime, job: Job, me: str, status: str, **values: Any) -> None:

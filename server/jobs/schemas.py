@@ -8,8 +8,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field, PlainValidator
 
+from .kinds import AnyParams, KindName
 from .models import Job
-from .params import AnyParams, JobKind
 
 
 def _json_object(value: object) -> dict[str, Any]:
@@ -19,7 +19,7 @@ def _json_object(value: object) -> dict[str, Any]:
 
 
 class JobCreate(BaseModel):
-    kind: JobKind = Field(description="calibrate, train, segment, or pipeline (the three in order).")
+    kind: KindName = Field(description="calibrate, train, segment, or pipeline (the three in order).")
     # Validated against `kind` by the service, which names each bad field; the schema shows each kind's params.
     params: Annotated[dict[str, Any], PlainValidator(_json_object, json_schema_input_type=AnyParams)] = Field(
         default_factory=dict, description="The kind's params (docs/api.md)."
@@ -38,7 +38,7 @@ class JobError(BaseModel):
 class JobOut(BaseModel):
     id: uuid.UUID
     surgery_id: uuid.UUID
-    kind: JobKind
+    kind: KindName
     params: dict[str, Any] = Field(description="The params as validated, with defaults filled in.")
     status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     progress: float = Field(description="0 to 1.")

@@ -318,7 +318,7 @@ def assess_problem(
     problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], config: CalibrationConfig
 ) -> CalibrationQuality:
     """The verdict on the pose `x` of the problem (`labels`: its masks on the raw grid)."""
-    cost = PaperCost(problem, config.judge_cost, config.workers)
+    cost = PaperCost(problem, config.judge.cost, config.workers)
     try:
         frame_f1 = cost.frame_scores(problem.transform(x))
     finally:

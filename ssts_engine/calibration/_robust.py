@@ -126,7 +126,7 @@ def _distinct_best(x: Array, score: Array, count: int, lower: Array, upper: Arra
 
 def hidden_points(problem: Problem, config: CalibrationConfig) -> Array | None:
     """The arms' channel exits (robot frame) when they sit beside the lens, out of view."""
-    if not config.channels_beside_lens:
+    if not config.search.channels_beside_lens:
         return None
     return np.array([arm.T_robot_arm[:3, 3] for arm in problem.surgery.arms])
 
@@ -136,11 +136,11 @@ class _FineStage:
 
     def __init__(self, problem: Problem, config: CalibrationConfig):
         self.problem = problem
-        self.camera = problem.camera.scaled(config.fine_scale)
+        self.camera = problem.camera.scaled(config.maps.fine_scale)
         self.view = resized_view(problem.view, self.camera)
         self.images = [resize_image(im, self.camera) for im in problem.images]
         self.bins = [colour_bins(im) for im in self.images]
-        self.ring_px = max(1, round(_RING_FULL_RES_PX * config.fine_scale))
+        self.ring_px = max(1, round(_RING_FULL_RES_PX * config.maps.fine_scale))
         k = 2 * self.ring_px + 1
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         self.config = config
@@ -159,7 +159,7 @@ class _FineStage:
         return colour_model(self.bins, fg, bg)
 
     def score(self, maps: list[NDArray[np.float32]]) -> SampledMapScore:
-        edge = self.config.edge_px * self.config.fine_scale
+        edge = self.config.maps.edge_px * self.config.maps.fine_scale
         return SampledMapScore(maps, self.camera, self.problem.tubes, self.ring_px, edge_px=edge,
                                hidden_points_robot=hidden_points(self.problem, self.config), view=self.view)
 
@@ -187,30 +187,30 @@ def _coarse_round(
     trace: list[TraceEntry],
 ) -> tuple[list[Array], int]:
     """One global round on the given coarse maps: candidates (best first) and evaluations."""
-    iterations = config.coarse_iterations if config.iterations is None else config.iterations
-    camera = problem.camera.scaled(config.coarse_scale)
+    iterations = config.search.coarse_iterations if config.iterations is None else config.iterations
+    camera = problem.camera.scaled(config.maps.coarse_scale)
     view = resized_view(problem.view, camera)
     jobs = [
         _CoarseJob(
             maps=maps,
             camera=camera,
             tubes=problem.tubes,
-            ring_px=_RING_FULL_RES_PX * config.coarse_scale,
-            edge_px=config.edge_px * config.coarse_scale,
+            ring_px=_RING_FULL_RES_PX * config.maps.coarse_scale,
+            edge_px=config.maps.edge_px * config.maps.coarse_scale,
             T_guess=problem.T_guess,
             pivot=problem.pivot,
             lower=problem.lower,
             upper=problem.upper,
             iterations=iterations,
             seed=(config.seed * 100 + round_) * 100 + r,
-            local_starts=config.local_starts,
-            local_evaluations=config.local_evaluations,
+            local_starts=config.search.local_starts,
+            local_evaluations=config.search.local_evaluations,
             global_on_edges=r % 2 == 1,
-            blur_px=config.coarse_blur_px * config.coarse_scale,
+            blur_px=config.maps.coarse_blur_px * config.maps.coarse_scale,
             hidden=hidden_points(problem, config),
             view=view,
         )
-        for r in range(max(1, config.restarts))
+        for r in range(max(1, config.search.restarts))
     ]
     coarse = run_jobs(_run_coarse, jobs, config.workers)
     for r, c in enumerate(coarse):
@@ -223,14 +223,15 @@ def _coarse_round(
             trace.append(TraceEntry(f"round{round_}-local-{r}", k, tuple(x), s, max(c.local_score)))
     local_x = np.array([x for c in coarse for x in c.local_x])
     local_s = np.array([s for c in coarse for s in c.local_score])
-    evaluations = sum(len(c.score) for c in coarse) + len(jobs) * config.local_starts * config.local_evaluations
-    return _distinct_best(local_x, local_s, config.candidates, problem.lower, problem.upper), evaluations
+    local = len(jobs) * config.search.local_starts * config.search.local_evaluations
+    evaluations = sum(len(c.score) for c in coarse) + local
+    return _distinct_best(local_x, local_s, config.search.candidates, problem.lower, problem.upper), evaluations
 
 
 def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
 ) -> tuple[Array, float, float, list[TraceEntry], int]:
-    coarse_cam = problem.camera.scaled(config.coarse_scale)
+    coarse_cam = problem.camera.scaled(config.maps.coarse_scale)
     coarse_view = resized_view(problem.view, coarse_cam)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
     coarse_bins = [colour_bins(im) for im in coarse_images]
@@ -240,19 +241,19 @@ def calibrate_robust(
     fine_motion = motion_maps(fine.images)
 
     def with_motion(maps: list[NDArray[np.float32]], moving: list[NDArray[np.float32]]) -> list[NDArray[np.float32]]:
-        w = config.motion_weight
+        w = config.maps.motion_weight
         return [((m + w * c) / (1.0 + w)).astype(np.float32) for m, c in zip(maps, moving, strict=True)]
 
     coarse_maps = with_motion([greyness_map(im, coarse_view) for im in coarse_images], coarse_motion)
     fine_maps = with_motion([greyness_map(im, fine.view) for im in fine.images], fine_motion)
     # The paper's F'1 is a poor guide over the whole box but separates near-ties among
     # candidates that all lie on or beside the tool: it makes the final choice.
-    f1_judge = PaperCost(problem, config.judge_cost, config.workers)
+    f1_judge = PaperCost(problem, config.judge.cost, config.workers)
     # F'1 alone can prefer a static grey structure that the projection happens to follow;
     # what the arms do that no structure does is move, so the judge adds the region
     # contrast on the motion maps (near zero for every candidate when nothing moves).
     motion = SampledMapScore(
-        [cv2.GaussianBlur(m, (0, 0), config.coarse_blur_px * config.fine_scale) for m in fine_motion],
+        [cv2.GaussianBlur(m, (0, 0), config.maps.coarse_blur_px * config.maps.fine_scale) for m in fine_motion],
         fine.camera, problem.tubes, fine.ring_px, view=fine.view,
     )
 
@@ -260,7 +261,7 @@ def calibrate_robust(
 
     def judge(x: Array) -> tuple[float, float]:
         f1 = f1_judge(x)
-        value = f1 + config.motion_weight * motion(problem.transform(x))
+        value = f1 + config.maps.motion_weight * motion(problem.transform(x))
         if hidden is not None and shows_any(problem.transform(x), hidden, problem.camera):
             value -= 10.0  # rejected, but still ordered should every candidate be
         return value, f1
@@ -269,7 +270,7 @@ def calibrate_robust(
     evaluations = 0
     best_x, best_value, best_f1 = np.zeros(6), -np.inf, 0.0
     carried: list[Array] = []  # the previous round's best judged poses
-    rounds = max(1, config.rounds)
+    rounds = max(1, config.search.rounds)
     try:
         for round_ in range(rounds):
             if progress is not None:
@@ -286,7 +287,7 @@ def calibrate_robust(
             # GrabCut is costly: it judges only the best few by the maps' own score, and the
             # previous round's best poses refined on this round's sharper maps: a pose that
             # only partly covers the tool gets there once the colour model is known.
-            new_poses = sorted(refined[: len(candidates)], key=lambda r: -r[0])[: config.judged]
+            new_poses = sorted(refined[: len(candidates)], key=lambda r: -r[0])[: config.judge.judged]
             judged = []
             for _, k, x in new_poses + refined[len(candidates):]:
                 value, f1 = judge(x)
@@ -294,7 +295,7 @@ def calibrate_robust(
                 trace.append(TraceEntry(f"round{round_}-judge", k, tuple(x), value, max(value, best_value)))
                 if value > best_value:
                     best_x, best_value, best_f1 = x, value, f1
-            carried = [x for _, x in sorted(judged, key=lambda j: -j[0])[: config.carried]]
+            carried = [x for _, x in sorted(judged, key=lambda j: -j[0])[: config.search.carried]]
             # The next round searches the likelihood of the colour model of the best pose so
             # far: once a pose overlaps the tool, its colours make a cleaner map than greyness.
             llr = fine.colour_model_at(best_x)

@@ -28,40 +28,73 @@ class PaperCostConfig:
 
 
 @dataclass(frozen=True)
+class MapsConfig:
+    """The robust method's label-free maps and the probes that score a pose on them.
+
+    The coarse search runs on frames reduced to `coarse_scale`, the refinement to
+    `fine_scale`; the region score reads maps blurred by `coarse_blur_px`, the edge score
+    probes `edge_px` inside and outside each projected edge. Every map is averaged with the
+    motion map (tool-like and moving) at `motion_weight`, and the judge adds the motion
+    contrast at the same weight. Lengths in `*_px` are full-resolution pixels."""
+
+    coarse_scale: float = 0.25
+    fine_scale: float = 0.5
+    edge_px: float = 6.0
+    coarse_blur_px: float = 8.0
+    motion_weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """The robust method's staged search, per round (`rounds`): `restarts` global
+    branch-and-bound searches of `coarse_iterations` each, `local_starts` Nelder-Mead searches
+    of `local_evaluations` from each one's best distinct poses, the `candidates` best distinct
+    of those refined at the fine scale, and the previous round's
+    `carried` best judged poses refined again. `channels_beside_lens`: the arms' bases
+    (`base_pose`, the instrument channel exits) sit beside the lens, out of view, so poses
+    that show one are rejected; switch it off for robots whose tool entry can be in the image."""
+
+    coarse_iterations: int = 3000
+    restarts: int = 4
+    local_starts: int = 8
+    local_evaluations: int = 150
+    candidates: int = 8
+    rounds: int = 2
+    carried: int = 2
+    channels_beside_lens: bool = True
+
+
+@dataclass(frozen=True)
+class JudgeConfig:
+    """The robust method's final choice: the `judged` best refined poses of each round, scored
+    by the paper's F'1 with GrabCut shortcuts (`cost`: half resolution, cropped, 3 iterations;
+    measured against the paper's full cost in bench/grabcut_shortcuts.py --judge) plus the
+    motion contrast."""
+
+    judged: int = 3
+    cost: PaperCostConfig = PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3)
+
+
+@dataclass(frozen=True)
 class CalibrationConfig:
     """How to calibrate. `method="paper"` is the published recipe (GrabCut F'1 maximised by a
-    stochastic branch-and-bound); `"robust"` (the default) is the staged search described in
-    docs/calibration.md. `iterations` is the branch-and-bound's: None takes the method's
-    default (paper: 300; robust: `coarse_iterations` per restart). Lengths in `*_px` are
-    full-resolution pixels. `channels_beside_lens` (robust): the arms' bases (`base_pose`,
-    the instrument channel exits) sit beside the lens, out of view, so poses that show
-    one are rejected; switch it off for robots whose tool entry can be in the image."""
+    stochastic branch-and-bound, `paper_cost`); `"robust"` (the default) is the staged search
+    described in docs/calibration.md, configured by `maps`, `search` and `judge`.
+    `iterations` is the branch-and-bound's: None takes the method's default (paper: 300;
+    robust: `search.coarse_iterations` per restart). `refine`: the local refinement after the
+    global search, of `refine_evaluations` at most. `workers`: processes (robust) or threads
+    (paper's GrabCut) to use."""
 
     method: Method = "robust"
     iterations: int | None = None
     seed: int = 0
     refine: bool = True
+    refine_evaluations: int = 250
     workers: int = 2
     paper_cost: PaperCostConfig = PaperCostConfig()
-    # Robust method.
-    coarse_iterations: int = 3000
-    coarse_scale: float = 0.25
-    fine_scale: float = 0.5
-    restarts: int = 4
-    candidates: int = 8
-    refine_evaluations: int = 250
-    edge_px: float = 6.0
-    rounds: int = 2
-    judged: int = 3
-    carried: int = 2
-    motion_weight: float = 1.0
-    channels_beside_lens: bool = True
-    # The F'1 judge's GrabCut shortcuts (half resolution, cropped, 3 iterations); measured
-    # against the paper's full cost in bench/grabcut_shortcuts.py --judge.
-    judge_cost: PaperCostConfig = PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3)
-    coarse_blur_px: float = 8.0
-    local_starts: int = 8
-    local_evaluations: int = 150
+    maps: MapsConfig = MapsConfig()
+    search: SearchConfig = SearchConfig()
+    judge: JudgeConfig = JudgeConfig()
 
 
 @dataclass(frozen=True)

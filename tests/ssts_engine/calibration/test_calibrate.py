@@ -5,7 +5,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, PaperCostConfig, Problem, calibrate
+from ssts_engine.calibration import (
+    CalibrationConfig,
+    CalibrationFrame,
+    PaperCostConfig,
+    Problem,
+    SearchConfig,
+    calibrate,
+)
 from ssts_engine.camera import mask_to_raw
 from ssts_engine.errors import SstsError
 from ssts_engine.geometry import make_transform, pose_error
@@ -13,8 +20,12 @@ from ssts_engine.geometry import make_transform, pose_error
 from .conftest import Case, mean_iou
 
 QUICK = CalibrationConfig(
-    coarse_iterations=200, restarts=2, local_starts=2, local_evaluations=60, candidates=2,
-    refine_evaluations=60, rounds=1, workers=1,
+    workers=1,
+    search=SearchConfig(
+        coarse_iterations=200, restarts=2, local_starts=2, local_evaluations=60, candidates=2,
+        rounds=1,
+    ),
+    refine_evaluations=60,
 )
 
 

@@ -50,12 +50,13 @@ def test_the_field_of_view_is_found_and_the_labels_keep_to_it(optics_case: Case)
 def test_a_nearer_thicker_pose_does_not_beat_the_truth(optics_case: Case) -> None:
     problem = Problem(optics_case.synth.surgery, optics_case.frames)
     config = CalibrationConfig()
-    camera = problem.camera.scaled(config.fine_scale)
+    camera = problem.camera.scaled(config.maps.fine_scale)
     view = resized_view(problem.view, camera)
     maps = [greyness_map(resize_image(im, camera), view) for im in problem.images]
-    edge = SampledMapScore(maps, camera, problem.tubes, 8, edge_px=config.edge_px * config.fine_scale, view=view)
+    edge_px = config.maps.edge_px * config.maps.fine_scale
+    edge = SampledMapScore(maps, camera, problem.tubes, 8, edge_px=edge_px, view=view)
     region = SampledMapScore(maps, camera, problem.tubes, 8, view=view)
-    judge = PaperCost(problem, config.judge_cost, 2)
+    judge = PaperCost(problem, config.judge.cost, 2)
     try:
         true_T = optics_case.synth.T_cam_robot_true
         at_truth = (edge(true_T), region(true_T), float(np.mean(judge.frame_scores(true_T))))

@@ -7,6 +7,7 @@ from ssts_engine.calibration import (
     CalibrationConfig,
     CalibrationQuality,
     Problem,
+    SearchConfig,
     TraceEntry,
     assess_calibration,
     calibrate,
@@ -82,8 +83,12 @@ def test_a_rival_pose_that_draws_something_else_is_found(dark_case: Case) -> Non
 
 def test_calibrate_returns_its_verdict_and_the_same_every_time(dark_case: Case) -> None:
     quick = CalibrationConfig(
-        coarse_iterations=100, restarts=2, local_starts=2, local_evaluations=40, candidates=2,
-        refine_evaluations=40, rounds=1, workers=1,
+        workers=1,
+        search=SearchConfig(
+            coarse_iterations=100, restarts=2, local_starts=2, local_evaluations=40, candidates=2,
+            rounds=1,
+        ),
+        refine_evaluations=40,
     )
     frames = dark_case.frames[:3]
     a = calibrate(dark_case.synth.surgery, frames, quick)

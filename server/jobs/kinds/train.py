@@ -1,0 +1,136 @@
+"""`train`: the segmentation network fine-tuned on a calibration's labels."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any, Literal
+
+from pydantic import Field, StrictInt
+from sqlalchemy.orm import Session
+
+from ssts_engine import io
+from ssts_engine.field_of_view import recorded_view
+from ssts_engine.segmentation import checkpoint_to_bytes, train, training_config
+
+from ...calibrations.repository import CalibrationRepository
+from ...surgeries.models import Surgery
+from ...trained_models.models import TrainedModel
+from ...trained_models.repository import ModelRepository
+from ..errors import CalibrationNotFound, JobInputMissing
+from ..params import SEED_LIMIT, JobParams
+from ..phases import InputGone, PhaseContext, put, saving, stored_video, surgery_inputs
+from .base import JobKind, Phase, require_uploads
+
+
+class TrainParams(JobParams):
+    profile: Literal["fast", "paper"] = "fast"
+    epochs: StrictInt | None = Field(default=None, ge=1, le=100_000, description="Override the profile's epoch count.")
+    grabcut_labels: bool | None = Field(
+        default=None,
+        description="Refine the calibration's labels with GrabCut (seeded by each label) before training; "
+        "default: the profile's (fast: on, paper: off).",
+    )
+    seed: StrictInt = Field(default=0, ge=0, lt=SEED_LIMIT)
+    calibration_id: uuid.UUID | None = Field(
+        default=None, description="The calibration whose labels to train on; default: the latest."
+    )
+
+
+def check(session: Session, surgery: Surgery, params: TrainParams) -> None:
+    """The calibration to train on: the one named, or the surgery's latest."""
+    require_uploads(surgery, joints=False)
+    calibrations = CalibrationRepository(session)
+    if params.calibration_id is not None:
+        if calibrations.get(surgery.id, params.calibration_id) is None:
+            raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {params.calibration_id}")
+        return
+    latest = calibrations.latest(surgery.id)
+    if latest is None:
+        raise JobInputMissing(
+            "training needs a calibration's labels and the surgery has none: run a calibrate job first "
+            f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'calibrate')"
+        )
+    params.calibration_id = latest.id
+
+
+def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> uuid.UUID:
+    with ctx.read() as session:
+        _, video, _ = surgery_inputs(session, ctx.surgery_id)
+        calibration = CalibrationRepository(session).get(ctx.surgery_id, calibration_id)
+        if video is None:
+            raise InputGone("the surgery's video was removed: upload it, then train again")
+        if calibration is None:
+            raise InputGone(f"calibration {calibration_id} is gone: run a calibrate job, then train again")
+        label_keys = {label.frame_index: label.storage_key for label in calibration.labels}
+        facts = {
+            "calibration_id": str(calibration.id),
+            "version": calibration.version,
+            "T_cam_robot": calibration.T_cam_robot,
+            "score": calibration.score,
+            "method": calibration.method,
+            "frames": calibration.frames,
+            **({"field_of_view": calibration.field_of_view} if calibration.field_of_view is not None else {}),
+        }
+        video_key = video.storage_key
+    order = sorted(label_keys)
+    masks = [io.decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
+    with stored_video(ctx.storage, video_key) as video_path:
+        frames = io.read_frames(video_path, order)
+    config = training_config(
+        params.profile, epochs=params.epochs, seed=params.seed, device=ctx.device, grabcut_labels=params.grabcut_labels
+    )
+    ctx.progress(0.0, f"training on {len(order)} labelled frames")
+    images = [frames[i] for i in order]
+    fov = recorded_view(facts, images[0])
+    trained = train(
+        images,
+        masks,
+        config,
+        lambda p: ctx.progress(
+            p.epoch / p.total_epochs, f"epoch {p.epoch}/{p.total_epochs}, loss {p.train_loss:.4f}"
+        ),
+        view=fov,
+    )
+    data = checkpoint_to_bytes(trained, facts)
+    created: set[str] = set()
+    checkpoint = put(ctx.storage, data, created)
+    history = trained.history
+    metrics = {
+        "history": history.to_dict(),
+        "best_epoch": history.best_epoch,
+        "epochs_run": len(history.train_loss),
+        "final_train_loss": history.train_loss[-1] if history.train_loss else None,
+        "heldout_iou": history.heldout_iou[history.best_epoch - 1] if history.heldout_iou else None,
+        "train_frames": [order[i] for i in trained.train_frames],
+        "heldout_frames": [order[i] for i in trained.heldout_frames],
+        "device": trained.device,
+        "pretrained": trained.pretrained,
+        "notices": list(trained.notices),
+    }
+    with saving(ctx, ModelRepository, created) as (repo, version):
+        model = repo.add(
+            TrainedModel(
+                surgery_id=ctx.surgery_id,
+                calibration_id=calibration_id,
+                job_id=ctx.job_id,
+                version=version,
+                checkpoint_key=checkpoint,
+                checkpoint_bytes=len(data),
+                config={"profile": params.profile, **trained.config.to_dict()},
+                metrics=metrics,
+            )
+        )
+    return model.id
+
+
+def record(ctx: PhaseContext, params: TrainParams, result: dict[str, Any], calibration_id: uuid.UUID) -> None:
+    """Run the phase on `calibration_id`'s labels and write the model's id into the job's result."""
+    result["model_id"] = str(run_train(ctx, params, calibration_id))
+
+
+def _phase(ctx: PhaseContext, params: TrainParams, result: dict[str, Any]) -> None:
+    assert params.calibration_id is not None  # `check` filled it in
+    record(ctx, params, result, params.calibration_id)
+
+
+KIND = JobKind("train", TrainParams, check, (Phase("train", _phase),))
