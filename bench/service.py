@@ -1,29 +1,33 @@
-"""The service's own figures (issue 4, point 9), over HTTP on loopback against `ssts serve`.
+"""The service's own figures, over HTTP on loopback against `ssts serve`.
 
 - upload: a generated surgery video remuxed to about `--video-gb` GB (the clip repeated, as a
   long recording at the clip's bit rate), streamed with PUT; throughput (MB/s) until the last
   byte is sent and until the server answered (its check of the video included), and the
   growth of the server's resident memory (peak during the upload minus before).
 - pipeline: a 300-frame generated surgery uploaded, one pipeline job (calibrate, train,
-  segment, the defaults), timed from the first upload byte to the pre-annotations; meanwhile
-  `/healthz` is polled every 50 ms and its latency reported per phase (idle first).
+  segment, the defaults; `--quick`: one search iteration, one epoch, so its masks and export
+  bodies are smaller than the defaults'), timed from the first
+  upload byte to the pre-annotations; meanwhile `/healthz` is polled every 50 ms and its
+  latency reported per phase (idle first).
 - export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
   clients (a bare HTTP/1.1 client, kept-alive connections); latency p50 and p99 per format
   (after one untimed request on every connection, the first one's time printed as the cold
-  figure: with `--processes N` each API process has its own cache), once as clients
-  that accept gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and
-  Label Studio send) and once as clients that do not (curl without `--compressed`). With the
-  latencies, the CPU time of a request: the server's (its process tree, from /proc) and the
-  load generator's own, which shares the two cores (it runs on uvloop and reads every answer
-  into one reused buffer, the least a client can spend). Each load runs `--repeats` times and
-  the median of its p50s and p99s is printed: on these two cores, runs differ by up to 10 ms.
-- floor: the same load against uvicorn (as `ssts serve` runs it) serving a fixed body of
-  `--floor-kb` kB (the Label Studio export's size) from a bare ASGI app, with and without its
-  access log: what the HTTP server and the kernel's loopback cost before any of ours.
+  figure: with `--workers N` each API process has its own cache), once as clients that accept
+  gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and Label Studio
+  send) and once as clients that do not (curl without `--compressed`). Each load is followed
+  by the same load against the floor: uvicorn, run as `ssts serve` runs it (its log format,
+  access log on, as many processes), answering every request with a fixed body of that
+  export's size from a bare ASGI app, none of our code. Each export's line gives its p50 and
+  p99 beside the floor's and their ratio (target: p50 within 1.3 times the floor with one
+  process). With the latencies, the CPU time of a request: the server's (its process tree,
+  from /proc) and the load generator's own, which shares the cores (it runs on uvloop and
+  reads every answer into one reused buffer, the least a client can spend). Each load runs
+  `--repeats` times, alternating with its floor, and the median of its p50s and p99s is
+  printed.
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
-    .venv/bin/python bench/service.py --parts pipeline,export --processes 2   # `ssts serve --processes 2`
-    .venv/bin/python bench/service.py --parts floor
+    .venv/bin/python bench/service.py --parts export --quick        # about 3 minutes on 2 cores
+    .venv/bin/python bench/service.py --parts pipeline,export --workers 2   # `ssts serve --workers 2`
 """
 
 from __future__ import annotations
@@ -67,31 +71,27 @@ def main() -> None:
     p.add_argument("--video-gb", type=float, default=1.0)
     p.add_argument("--surgery", default="colon", choices=("phantom", "colon", "invivo"))
     p.add_argument("--clients", type=int, default=50)
-    p.add_argument("--requests", type=int, default=10, help="requests per client and format")
-    p.add_argument("--repeats", type=int, default=3,
-                   help="export, floor: runs of each load (their p50s differ by up to 10 ms here), and their median")
-    p.add_argument("--processes", type=int, default=1, help="API processes of `ssts serve --processes`")
-    p.add_argument("--floor-kb", type=int, default=2840, help="floor: the fixed body's size")
-    p.add_argument("--floor-server", nargs=3, metavar=("PORT", "BYTES", "ACCESS_LOG"), help=argparse.SUPPRESS)
+    p.add_argument("--requests", type=int, help="requests per client and format (default 10, --quick 4)")
+    p.add_argument("--repeats", type=int,
+                   help="runs of each export load and of its floor, alternating, and their median "
+                   "(default 3, --quick 1)")
+    p.add_argument("--workers", type=int, default=1, help="API processes: `ssts serve --workers N` (the floor's too)")
+    p.add_argument("--quick", action="store_true",
+                   help="the pipeline with its smallest params (one search iteration, one epoch; still 300 frames "
+                   "segmented) and each load once with 4 requests a client")
     args = p.parse_args()
-    if args.floor_server:
-        port, size, access_log = args.floor_server
-        serve_fixed_body(int(port), int(size), access_log == "on")
-        return
+    requests = args.requests or (4 if args.quick else 10)
+    repeats = args.repeats or (1 if args.quick else 3)
     parts = set(args.parts.split(","))
-    if args.processes > 1 and "upload" in parts:
-        p.error("the upload's memory is one API process's: run --parts upload with --processes 1")
+    if args.workers > 1 and "upload" in parts:
+        p.error("the upload's memory is one API process's: run --parts upload with --workers 1")
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; {machine_speed()}")
-    if "floor" in parts:
-        bench_floor(args.floor_kb * 1000, args.clients, args.requests, args.repeats)
-    if not parts & {"upload", "pipeline", "export"}:
-        return
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         files = write_synthetic_surgery(generate(preset(args.surgery, seed=0, frame_count=300)), folder / "surgery")
         description = json.loads(files.surgery.read_text())
-        with serve(folder / "data", args.processes) as (base, pid, token):
+        with serve(folder / "data", args.workers) as (base, pid, token):
             http = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {token}"}, timeout=600)
             if "upload" in parts:
                 long = folder / "long.mp4"
@@ -100,13 +100,13 @@ def main() -> None:
                 long.unlink()
             surgery_id = None
             if "pipeline" in parts or "export" in parts:
-                surgery_id = bench_pipeline(http, base, description, files.video, files.joints)
+                surgery_id = bench_pipeline(http, base, description, files.video, files.joints, args.quick)
             if "export" in parts and surgery_id is not None:
-                bench_export(base, pid, token, surgery_id, args.clients, args.requests, args.repeats)
+                bench_export(base, pid, token, surgery_id, args.clients, requests, repeats, args.workers)
 
 
 @contextlib.contextmanager
-def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
+def serve(data_dir: Path, workers: int = 1) -> Iterator[tuple[str, int, str]]:
     """`ssts serve` (embedded defaults: SQLite, local storage, an in-process worker) on a free port."""
     env = {**os.environ, "SSTS_DATA_DIR": str(data_dir)}
     token = subprocess.run(
@@ -115,7 +115,7 @@ def serve(data_dir: Path, processes: int = 1) -> Iterator[tuple[str, int, str]]:
     port = free_port()
     log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
     server = subprocess.Popen(
-        [BIN / "ssts", "serve", "--port", str(port), "--processes", str(processes)], env=env, stdout=log,
+        [BIN / "ssts", "serve", "--port", str(port), "--workers", str(workers)], env=env, stdout=log,
         stderr=subprocess.STDOUT,
     )
     base = f"http://127.0.0.1:{port}"
@@ -161,7 +161,7 @@ def free_port() -> int:
 
 def cpu_seconds(pid: int) -> float:
     """User and system CPU time of `pid` and every process below it (the API processes of
-    `--processes N`), from /proc."""
+    `--workers N`), from /proc."""
     tick = os.sysconf("SC_CLK_TCK")
     stats: dict[int, tuple[int, float]] = {}
     for entry in Path("/proc").iterdir():
@@ -243,13 +243,25 @@ def bench_upload(http: httpx.Client, pid: int, description: dict[str, Any], vide
     http.delete(f"/v1/surgeries/{surgery_id}").raise_for_status()
 
 
-def bench_pipeline(http: httpx.Client, base: str, description: dict[str, Any], video: Path, joints: Path) -> str:
+# --quick: the smallest pipeline that still segments every frame (its masks are poor: the export's
+# latency is what is measured, and its size is printed with it).
+QUICK_PIPELINE: dict[str, Any] = {
+    "calibrate": {"frames": "0-4", "iterations": 1, "refine": False}, "train": {"epochs": 1},
+    "on_failed_calibration": "continue",
+}
+
+
+def bench_pipeline(
+    http: httpx.Client, base: str, description: dict[str, Any], video: Path, joints: Path, quick: bool = False
+) -> str:
     idle = poll_health(base, 3.0)
     started = time.perf_counter()
     surgery_id = http.post("/v1/surgeries", json=description).raise_for_status().json()["id"]
     http.put(f"/v1/surgeries/{surgery_id}/video", content=video.read_bytes()).raise_for_status()
     http.put(f"/v1/surgeries/{surgery_id}/joints", content=joints.read_bytes()).raise_for_status()
-    job = http.post(f"/v1/surgeries/{surgery_id}/jobs", json={"kind": "pipeline", "params": {}}).raise_for_status()
+    params = QUICK_PIPELINE if quick else {}
+    job = http.post(f"/v1/surgeries/{surgery_id}/jobs", json={"kind": "pipeline", "params": params})
+    job.raise_for_status()
     job_id = job.json()["id"]
     latencies: dict[str, list[float]] = {}
     phase = ["queued"]
@@ -279,7 +291,7 @@ def bench_pipeline(http: httpx.Client, base: str, description: dict[str, Any], v
     for fmt in FORMATS:
         http.get(f"/v1/surgeries/{surgery_id}/masks", params={"format": fmt}).raise_for_status()
     exported = time.perf_counter()
-    print(f"pipeline: 300 frames, upload to pre-annotations {exported - started:.0f} s "
+    print(f"pipeline{' (--quick)' if quick else ''}: 300 frames, upload to pre-annotations {exported - started:.0f} s "
           f"(job {done - started:.0f} s, the four exports {exported - done:.1f} s)")
     print(f"healthz idle: {summary(idle)}")
     for name, values in latencies.items():
@@ -438,33 +450,77 @@ def load(host: str, port: int, server_pid: int, request: bytes, clients: int, re
 
 
 def bench_export(
-    base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int, repeats: int
+    base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int, repeats: int, workers: int
 ) -> None:
+    """Each format both ways, each load followed by its floor (`floor_app`, a body of the same size)."""
     host, port = base.removeprefix("http://").split(":")
-    for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
-        request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
-                   f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
-        runs = [load(host, int(port), server_pid, request, clients, requests) for _ in range(repeats)]
-        report(f"export {fmt} ({accept.split(',')[0]})", runs, clients, requests)
+    table = []
+    with floor_server(workers) as (floor_port, floor_pid):
+        for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
+            request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
+                       f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
+            ours: list[Load] = []
+            floor: list[Load] = []
+            for _ in range(repeats):
+                ours.append(load(host, int(port), server_pid, request, clients, requests))
+                floor_request = f"GET /{ours[0].size} HTTP/1.1\r\nHost: 127.0.0.1:{floor_port}\r\n\r\n".encode()
+                floor.append(load("127.0.0.1", floor_port, floor_pid, floor_request, clients, requests))
+            name = f"export {fmt} ({accept.split(',')[0]})"
+            report(name, ours, clients, requests)
+            report(f"{name}, floor", floor, clients, requests)
+            (p50, p99), (floor_p50, floor_p99) = median_percentiles(ours), median_percentiles(floor)
+            table.append(
+                f"| {fmt} | {accept.split(',')[0]} | {ours[0].size / 1e3:.0f} kB | {p50:.1f} | {floor_p50:.1f} | "
+                f"**{p50 / floor_p50:.2f}x** | {p99:.1f} | {floor_p99:.1f} | {p99 / floor_p99:.2f}x |")
+    print(f"\nexports beside the floor: {clients} clients x {requests} requests, {workers} API process(es), "
+          f"median of {repeats} run(s); target: p50 within 1.3x the floor with one process")
+    print("| format | encoding | body | p50 ms | floor p50 ms | p50 ratio | p99 ms | floor p99 ms | p99 ratio |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for line in table:
+        print(line, flush=True)
 
 
-def bench_floor(size: int, clients: int, requests: int, repeats: int) -> None:
-    """The load against uvicorn serving a fixed `size`-byte body (`serve_fixed_body`), its access
-    log on (as `ssts serve` runs it) and off."""
-    for access_log in ("on", "off"):
-        port = free_port()
-        server = subprocess.Popen(
-            [sys.executable, __file__, "--floor-server", str(port), str(size), access_log],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )
-        try:
-            wait_until_up(f"http://127.0.0.1:{port}/", server, "the floor server did not start")
-            request = f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode()
-            runs = [load("127.0.0.1", port, server.pid, request, clients, requests) for _ in range(repeats)]
-            report(f"floor: uvicorn, a fixed body, access log {access_log}", runs, clients, requests)
-        finally:
-            server.terminate()
-            server.wait(30)
+@contextlib.contextmanager
+def floor_server(workers: int) -> Iterator[tuple[int, int]]:
+    """uvicorn as `ssts serve` runs it (`workers` processes under its supervisor, its log format
+    with the access log, proxy headers) serving `floor_app`: (port, pid)."""
+    port = free_port()
+    code = ("import uvicorn; from server.logs import LOG_CONFIG; "
+            f"uvicorn.run('service:floor_app', factory=True, app_dir={str(Path(__file__).parent)!r}, "
+            f"host='127.0.0.1', port={port}, workers={workers}, log_config=LOG_CONFIG, proxy_headers=True)")
+    server = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_until_up(f"http://127.0.0.1:{port}/1", server, "the floor server did not start")
+        yield port, server.pid
+    finally:
+        server.terminate()
+        server.wait(30)
+
+
+def floor_app() -> Any:
+    """A bare ASGI app, none of ours: `GET /N` answers N bytes, made on the first request for N
+    (an untimed one: `load` sends one on every connection before the clock starts)."""
+    bodies: dict[str, tuple[list[tuple[bytes, bytes]], bytes]] = {}
+
+    async def app(scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            return
+        path = scope["path"]
+        if path not in bodies:
+            size = int(path.strip("/"))
+            bodies[path] = ([(b"content-type", b"application/json"), (b"content-length", str(size).encode())],
+                            b"x" * size)
+        head, body = bodies[path]
+        await send({"type": "http.response.start", "status": 200, "headers": head})
+        await send({"type": "http.response.body", "body": body})
+
+    return app
+
+
+def median_percentiles(runs: list[Load]) -> tuple[float, float]:
+    return (statistics.median(run.percentile_ms(50) for run in runs),
+            statistics.median(run.percentile_ms(99) for run in runs))
 
 
 def report(name: str, runs: list[Load], clients: int, requests: int) -> None:
@@ -472,26 +528,8 @@ def report(name: str, runs: list[Load], clients: int, requests: int) -> None:
     for run in runs:
         print(f"{name}: {run.line(clients, requests)}", flush=True)
     if len(runs) > 1:
-        p50 = statistics.median(run.percentile_ms(50) for run in runs)
-        p99 = statistics.median(run.percentile_ms(99) for run in runs)
+        p50, p99 = median_percentiles(runs)
         print(f"{name}: median of {len(runs)} runs: p50 {p50:.1f} ms, p99 {p99:.1f} ms", flush=True)
-
-
-def serve_fixed_body(port: int, size: int, access_log: bool) -> None:
-    """uvicorn with `ssts serve`'s settings, every request answered with the same `size` bytes."""
-    import uvicorn
-
-    from server.logs import LOG_CONFIG
-
-    body = b"x" * size
-    head = [(b"content-type", b"application/json"), (b"content-length", str(size).encode())]
-
-    async def app(scope: dict[str, Any], receive: Any, send: Any) -> None:
-        if scope["type"] == "http":
-            await send({"type": "http.response.start", "status": 200, "headers": head})
-            await send({"type": "http.response.body", "body": body})
-
-    uvicorn.run(app, host="127.0.0.1", port=port, log_config=LOG_CONFIG, access_log=access_log)
 
 
 if __name__ == "__main__":
