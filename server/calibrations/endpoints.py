@@ -11,10 +11,10 @@ from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import SessionDep, StorageDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
-from ..jobs.errors import CalibrationNotFound, FrameNotFound
+from ..jobs.errors import FrameNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import get_surgery
-from .errors import OverviewMissing
+from .errors import CalibrationNotFound, OverviewMissing
 from .repository import CalibrationRepository
 from .schemas import CalibrationList, CalibrationOut
 
@@ -42,8 +42,8 @@ def get_trace(
     surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
-    if calibration is None or calibration.trace_key is None:
+    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
+    if calibration.trace_key is None:
         raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
     return Response(storage.read_bytes(calibration.trace_key), media_type="application/json")
 
@@ -63,9 +63,7 @@ def get_label(
     storage: StorageDep,
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
-    if calibration is None:
-        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
     label = next((label for label in calibration.labels if label.frame_index == frame), None)
     if label is None:
         raise FrameNotFound(
@@ -84,9 +82,7 @@ def get_overview(
     surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    calibration = CalibrationRepository(session).get(surgery.id, calibration_id)
-    if calibration is None:
-        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
     if calibration.overview_key is None:
         raise OverviewMissing(
             f"calibration {calibration_id} was saved before contact sheets were kept: run a calibrate job "

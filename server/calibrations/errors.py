@@ -3,6 +3,13 @@
 from ..errors import NotFound
 
 
+class CalibrationNotFound(NotFound):
+    """No calibration with this id for the surgery."""
+
+    slug = "calibration-not-found"
+    title = "Calibration not found"
+
+
 class OverviewMissing(NotFound):
     """The calibration has no stored contact sheet (it was saved before contact sheets were kept)."""
 

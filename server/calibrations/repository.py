@@ -8,11 +8,14 @@ from sqlalchemy.orm import selectinload
 
 from ..db.base import Base
 from ..db.versioned import VersionedResults
+from .errors import CalibrationNotFound
 from .models import Calibration, CalibrationLabel
 
 
 class CalibrationRepository(VersionedResults[Calibration]):
     model = Calibration
+    noun = "calibration"
+    not_found = CalibrationNotFound
     eager = (selectinload(Calibration.labels),)
 
     def add_with_labels(self, calibration: Calibration, labels: dict[int, str]) -> Calibration:

@@ -24,6 +24,9 @@ class VersionedResults(Generic[Result]):
     """get / latest / all / of_job / next_version / add / delete of one result table."""
 
     model: ClassVar[type[Any]]
+    # What the API calls a result and the problem it answers for a missing one.
+    noun: ClassVar[str]
+    not_found: ClassVar[type[Exception]]
     # The rows a result is read with (its labels, its masks), e.g. selectinload(Model.children).
     eager: ClassVar[tuple[LoaderOption, ...]] = ()
 
@@ -36,6 +39,13 @@ class VersionedResults(Generic[Result]):
     def get(self, surgery_id: uuid.UUID, result_id: uuid.UUID) -> Result | None:
         """The surgery's result `result_id`, None if it has no such result."""
         return self.session.scalar(self._query().where(self.model.id == result_id, self.model.surgery_id == surgery_id))
+
+    def require(self, surgery_id: uuid.UUID, result_id: uuid.UUID) -> Result:
+        """`get`, or the package's not-found problem naming the surgery and the id."""
+        found = self.get(surgery_id, result_id)
+        if found is None:
+            raise self.not_found(f"surgery {surgery_id} has no {self.noun} {result_id}")
+        return found
 
     def latest(self, surgery_id: uuid.UUID) -> Result | None:
         return self.session.scalar(

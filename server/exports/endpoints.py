@@ -18,7 +18,7 @@ from ..deps import RuntimeDep, SessionDep, StorageDep, public_base_url
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
 from ..runtime import Runtime
-from ..segmentations.endpoints import SegmentationNotFound
+from ..segmentations.errors import SegmentationNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import frame_timestamps, get_surgery
 from . import service

@@ -40,7 +40,7 @@ from ..calibrations.models import Calibration
 from ..db import references
 from ..db.engine import SessionFactory, on_rollback, transaction
 from ..errors import ProblemError
-from ..segmentations.endpoints import SegmentationNotFound
+from ..segmentations.errors import SegmentationNotFound
 from ..segmentations.models import Segmentation
 from ..segmentations.repository import SegmentationRepository
 from ..storage import StagedObject, Storage

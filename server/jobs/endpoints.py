@@ -9,18 +9,13 @@ from fastapi import APIRouter, Query, status
 
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
+from ..calibrations.errors import CalibrationNotFound
 from ..deps import MAX_OFFSET, RuntimeDep, SessionDep
 from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
 from ..surgeries.errors import SurgeryNotFound
+from ..trained_models.errors import ModelNotFound
 from . import service
-from .errors import (
-    CalibrationNotFound,
-    JobAlreadyFinished,
-    JobInputMissing,
-    JobNotFound,
-    JobParamsInvalid,
-    ModelNotFound,
-)
+from .errors import JobAlreadyFinished, JobInputMissing, JobNotFound, JobParamsInvalid
 from .schemas import JobCreate, JobOut, JobPage
 
 router = APIRouter(tags=["jobs"])

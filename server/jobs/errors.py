@@ -31,20 +31,6 @@ class JobAlreadyFinished(Conflict):
     title = "Job already finished"
 
 
-class CalibrationNotFound(NotFound):
-    """No calibration with this id for the surgery."""
-
-    slug = "calibration-not-found"
-    title = "Calibration not found"
-
-
-class ModelNotFound(NotFound):
-    """No trained model with this id for the surgery."""
-
-    slug = "model-not-found"
-    title = "Model not found"
-
-
 class FrameNotFound(NotFound):
     """The result has nothing for this frame (0-based)."""
 

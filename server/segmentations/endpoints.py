@@ -10,21 +10,15 @@ from fastapi import APIRouter, Response
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import SessionDep, StorageDep
-from ..errors import InvalidRequest, NotFound, ProblemError, problem_responses
+from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import get_surgery
+from .errors import SegmentationNotFound
 from .repository import SegmentationRepository
 from .schemas import SegmentationList, SegmentationOut
 
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}/segmentations", tags=["results"])
-
-
-class SegmentationNotFound(NotFound):
-    """No segmentation with this id for the surgery."""
-
-    slug = "segmentation-not-found"
-    title = "Segmentation not found"
 
 
 def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
@@ -52,9 +46,7 @@ def get_mask(
     storage: StorageDep,
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    segmentation = SegmentationRepository(session).get(surgery.id, segmentation_id)
-    if segmentation is None:
-        raise SegmentationNotFound(f"surgery {surgery.id} has no segmentation {segmentation_id}")
+    segmentation = SegmentationRepository(session).require(surgery.id, segmentation_id)
     mask = next((m for m in segmentation.masks if m.frame_index == frame), None)
     if mask is None:
         raise FrameNotFound(f"segmentation {segmentation_id} has no mask for frame {frame}")

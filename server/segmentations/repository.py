@@ -10,11 +10,14 @@ from sqlalchemy.orm import selectinload
 
 from ..db.base import Base
 from ..db.versioned import VersionedResults
+from .errors import SegmentationNotFound
 from .models import Segmentation, SegmentationMask
 
 
 class SegmentationRepository(VersionedResults[Segmentation]):
     model = Segmentation
+    noun = "segmentation"
+    not_found = SegmentationNotFound
     eager = (selectinload(Segmentation.masks),)
 
     def find(self, surgery_id: uuid.UUID, segmentation_id: uuid.UUID | None) -> Segmentation | None:

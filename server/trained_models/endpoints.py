@@ -11,9 +11,9 @@ from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import SessionDep, StorageDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
-from ..jobs.errors import ModelNotFound
 from ..surgeries.errors import SurgeryNotFound
 from ..surgeries.service import get_surgery
+from .errors import ModelNotFound
 from .repository import ModelRepository
 from .schemas import ModelList, ModelOut
 
@@ -33,9 +33,7 @@ def list_models(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> 
 @router.get("/{model_id}", summary="One trained model", responses=_errors(ModelNotFound))
 def get_model(surgery_id: uuid.UUID, model_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> ModelOut:
     surgery = get_surgery(session, org, surgery_id)
-    model = ModelRepository(session).get(surgery.id, model_id)
-    if model is None:
-        raise ModelNotFound(f"surgery {surgery.id} has no model {model_id}")
+    model = ModelRepository(session).require(surgery.id, model_id)
     return ModelOut.of(model)
 
 
@@ -49,9 +47,7 @@ def download_checkpoint(
     surgery_id: uuid.UUID, model_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
 ) -> Response:
     surgery = get_surgery(session, org, surgery_id)
-    model = ModelRepository(session).get(surgery.id, model_id)
-    if model is None:
-        raise ModelNotFound(f"surgery {surgery.id} has no model {model_id}")
+    model = ModelRepository(session).require(surgery.id, model_id)
     return Response(
         storage.read_bytes(model.checkpoint_key),
         media_type="application/octet-stream",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -9,12 +10,15 @@ from typing import Any, Generic, TypeVar
 from pydantic import BaseModel, ValidationError
 from sqlalchemy.orm import Session
 
+from ...db.base import Base
+from ...db.versioned import VersionedResults
 from ...surgeries.models import Surgery
 from ..errors import JobInputMissing
 from ..params import params_problem
 from ..phases import PhaseContext
 
 P = TypeVar("P", bound=BaseModel)
+R = TypeVar("R", bound=Base)
 # A phase runs with the job's context and params and writes what it made into the job's result.
 PhaseRun = Callable[[PhaseContext, P, dict[str, Any]], None]
 
@@ -48,6 +52,20 @@ class JobKind(Generic[P]):
             return self.params.model_validate(raw)
         except ValidationError as exc:
             raise params_problem(self.name, exc) from exc
+
+
+def named_or_latest(repo: VersionedResults[R], surgery_id: uuid.UUID, result_id: uuid.UUID | None, missing: str) -> R:
+    """The surgery's result `result_id` (its not-found problem if it has none), or its latest.
+
+    Raises:
+        JobInputMissing: no `result_id` and no result yet; `missing` says what to run first.
+    """
+    if result_id is not None:
+        return repo.require(surgery_id, result_id)
+    latest = repo.latest(surgery_id)
+    if latest is None:
+        raise JobInputMissing(missing)
+    return latest
 
 
 def require_uploads(surgery: Surgery, *, joints: bool) -> int:

@@ -14,7 +14,6 @@ from ssts_engine import io
 from ssts_engine.arms import ArmLabeller, split_labels
 from ssts_engine.errors import SstsError
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log
-from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, frame_confidence, segment_video
 from ssts_engine.surgery import surgery_from_dict
 
 from ...calibrations.repository import CalibrationRepository
@@ -25,10 +24,9 @@ from ...segmentations.repository import SegmentationRepository
 from ...surgeries.models import Surgery
 from ...surgeries.service import frame_timestamps
 from ...trained_models.repository import ModelRepository
-from ..errors import JobInputMissing, ModelNotFound
 from ..params import Frames, JobParams, check_frames_form, check_job_frames, frame_indices
 from ..phases import InputGone, PhaseContext, put, saving, stored_video, surgery_inputs
-from .base import JobKind, Phase, require_uploads
+from .base import JobKind, Phase, named_or_latest, require_uploads
 
 
 class SegmentParams(JobParams):
@@ -59,24 +57,20 @@ class SegmentParams(JobParams):
 def check(session: Session, surgery: Surgery, params: SegmentParams) -> None:
     """The frames lie in the video; the model to segment with: the one named, or the surgery's latest."""
     check_job_frames(params.frames, require_uploads(surgery, joints=False), "frames")
-    models = ModelRepository(session)
-    if params.model_id is not None:
-        if models.get(surgery.id, params.model_id) is None:
-            raise ModelNotFound(f"surgery {surgery.id} has no model {params.model_id}")
-        return
-    latest = models.latest(surgery.id)
-    if latest is None:
-        raise JobInputMissing(
-            "segmentation needs a trained model and the surgery has none: run a train job first "
-            f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'train'), or a pipeline"
-        )
-    params.model_id = latest.id
+    params.model_id = named_or_latest(
+        ModelRepository(session), surgery.id, params.model_id,
+        "segmentation needs a trained model and the surgery has none: run a train job first "
+        f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'train'), or a pipeline",
+    ).id
 
 
 SEGMENT_BATCH = 4
 
 
 def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -> uuid.UUID:
+    # Here, not at the top: the API processes look the kind up without importing the network's torch.
+    from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, frame_confidence, segment_video
+
     with ctx.read() as session:
         surgery, video, joints = surgery_inputs(session, ctx.surgery_id)
         model = ModelRepository(session).get(ctx.surgery_id, model_id)

@@ -10,16 +10,14 @@ from sqlalchemy.orm import Session
 
 from ssts_engine import io
 from ssts_engine.field_of_view import recorded_view
-from ssts_engine.segmentation import checkpoint_to_bytes, train, training_config
 
 from ...calibrations.repository import CalibrationRepository
 from ...surgeries.models import Surgery
 from ...trained_models.models import TrainedModel
 from ...trained_models.repository import ModelRepository
-from ..errors import CalibrationNotFound, JobInputMissing
 from ..params import SEED_LIMIT, JobParams
 from ..phases import InputGone, PhaseContext, put, saving, stored_video, surgery_inputs
-from .base import JobKind, Phase, require_uploads
+from .base import JobKind, Phase, named_or_latest, require_uploads
 
 
 class TrainParams(JobParams):
@@ -39,21 +37,17 @@ class TrainParams(JobParams):
 def check(session: Session, surgery: Surgery, params: TrainParams) -> None:
     """The calibration to train on: the one named, or the surgery's latest."""
     require_uploads(surgery, joints=False)
-    calibrations = CalibrationRepository(session)
-    if params.calibration_id is not None:
-        if calibrations.get(surgery.id, params.calibration_id) is None:
-            raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {params.calibration_id}")
-        return
-    latest = calibrations.latest(surgery.id)
-    if latest is None:
-        raise JobInputMissing(
-            "training needs a calibration's labels and the surgery has none: run a calibrate job first "
-            f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'calibrate')"
-        )
-    params.calibration_id = latest.id
+    params.calibration_id = named_or_latest(
+        CalibrationRepository(session), surgery.id, params.calibration_id,
+        "training needs a calibration's labels and the surgery has none: run a calibrate job first "
+        f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'calibrate')",
+    ).id
 
 
 def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> uuid.UUID:
+    # Here, not at the top: the API processes look the kind up without importing the network's torch.
+    from ssts_engine.segmentation import checkpoint_to_bytes, train, training_config
+
     with ctx.read() as session:
         _, video, _ = surgery_inputs(session, ctx.surgery_id)
         calibration = CalibrationRepository(session).get(ctx.surgery_id, calibration_id)
