@@ -30,7 +30,7 @@ contracts: setup
 	$(VENV)/bin/lint-imports
 
 pytest: setup-test
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n 2 --dist loadfile
 
 test: lint typecheck contracts pytest
 

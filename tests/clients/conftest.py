@@ -225,3 +225,10 @@ def two_arms(server: LiveServer, synthetic: SyntheticSurgeryFiles, description: 
         maps[i] = label_map
     sid = save_segmentation(server.runtime, surgery.id, maps, encoding="arms")
     return TwoArms(token, surgery.id, sid, ["left", "right"], maps, width, height, int(video.info["frame_count"]))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test on the session's pipeline run is slow: the run takes half a minute or more."""
+    for item in items:
+        if "pipeline" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.slow)

@@ -57,6 +57,7 @@ def one_error_line(err: str) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 def test_create_upload_and_run_a_job(
     cli: Cli, synthetic: SyntheticSurgeryFiles, tmp_path: Path
 ) -> None:

@@ -183,6 +183,7 @@ def test_client_closes_its_http_client_but_not_one_it_was_given(server: LiveServ
     given.close()
 
 
+@pytest.mark.slow
 def test_results_of_the_pipeline(pipeline: PipelineRun, pipeline_client: Client, tmp_path: Path) -> None:
     result = pipeline.job.result or {}
     calibrations = pipeline_client.calibrations.list(pipeline.surgery_id)

@@ -20,6 +20,8 @@ from clients.cvat import CvatError, PushResult, export, push
 from .conftest import LiveServer, PipelineRun, TwoArms
 from .cvat_stub import CvatStub, CvatTask, parse_as
 
+pytestmark = pytest.mark.slow  # runs a pipeline for its exports
+
 
 def test_xml_and_zip_hold_the_servers_cvat_export(
     pipeline: PipelineRun, pipeline_client: Client, tmp_path: Path

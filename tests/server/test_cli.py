@@ -153,6 +153,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_serve_runs_the_api(tmp_path: Path) -> None:
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("SSTS_")} | {"SSTS_DATA_DIR": str(tmp_path)}
@@ -191,6 +192,7 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
     assert any(re.fullmatch(stamp + r"ssts\.jobs: in-process worker started .*", line) for line in lines), lines
 
 
+@pytest.mark.slow
 def test_an_api_process_without_the_worker_does_not_import_torch(tmp_path: Path) -> None:
     """The API processes of `ssts serve --workers N` start without the engine's torch, which
     only the job worker needs (it doubles their start-up)."""

@@ -181,6 +181,7 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return 1.0 if union == 0 else np.count_nonzero(a & b) / union
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("distortion", [WIDE_TANGENTIAL, (-0.35, 0.12, 0.001, 0.001, -0.01)])
 def test_labels_and_arm_maps_are_the_projection_through_a_strong_barrel_lens(distortion: tuple[float, ...]) -> None:
     cam = _camera(distortion)  # type: ignore[arg-type]

@@ -11,6 +11,7 @@ def frames_of(surgery: SyntheticSurgery, count: int = 20) -> list[np.ndarray]:
     return [surgery.render(i).rgb for i in range(0, 3 * count, 3)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "seed"), [("wide_angle", 0), ("dark_tools", 1), ("colon_stained", 0)])
 def test_the_image_circle_is_found_from_the_frames(name: str, seed: int) -> None:
     surgery = generate(preset(name, seed=seed, frame_count=60))  # type: ignore[arg-type]

@@ -89,6 +89,7 @@ def test_reduced_resolution_scores_like_full_resolution():
     assert grabcut_score(half, proj, scale=0.5).score == pytest.approx(grabcut_score(image, _bar()).score, abs=0.05)
 
 
+@pytest.mark.slow
 def test_a_frames_score_does_not_depend_on_what_ran_before_on_its_thread():
     # A projection wider than the tool on a generated frame: there GrabCut's answer
     # depends on where its random colour-model start lands.

@@ -409,6 +409,7 @@ def test_the_first_presets_keep_their_optics() -> None:
         assert (s.log_clock, s.view_check, s.vignetting_width) == ("time_s", "pinhole", 0.55)
 
 
+@pytest.mark.slow
 def test_every_lit_pixel_has_a_ray_through_the_lens() -> None:
     for name in OPTICS_PRESETS:
         for seed in range(6):
@@ -421,6 +422,7 @@ def test_every_lit_pixel_has_a_ray_through_the_lens() -> None:
         generate(preset("colon_stained", seed=0, frame_count=2, distortion=STRONG_BARREL, fov_shape="frame"))
 
 
+@pytest.mark.slow
 def test_ground_truth_is_the_projection_through_a_strong_lens_within_the_field_of_view(
     wide: SyntheticSurgery,
 ) -> None:
@@ -458,6 +460,7 @@ def test_beyond_the_field_of_view_is_black_noisy_and_soft_edged(wide: SyntheticS
     assert np.count_nonzero(f.rgb[ring].max(axis=1) > wide.spec.black_level + 15) > 100
 
 
+@pytest.mark.slow
 def test_auto_exposure_undoes_a_change_of_light_and_changes_over_the_video() -> None:
     def mean_level(exposure: float, auto_gain: float) -> float:
         s = generate(
@@ -473,6 +476,7 @@ def test_auto_exposure_undoes_a_change_of_light_and_changes_over_the_video() -> 
     assert max(gains) / min(gains) > 1.05
 
 
+@pytest.mark.slow
 def test_dark_instruments_are_darker_than_grey_ones_and_than_the_tissue() -> None:
     kw = dict(frame_count=12, smoke_phases=0, blur_events=0, occlusions_partial=0)
     dark = generate(preset("dark_tools", seed=0, **kw))

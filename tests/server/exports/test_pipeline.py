@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from label_studio_converter.brush import decode_rle
 from pycocotools import mask as coco_mask
 
@@ -23,6 +24,9 @@ from ..helpers import Inputs
 from ..jobs.workers import PIPELINE, wait_for, worker_process
 from ..testclient import TestClient
 from .test_encodings import decode_cvat
+
+pytestmark = pytest.mark.slow  # runs a pipeline
+
 
 Headers = dict[str, str]
 

@@ -30,6 +30,8 @@ from ..helpers import assert_problem
 from ..testclient import TestClient
 from .workers import CALIBRATE, SEGMENT, TRAIN, wait_for
 
+pytestmark = pytest.mark.slow  # calibrates and runs pipelines
+
 Headers = dict[str, str]
 TINY_PIPELINE: dict[str, Any] = {"calibrate": CALIBRATE, "train": TRAIN, "segment": SEGMENT}
 

@@ -35,6 +35,8 @@ from ..helpers import Inputs, api_processes
 from ..testclient import TestClient
 from .workers import CALIBRATE, PIPELINE, settings_env, wait_for, worker_pid, worker_process
 
+pytestmark = pytest.mark.slow  # runs pipelines in worker processes
+
 REDIS_URL = os.environ.get("SSTS_TEST_REDIS_URL", "redis://127.0.0.1:6379/0")
 Headers = dict[str, str]
 

@@ -50,6 +50,7 @@ def test_robust_calibration_finds_the_true_pose(invivo_case: Case) -> None:
     assert set(result.labels) == set(result.frames)
 
 
+@pytest.mark.slow
 def test_same_seed_same_answer_other_seed_other_search(invivo_case: Case) -> None:
     surgery = invivo_case.synth.surgery
     frames = invivo_case.frames[:8]
@@ -61,6 +62,7 @@ def test_same_seed_same_answer_other_seed_other_search(invivo_case: Case) -> Non
     assert [t.score for t in a.trace] != [t.score for t in c.trace]
 
 
+@pytest.mark.slow
 def test_workers_do_not_change_the_answer(invivo_case: Case) -> None:
     # One worker runs the frames' GrabCuts one after another on one thread, two share them
     # out as the scheduler likes: the answer, trace included, must not see the difference.
@@ -72,6 +74,7 @@ def test_workers_do_not_change_the_answer(invivo_case: Case) -> None:
     assert [t.score for t in serial.trace] == [t.score for t in parallel.trace]
 
 
+@pytest.mark.slow
 def test_the_paper_search_is_deterministic_whatever_the_workers(invivo_case: Case) -> None:
     surgery = invivo_case.synth.surgery
     frames = invivo_case.frames[:6]

@@ -14,6 +14,8 @@ from ssts_engine.geometry import camera_correction
 
 from .conftest import Case, make_case
 
+pytestmark = pytest.mark.slow  # renders and scores generated surgeries
+
 
 @pytest.fixture(scope="module", params=["dark_tools", "colon_stained"])
 def optics_case(request: pytest.FixtureRequest) -> Case:

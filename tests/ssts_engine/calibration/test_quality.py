@@ -17,6 +17,8 @@ from ssts_engine.geometry import camera_correction, correction_between
 
 from .conftest import Case, make_case
 
+pytestmark = pytest.mark.slow  # calibrates generated surgeries
+
 
 @pytest.fixture(scope="module")
 def dark_case() -> Case:

@@ -1,14 +1,18 @@
 """`ssts synth` and `ssts calibrate` as a user runs them."""
 
+
 import json
 import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ssts_engine import io
 
 from .conftest import one_line_error, run
+
+pytestmark = pytest.mark.slow  # runs `ssts` processes that calibrate
 
 
 def test_synth_writes_what_a_user_uploads(surgery_dir: Path) -> None:

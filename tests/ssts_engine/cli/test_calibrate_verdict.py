@@ -7,6 +7,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # runs `ssts calibrate`
 
 
 def test_calibrate_prints_its_verdict_and_writes_the_contact_sheet(

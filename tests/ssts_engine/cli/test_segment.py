@@ -14,6 +14,8 @@ from ssts_engine.segmentation._device import inference_precision
 
 from .conftest import one_line_error, run
 
+pytestmark = pytest.mark.slow  # trains a network and runs `ssts` processes
+
 
 @pytest.fixture(scope="module")
 def labels(surgery_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -76,6 +76,7 @@ def test_grabcut_baseline_is_deterministic():
     assert np.array_equal(grabcut_baseline(image, seed), grabcut_baseline(image, seed))
 
 
+@pytest.mark.slow
 def test_grabcut_labels_are_each_frames_seeded_baseline_whatever_the_order():
     # Generated frames with a projection too wide for the tool: there, unlike on the bar,
     # GrabCut's answer depends on its random colour-model start.

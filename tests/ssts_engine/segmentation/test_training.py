@@ -283,6 +283,7 @@ def test_grabcut_labels_option_trains_on_grabcuts_segmentations() -> None:
     assert not all(torch.equal(weights[k], plain[k]) for k in weights)
 
 
+@pytest.mark.slow
 def test_training_on_a_synthetic_surgery_segments_unseen_frames() -> None:
     # Measured: mean IoU 0.846 (min 0.844) on the 8 unseen frames; 96 px gives 0.886 at twice the time.
     surgery = generate(preset("phantom", seed=0, frame_count=16))
