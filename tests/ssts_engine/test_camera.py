@@ -4,6 +4,7 @@ the raw grid of a strong wide-angle lens against a per-pixel projection through 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -21,6 +22,7 @@ from ssts_engine.camera import (
     project_points_distorted,
     undistort_normalised,
 )
+from ssts_engine.field_of_view import FieldOfView
 from ssts_engine.geometry import make_transform
 from ssts_engine.kinematics import ArmJoints
 from ssts_engine.render import tubes_for_frame
@@ -217,3 +219,26 @@ def test_labels_and_arm_maps_are_the_projection_through_a_strong_barrel_lens(dis
     per_arm = ArmLabeller(surgery, np.eye(4)).label(union.astype(np.uint8), joints)
     for i, ref in enumerate(reference):
         assert _iou(per_arm == i + 1, ref) >= 0.99, f"arm {i}: IoU {_iou(per_arm == i + 1, ref):.4f}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("distortion", [WIDE_TANGENTIAL, (-0.35, 0.12, 0.001, 0.001, -0.01)])
+def test_labels_through_a_strong_lens_keep_to_a_described_field_of_view(distortion: tuple[float, ...]) -> None:
+    """The same arms under an image circle that cuts them: the labels are the per-pixel
+    projection through the lens, kept to the circle, and nothing beyond it."""
+    circle = FieldOfView("circle", centre_px=(381.0, 286.0), radius_px=290.0)
+    cam = replace(_camera(distortion), field_of_view=circle)  # type: ignore[arg-type]
+    arms = (_arm("a", (3.0, 7.0, 8.0), (1.25, -1.645, 1.0)), _arm("b", (-3.0, 7.0, 8.0), (-1.31, -1.66, 1.0)))
+    joints = (ArmJoints(0.0, 40.0, 0.0), ArmJoints(math.radians(90.0), 40.0, math.radians(-12.0)))
+    surgery = Surgery(name="fibre", camera=cam, arms=arms, T_cam_robot_guess=np.eye(4), search_bounds=SearchBounds())
+    reference, _ = reference_masks(cam, tubes_for_frame(arms, joints))
+    inside = circle.mask(cam.width, cam.height)
+    expected = (reference[0] | reference[1]) & inside
+    # The arms cross the circle: a good part of each lies beyond it.
+    assert all(np.count_nonzero(r & ~inside) > 2000 for r in reference)
+    frame = CalibrationFrame(index=0, image=np.zeros((cam.height, cam.width, 3), np.uint8), joints=joints)
+    problem = Problem(surgery, [frame])
+    assert problem.surgery.camera.field_of_view == circle  # the described one, not a detected one
+    labels = problem.labels(np.eye(4))[0] != 0
+    assert not labels[~inside].any()
+    assert _iou(labels, expected) >= 0.99, f"IoU {_iou(labels, expected):.4f}"
