@@ -23,9 +23,10 @@ import zipfile
 
 import numpy as np
 
+from ssts_engine import io as engine_io
+
 from .archives import zip_info
 from .encodings import CvatRle
-from .frames import encode_png
 from .labels import frame_name, label_ids, label_map, paint, voc_color
 from .store import SegmentationEncodings
 
@@ -44,7 +45,7 @@ def cvat_mask_zip(enc: SegmentationEncodings, frames: list[int]) -> bytes:
         names = "".join(frame_name(i) + "\n" for i in frames)
         archive.writestr(zip_info(f"ImageSets/Segmentation/{SUBSET}.txt"), names)
         for i in frames:
-            png = encode_png(paint(label_map(enc, i), colors))
+            png = engine_io.encode_png(paint(label_map(enc, i), colors))
             archive.writestr(zip_info(f"SegmentationClass/{frame_name(i)}.png"), png)
             archive.writestr(zip_info(f"SegmentationObject/{frame_name(i)}.png"), png)
     return buffer.getvalue()

@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ssts_engine import io
+
 from .archives import zip_info, zip_writer
-from .frames import encode_png, iter_frames
+from .frames import iter_frames
 from .labels import index_width, label_ids, label_map, voc_color
 from .store import SegmentationEncodings
 
@@ -64,5 +66,5 @@ def write_dataset(
         for i, rgb in iter_frames(video, frames, timestamps):
             if rgb.shape[:2] != (enc.height, enc.width):  # the masks' grid is the video's
                 raise ValueError(f"frame {i} is {rgb.shape[1]}x{rgb.shape[0]}, its mask {enc.width}x{enc.height}")
-            archive.writestr(zip_info(f"rgb/{files[i]}"), encode_png(rgb))
-            archive.writestr(zip_info(f"segmentation/{files[i]}"), encode_png(label_map(enc, i)))
+            archive.writestr(zip_info(f"rgb/{files[i]}"), io.encode_png(rgb))
+            archive.writestr(zip_info(f"segmentation/{files[i]}"), io.encode_png(label_map(enc, i)))

@@ -11,6 +11,8 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Query, Request, Response
 from starlette.responses import StreamingResponse
 
+from ssts_engine import io
+
 from ..auth.deps import BearerToken, CurrentOrg, FrameReader
 from ..auth.errors import LinkExpired, LinkInvalid, TokenInvalid, TokenMissing
 from ..auth.links import SignedLinks
@@ -31,7 +33,7 @@ from .errors import (
     VideoMissing,
     video_missing,
 )
-from .frames import encode_jpeg, iter_frames, read_frame
+from .frames import iter_frames, read_frame
 from .labels import index_width
 from .links import frame_links, video_frame
 from .schemas import FrameLinks
@@ -65,7 +67,7 @@ def get_frame(
     def build() -> bytes:
         timestamps = frame_timestamps(storage, video)
         with storage.local_path(key) as path:
-            return encode_jpeg(read_frame(path, frame, timestamps))
+            return io.encode_jpeg(read_frame(path, frame, timestamps))
 
     body = service.FRAME_CACHE.body(("jpg", key, frame), build)
     return Response(body, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=3600"})
@@ -100,7 +102,7 @@ def get_frames_zip(
     def members() -> Iterator[tuple[str, bytes]]:
         with storage.local_path(key) as path:
             for i, rgb in iter_frames(path, wanted, timestamps):
-                yield f"frame_{i:0{width}d}.jpg", encode_jpeg(rgb)
+                yield f"frame_{i:0{width}d}.jpg", io.encode_jpeg(rgb)
 
     name = f"surgery-{surgery_id}-frames.zip"
     return StreamingResponse(

@@ -15,13 +15,11 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import av
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from ssts_engine import VideoError, io
 
-JPEG_QUALITY = 90
 # Frames decoded by one seek (up to a GOP; encoders default to 12-250): where the frames asked
 # for lie further apart on average, seeking to each decodes fewer frames than one pass.
 SEEK_COST_FRAMES = 60
@@ -58,22 +56,6 @@ def iter_frames(
             yield index, np.asarray(frame, dtype=np.uint8)
     if pending:
         raise VideoError(f"{path}: frames {sorted(pending)[:10]} not found: the video has fewer frames")
-
-
-def encode_png(image: NDArray[np.uint8]) -> bytes:
-    """A lossless PNG of an (H, W) grey or (H, W, 3) RGB uint8 image."""
-    pixels = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
-    ok, png = cv2.imencode(".png", pixels)
-    if not ok:
-        raise ValueError("PNG encoding of an image failed")
-    return bytes(png.tobytes())
-
-
-def encode_jpeg(rgb: NDArray[np.uint8]) -> bytes:
-    ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    if not ok:
-        raise ValueError("JPEG encoding of a frame failed")
-    return bytes(jpg.tobytes())
 
 
 def _seek_frame(path: Path, index: int, timestamps: NDArray[np.float64]) -> NDArray[np.uint8] | None:

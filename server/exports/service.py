@@ -25,13 +25,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import cv2
-import numpy as np
-from numpy.typing import NDArray
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from ssts_engine import SstsError
+from ssts_engine import SstsError, io
 from ssts_engine.frames import parse_frame_selection
 
 from ..auth.links import SignedLinks
@@ -320,11 +317,11 @@ def _encode(
     height = width = 0
     for row in segmentation.masks:
         stored = storage.read_bytes(row.storage_key)
-        image = _decode_png(stored)
+        image = io.decode_png(stored)
         height, width = image.shape
         if segmentation.encoding == ARM_LABELS:  # 0 background, i + 1 arm i
             parts = [image == i + 1 for i in range(len(labels))]
-            png = _png((image != 0).astype(np.uint8) * 255)
+            png = io.encode_mask_png(image)
         else:
             parts, png = [image != 0], stored
         if timestamps is not None and row.frame_index < timestamps.size:
@@ -341,22 +338,6 @@ def _encode(
         labels=labels,
         frames=frames,
     )
-
-
-def _decode_png(png: bytes) -> NDArray[np.uint8]:
-    """A stored mask PNG as (H, W) uint8, values as stored."""
-    image = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise SstsError("a stored mask PNG cannot be decoded")
-    out: NDArray[np.uint8] = image
-    return out
-
-
-def _png(mask255: NDArray[np.uint8]) -> bytes:
-    ok, png = cv2.imencode(".png", mask255)
-    if not ok:
-        raise SstsError("PNG encoding of a mask failed")
-    return bytes(png.tobytes())
 
 
 def render(fmt: str, rendering: Rendering, *, gzipped: bool = False) -> bytes:
