@@ -179,7 +179,9 @@ def run(args: argparse.Namespace) -> dict:
             run_rows.append({"guess": r, "guess_error_deg": g_rot, "guess_error_mm": g_trans, "iou_guess": g_iou,
                              "iou_tstar": iou, "iou_tstar_in_fov": iou_fov, "ok_in_fov": bool(ok_fov),
                              "rotation_error_deg": rot, "translation_error_mm": trans, "ok": bool(ok),
-                             "wall_s": result.elapsed_s, "verdict": verdict_of(result)})
+                             "wall_s": result.elapsed_s, "verdict": verdict_of(result),
+                             "checks": dict(result.quality.checks) if result.quality is not None else None,
+                             "reasons": list(result.quality.reasons) if result.quality is not None else None})
             print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
                   f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}; in the field of view {iou_fov:.3f} "
                   f"(true {entry['iou_true_in_fov']:.3f}) {'ok' if ok_fov else 'MISS'}  verdict {verdict_of(result)}  "
