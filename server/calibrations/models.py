@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import uuid
 from typing import Any
 
 from sqlalchemy import JSON, Float, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from ..db.base import Base, created_at, uuid_pk
+from ..db.base import Base
+from ..db.versioned import VersionedColumns
 
 
-class Calibration(Base):
+class Calibration(VersionedColumns, Base):
     """T* (`T_cam_robot`, 4x4 row-major mm) found from `frames`; earlier versions stay.
 
     `trace_key` is the stored search trace (JSON); `config` the calibration settings used;
@@ -27,12 +27,6 @@ class Calibration(Base):
     __tablename__ = "calibrations"
     __table_args__ = (UniqueConstraint("surgery_id", "version"),)
 
-    id: Mapped[uuid.UUID] = uuid_pk()
-    surgery_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("surgeries.id", ondelete="CASCADE"), index=True)
-    job_id: Mapped[uuid.UUID | None] = mapped_column(
-        ForeignKey("jobs.id", ondelete="SET NULL"), default=None, unique=True
-    )
-    version: Mapped[int] = mapped_column(Integer)
     T_cam_robot: Mapped[list[list[float]]] = mapped_column(JSON)
     score: Mapped[float] = mapped_column(Float)
     method: Mapped[str] = mapped_column(String(32))
@@ -43,7 +37,6 @@ class Calibration(Base):
     quality: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
     overview_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
     field_of_view: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
-    created_at: Mapped[dt.datetime] = created_at()
 
     labels: Mapped[list[CalibrationLabel]] = relationship(
         back_populates="calibration", passive_deletes=True, order_by="CalibrationLabel.frame_index"

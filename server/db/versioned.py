@@ -7,17 +7,31 @@ A repository names its model, the rows loaded with it, and the stored files a ro
 
 from __future__ import annotations
 
+import datetime as dt
 import uuid
 from collections.abc import Sequence
 from typing import Any, ClassVar, Generic, TypeVar
 
-from sqlalchemy import Select, func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import ForeignKey, Integer, Select, func, select
+from sqlalchemy.orm import Mapped, Session, mapped_column
 from sqlalchemy.orm.interfaces import LoaderOption
 
-from .base import Base
+from .base import Base, created_at, uuid_pk
 
 Result = TypeVar("Result", bound=Base)
+
+
+class VersionedColumns:
+    """The columns of every versioned result table (a mixin of its model): its id, its surgery,
+    the job that made it (unique: a re-run replaces it), its version and when it was made."""
+
+    id: Mapped[uuid.UUID] = uuid_pk()
+    surgery_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("surgeries.id", ondelete="CASCADE"), index=True)
+    job_id: Mapped[uuid.UUID | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="SET NULL"), default=None, unique=True
+    )
+    version: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[dt.datetime] = created_at()
 
 
 class VersionedResults(Generic[Result]):

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import uuid
 from typing import Any
 
 from sqlalchemy import JSON, CheckConstraint, Float, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from ..db.base import Base, created_at, uuid_pk
+from ..db.base import Base
+from ..db.versioned import VersionedColumns
 
 
-class Segmentation(Base):
+class Segmentation(VersionedColumns, Base):
     """One run of a model over frames of the surgery's video.
 
     `encoding` says what a mask PNG holds: `binary` (0/255, tool or not) or `arms` (0 for
@@ -25,22 +25,15 @@ class Segmentation(Base):
         CheckConstraint("encoding IN ('binary', 'arms')", name="encoding"),
     )
 
-    id: Mapped[uuid.UUID] = uuid_pk()
-    surgery_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("surgeries.id", ondelete="CASCADE"), index=True)
     model_id: Mapped[uuid.UUID | None] = mapped_column(
         ForeignKey("models.id", ondelete="SET NULL"), default=None, index=True
     )
-    job_id: Mapped[uuid.UUID | None] = mapped_column(
-        ForeignKey("jobs.id", ondelete="SET NULL"), default=None, unique=True
-    )
-    version: Mapped[int] = mapped_column(Integer)
     encoding: Mapped[str] = mapped_column(String(16), default="binary")
     params: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     frame_count: Mapped[int] = mapped_column(Integer, default=0)
     # The masks' export encodings (server/exports/store.py), written by the segment job, or by
     # the first export of a segmentation saved before they existed.
     encodings_key: Mapped[str | None] = mapped_column(String(80), default=None, index=True)
-    created_at: Mapped[dt.datetime] = created_at()
 
     masks: Mapped[list[SegmentationMask]] = relationship(
         back_populates="segmentation", passive_deletes=True, order_by="SegmentationMask.frame_index"

@@ -2,34 +2,27 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import uuid
 from typing import Any
 
-from sqlalchemy import JSON, BigInteger, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy import JSON, BigInteger, ForeignKey, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
-from ..db.base import Base, created_at, uuid_pk
+from ..db.base import Base
+from ..db.versioned import VersionedColumns
 
 
-class TrainedModel(Base):
+class TrainedModel(VersionedColumns, Base):
     """`checkpoint_key` is the stored checkpoint (`checkpoint_to_bytes`); `metrics` the training
     figures (loss per epoch, time, ...); `config` the training settings (profile, seed, ...)."""
 
     __tablename__ = "models"
     __table_args__ = (UniqueConstraint("surgery_id", "version"),)
 
-    id: Mapped[uuid.UUID] = uuid_pk()
-    surgery_id: Mapped[uuid.UUID] = mapped_column(ForeignKey("surgeries.id", ondelete="CASCADE"), index=True)
     calibration_id: Mapped[uuid.UUID | None] = mapped_column(
         ForeignKey("calibrations.id", ondelete="SET NULL"), default=None, index=True
     )
-    job_id: Mapped[uuid.UUID | None] = mapped_column(
-        ForeignKey("jobs.id", ondelete="SET NULL"), default=None, unique=True
-    )
-    version: Mapped[int] = mapped_column(Integer)
     checkpoint_key: Mapped[str] = mapped_column(String(80), index=True)
     checkpoint_bytes: Mapped[int] = mapped_column(BigInteger)
     config: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     metrics: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
-    created_at: Mapped[dt.datetime] = created_at()
