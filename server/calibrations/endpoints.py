@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import uuid
-from typing import Any
 
 from fastapi import APIRouter, Response
 
-from ..auth.deps import CurrentOrg
-from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import SessionDep, StorageDep
-from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
-from ..surgeries.errors import SurgeryNotFound
-from ..surgeries.service import get_surgery
+from ..surgeries.deps import CurrentSurgery, surgery_problems
 from .errors import CalibrationNotFound, OverviewMissing
 from .repository import CalibrationRepository
 from .schemas import CalibrationList, CalibrationOut
@@ -21,13 +16,8 @@ from .schemas import CalibrationList, CalibrationOut
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["results"])
 
 
-def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
-    return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, SurgeryNotFound, *errors)
-
-
-@router.get("/calibration", summary="The latest calibration (T*) and every version", responses=_errors())
-def get_calibrations(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> CalibrationList:
-    surgery = get_surgery(session, org, surgery_id)
+@router.get("/calibration", summary="The latest calibration (T*) and every version", responses=surgery_problems())
+def get_calibrations(surgery: CurrentSurgery, session: SessionDep) -> CalibrationList:
     items = [CalibrationOut.of(c) for c in CalibrationRepository(session).all(surgery.id)]
     return CalibrationList(latest=items[0] if items else None, items=items)
 
@@ -35,13 +25,12 @@ def get_calibrations(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep
 @router.get(
     "/calibrations/{calibration_id}/trace",
     summary="The calibration's search trace (JSON, as the CLI's calibration.json)",
-    responses=_errors(CalibrationNotFound),
+    responses=surgery_problems(CalibrationNotFound),
     response_class=Response,
 )
 def get_trace(
-    surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
+    calibration_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
 ) -> Response:
-    surgery = get_surgery(session, org, surgery_id)
     calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
     if calibration.trace_key is None:
         raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
@@ -51,18 +40,12 @@ def get_trace(
 @router.get(
     "/calibrations/{calibration_id}/labels/{frame}.png",
     summary="The 0/255 label mask the calibration drew for one frame (0-based)",
-    responses=_errors(CalibrationNotFound, FrameNotFound),
+    responses=surgery_problems(CalibrationNotFound, FrameNotFound),
     response_class=Response,
 )
 def get_label(
-    surgery_id: uuid.UUID,
-    calibration_id: uuid.UUID,
-    frame: int,
-    org: CurrentOrg,
-    session: SessionDep,
-    storage: StorageDep,
+    calibration_id: uuid.UUID, frame: int, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
 ) -> Response:
-    surgery = get_surgery(session, org, surgery_id)
     calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
     label = next((label for label in calibration.labels if label.frame_index == frame), None)
     if label is None:
@@ -75,13 +58,12 @@ def get_label(
 @router.get(
     "/calibrations/{calibration_id}/overview.png",
     summary="The calibration's contact sheet: its frames with the outlines at the guess and at T*, and the verdict",
-    responses={200: {"content": {"image/png": {}}}, **_errors(CalibrationNotFound, OverviewMissing)},
+    responses={200: {"content": {"image/png": {}}}, **surgery_problems(CalibrationNotFound, OverviewMissing)},
     response_class=Response,
 )
 def get_overview(
-    surgery_id: uuid.UUID, calibration_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
+    calibration_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
 ) -> Response:
-    surgery = get_surgery(session, org, surgery_id)
     calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
     if calibration.overview_key is None:
         raise OverviewMissing(

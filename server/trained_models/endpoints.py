@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import uuid
-from typing import Any
 
 from fastapi import APIRouter, Response
 
-from ..auth.deps import CurrentOrg
-from ..auth.errors import TokenInvalid, TokenMissing
 from ..deps import SessionDep, StorageDep
-from ..errors import InvalidRequest, ProblemError, problem_responses
-from ..surgeries.errors import SurgeryNotFound
-from ..surgeries.service import get_surgery
+from ..surgeries.deps import CurrentSurgery, surgery_problems
 from .errors import ModelNotFound
 from .repository import ModelRepository
 from .schemas import ModelList, ModelOut
@@ -20,19 +15,13 @@ from .schemas import ModelList, ModelOut
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}/models", tags=["results"])
 
 
-def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:
-    return problem_responses(TokenMissing, TokenInvalid, InvalidRequest, SurgeryNotFound, *errors)
-
-
-@router.get("", summary="The surgery's trained models, newest first", responses=_errors())
-def list_models(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> ModelList:
-    surgery = get_surgery(session, org, surgery_id)
+@router.get("", summary="The surgery's trained models, newest first", responses=surgery_problems())
+def list_models(surgery: CurrentSurgery, session: SessionDep) -> ModelList:
     return ModelList(items=[ModelOut.of(m) for m in ModelRepository(session).all(surgery.id)])
 
 
-@router.get("/{model_id}", summary="One trained model", responses=_errors(ModelNotFound))
-def get_model(surgery_id: uuid.UUID, model_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> ModelOut:
-    surgery = get_surgery(session, org, surgery_id)
+@router.get("/{model_id}", summary="One trained model", responses=surgery_problems(ModelNotFound))
+def get_model(model_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep) -> ModelOut:
     model = ModelRepository(session).require(surgery.id, model_id)
     return ModelOut.of(model)
 
@@ -40,13 +29,12 @@ def get_model(surgery_id: uuid.UUID, model_id: uuid.UUID, org: CurrentOrg, sessi
 @router.get(
     "/{model_id}/checkpoint",
     summary="Download the checkpoint (safetensors; `ssts segment --model` reads it)",
-    responses=_errors(ModelNotFound),
+    responses=surgery_problems(ModelNotFound),
     response_class=Response,
 )
 def download_checkpoint(
-    surgery_id: uuid.UUID, model_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep
+    model_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
 ) -> Response:
-    surgery = get_surgery(session, org, surgery_id)
     model = ModelRepository(session).require(surgery.id, model_id)
     return Response(
         storage.read_bytes(model.checkpoint_key),
