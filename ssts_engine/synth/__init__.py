@@ -7,13 +7,13 @@ writes it as a user would upload it, plus the ground truth.
 """
 
 from ._files import SyntheticSurgeryFiles, write_synthetic_surgery
-from ._fov import FieldOfView
+from ._fov import FieldStop
 from ._scene import SyntheticFrame, SyntheticSurgery, generate
 from ._spec import ArmSpec, PresetName, SynthSpec, preset
 
 __all__ = [
     "ArmSpec",
-    "FieldOfView",
+    "FieldStop",
     "PresetName",
     "SynthSpec",
     "SyntheticFrame",

@@ -23,8 +23,9 @@ FovShape = Literal["frame", "circle", "octagon"]
 
 
 @dataclass(frozen=True)
-class FieldOfView:
-    """Where the frame shows the scene.
+class FieldStop:
+    """Where the generated frame shows the scene: the optics' field stop, soft edge and all (the
+    engine's `field_of_view.FieldOfView` is what a surgery description gives or a calibration finds).
 
     circle: radius `radius_px`. octagon: |x| <= half_width, |y| <= half_height and
     |x| + |y| <= `radius_px` (the cut corners). `edge_px` is the width of the soft edge.
@@ -94,7 +95,7 @@ class FieldOfView:
         return out
 
 
-def metering_weights(fov: FieldOfView, scale: int) -> F32:
+def metering_weights(fov: FieldStop, scale: int) -> F32:
     """(h / scale, w / scale) weights of an auto-exposure's centre-weighted metering, inside
     the field of view only."""
     small = cv2.resize(fov.transmission(), (fov.width // scale, fov.height // scale), interpolation=cv2.INTER_AREA)

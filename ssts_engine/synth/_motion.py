@@ -20,7 +20,7 @@ from scipy.interpolate import PchipInterpolator
 from ..camera import project_points, project_points_distorted
 from ..kinematics import ArmJoints, backbone
 from ..surgery import Arm, Camera
-from ._fov import FieldOfView
+from ._fov import FieldStop
 from ._spec import SynthSpec
 
 Array = NDArray[np.float64]
@@ -220,7 +220,7 @@ def plan_motion(
     arm_cam: Arm,
     camera: Camera,
     t_range: tuple[float, float],
-    fov: FieldOfView | None = None,
+    fov: FieldStop | None = None,
 ) -> ArmMotion:
     """Key poses that vary widely early on and stay mostly, not always, in view.
 
@@ -303,7 +303,7 @@ def _pose_in_view(
     arm_cam: Arm,
     camera: Camera,
     draw: Callable[[], Array],
-    fov: FieldOfView | None,
+    fov: FieldStop | None,
 ) -> Array:
     allow_out = rng.random() < spec.out_of_view_probability
     if fov is not None:
@@ -326,7 +326,7 @@ def _pose_for_fov(
     arm_cam: Arm,
     camera: Camera,
     draw: Callable[[], Array],
-    fov: FieldOfView,
+    fov: FieldStop,
     leave: bool,
 ) -> Array:
     """A key pose with the model's tip in the field of view or, when `leave`, beyond it: half
@@ -367,7 +367,7 @@ def _view_score(arm_cam: Arm, camera: Camera, q: Array, allow_out: bool) -> floa
     return 1.0 / (1.0 + over / 50.0)
 
 
-def _lens_view_score(arm_cam: Arm, camera: Camera, fov: FieldOfView, q: Array, leave: bool) -> float:
+def _lens_view_score(arm_cam: Arm, camera: Camera, fov: FieldStop, q: Array, leave: bool) -> float:
     """As `_view_score`, through the lens model and against the field of view: 1 when the
     model's bending section and tip are in view or, when the pose is to `leave` it, when its
     tip is beyond the edge (behind the lens or beyond the lens model's turn counts as beyond)."""
@@ -382,7 +382,7 @@ def _lens_view_score(arm_cam: Arm, camera: Camera, fov: FieldOfView, q: Array, l
     return 1.0 / (1.0 + inside / 50.0)
 
 
-def _fov_score(camera: Camera, fov: FieldOfView, pts: Array, margin: float) -> float:
+def _fov_score(camera: Camera, fov: FieldStop, pts: Array, margin: float) -> float:
     """1 when the points are in the field of view by `margin` px, less the farther they are outside."""
     if np.any(pts[:, 2] < 6.0):
         return 0.0

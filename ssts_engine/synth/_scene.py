@@ -23,7 +23,7 @@ from ..kinematics import ArmJoints, Backbone
 from ..render.raster import Tube, rasterize_tubes
 from ..surgery import Arm, Camera, JointNames, SearchBounds, Surgery
 from ._events import SMOKE_SCALE, Blur, Occluder, Smoke, draw_occluder, draw_smoke, plan_occluders, plan_windows
-from ._fov import FieldOfView, metering_weights
+from ._fov import FieldStop, metering_weights
 from ._motion import ArmMotion, plan_motion
 from ._optics import Canvas, NoiseBank, lifted_tone, make_canvas, motion_blur, tonemap, vignetting
 from ._pixels import blend, rgb, scale, shifted
@@ -100,7 +100,7 @@ class SyntheticSurgery:
         blurs: tuple[Blur, ...],
         noise: NoiseBank,
         gain_wave: tuple[float, float, float],
-        fov: FieldOfView,
+        fov: FieldStop,
         exposure_drift: tuple[tuple[float, float, float], ...] = (),
         log_frames: NDArray[np.int64] | None = None,
     ) -> None:
@@ -516,9 +516,9 @@ def generate(spec: SynthSpec) -> SyntheticSurgery:
     )
 
 
-def _field_of_view(spec: SynthSpec, canvas: Canvas) -> FieldOfView:
+def _field_of_view(spec: SynthSpec, canvas: Canvas) -> FieldStop:
     """The spec's field of view, which the lens model must image (a ray for every pixel in it)."""
-    fov = FieldOfView(
+    fov = FieldStop(
         shape=spec.fov_shape,
         width=spec.width,
         height=spec.height,

@@ -112,7 +112,7 @@ class SynthSpec:
     occlusions_complete: int = 0
     video_bit_rate: int = 5_000_000
     # Optics beyond the lens model. The lit part of the sensor: the whole frame, an image
-    # circle or an octagon (see _fov.FieldOfView), black beyond it.
+    # circle or an octagon (see _fov.FieldStop), black beyond it.
     fov_shape: FovShape = "frame"
     fov_centre_offset_px: tuple[float, float] = (0.0, 0.0)
     fov_radius_px: float = 0.0
