@@ -76,6 +76,12 @@ class ArmLabeller:
         labels[tool] = nearest[tool]
         return labels
 
+    def silhouettes(self, joints: Sequence[ArmJoints]) -> list[NDArray[np.bool_]]:
+        """Each arm's projected silhouette at its joint values, on the raw (uploaded) pixel grid."""
+        if len(joints) != len(self.surgery.arms):
+            raise ValueError(f"expected joint values for {len(self.surgery.arms)} arm(s), got {len(joints)}")
+        return [np.asarray(self._distance(arm_index, q) < 0.5) for arm_index, q in enumerate(joints)]
+
     def _distance(self, arm_index: int, joints: ArmJoints) -> NDArray[np.float32]:
         """Distance (in working-grid pixels) of each raw pixel to the arm's silhouette; inf when
         the arm is nowhere on the wide grid."""

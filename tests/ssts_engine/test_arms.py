@@ -130,3 +130,14 @@ def test_regions_no_arm_reaches_can_be_dropped(arms: int) -> None:
     assert np.array_equal(kept != 0, mask)  # the bent tip stays, the other instrument goes
     assert (labeller.label(mask | other, joints)[other] != 0).all()  # by default every region stays
     assert not labeller.label(other, joints, drop_unreached=True).any()
+
+
+@pytest.mark.parametrize("distortion", [None, [-0.3, 0.1, 0.0, 0.0, 0.0]], ids=["pinhole", "barrel"])
+def test_silhouettes_are_each_arms_projection_on_the_raw_grid(distortion: list[float] | None) -> None:
+    surgery = _surgery(_arm("left", -6.0), _arm("right", 6.0), distortion=distortion)
+    expected = _silhouettes(surgery)
+    found = ArmLabeller(surgery, np.asarray(T_CAM_ROBOT, dtype=np.float64)).silhouettes(JOINTS)
+    assert len(found) == 2
+    for got, want in zip(found, expected, strict=True):
+        iou = (got & want).sum() / (got | want).sum()
+        assert iou > 0.97
