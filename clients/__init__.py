@@ -3,7 +3,19 @@ no torch, numpy, server or engine, so it installs on labelling machines (docs/cl
 
 from .client import DEFAULT_URL, Client
 from .errors import ApiError, ClientError, ConnectionFailed, JobFailed, JobTimeout
-from .models import Calibration, Job, JobError, Segmentation, Surgery, TrainedModel, Upload
+from .models import (
+    Calibration,
+    Correction,
+    CorrectionArm,
+    CorrectionsStored,
+    Job,
+    JobError,
+    Segmentation,
+    SuggestedFrame,
+    Surgery,
+    TrainedModel,
+    Upload,
+)
 
 __all__ = [
     "DEFAULT_URL",
@@ -12,11 +24,15 @@ __all__ = [
     "Client",
     "ClientError",
     "ConnectionFailed",
+    "Correction",
+    "CorrectionArm",
+    "CorrectionsStored",
     "Job",
     "JobError",
     "JobFailed",
     "JobTimeout",
     "Segmentation",
+    "SuggestedFrame",
     "Surgery",
     "TrainedModel",
     "Upload",

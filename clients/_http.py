@@ -147,6 +147,26 @@ class Transport:
         timeout = httpx.Timeout(self.timeout, read=_UPLOAD_READ_TIMEOUT)
         return self.json("PUT", path, params=params, content=body(), headers=headers, timeout=timeout)
 
+    def put_body(
+        self, path: str, body: bytes | str | os.PathLike[str], content_type: str, *, params: Params | None = None
+    ) -> Any:
+        """PUT `body` as the request's whole body: bytes as they are, a path's file streamed
+        from disk in CHUNK_BYTES pieces with its Content-Length up front. No read timeout: the
+        server reads the whole body before it answers."""
+        headers = {"Content-Type": content_type}
+        content: bytes | Iterator[bytes]
+        if isinstance(body, bytes):
+            content = body
+        else:
+            source = Path(body)
+            if not source.is_file():
+                raise FileNotFoundError(f"no file {source}")
+            size = source.stat().st_size
+            content = _chunks(source, size)
+            headers["Content-Length"] = str(size)
+        timeout = httpx.Timeout(self.timeout, read=_UPLOAD_READ_TIMEOUT)
+        return self.json("PUT", path, params=params, content=content, headers=headers, timeout=timeout)
+
     def download(self, path: str, target: str | os.PathLike[str], *, params: Params | None = None) -> Path:
         """GET `path` into the file `target`: streamed to a temporary file beside it, then
         renamed over it, so `target` is either the whole answer or untouched."""
@@ -188,6 +208,18 @@ class Transport:
             message = f"the connection to the SSTS server at {url} failed" + (f" during {during}" if during else "")
             message += f" ({reason})"
         return ConnectionFailed(message, url)
+
+
+def _chunks(source: Path, size: int) -> Iterator[bytes]:
+    """The first `size` bytes of `source`, CHUNK_BYTES at a time; an error if it is shorter."""
+    sent = 0
+    with source.open("rb") as f:
+        while sent < size:
+            piece = f.read(min(CHUNK_BYTES, size - sent))
+            if not piece:
+                raise OSError(f"{source} shrank while it was being sent ({sent} of {size} bytes sent)")
+            sent += len(piece)
+            yield piece
 
 
 @contextlib.contextmanager

@@ -8,20 +8,39 @@ command prints the server's JSON on stdout instead of text. An error prints one 
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import sys
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from . import cvat, labelstudio
+from ._cli_common import (
+    AsJson,
+    CvatPasswordOpt,
+    CvatTaskOpt,
+    CvatTokenOpt,
+    CvatUrlOpt,
+    CvatUserOpt,
+    LsTokenOpt,
+    LsUrlOpt,
+    OutPath,
+    Settings,
+    SurgeryId,
+    UsageError,
+    err,
+    out,
+    print_json,
+    render,
+    report_file,
+    root_settings,
+    table,
+    when,
+)
+from ._cli_corrections import corrections_app, cvat_pull, labelstudio_pull, surgeries_set
 from .client import DEFAULT_URL, Client
 from .errors import ClientError
 from .models import Calibration, Job, Segmentation, Surgery, TrainedModel, Upload
@@ -44,9 +63,13 @@ segmentations_app = typer.Typer(no_args_is_help=True, help="A surgery's segmenta
 masks_app = typer.Typer(no_args_is_help=True, help="A segmentation's masks as pre-annotations.")
 frames_app = typer.Typer(no_args_is_help=True, help="Frame images of a surgery's video.")
 labelstudio_app = typer.Typer(
-    no_args_is_help=True, help="Make a Label Studio project for a surgery; push masks into it as predictions."
+    no_args_is_help=True,
+    help="Make a Label Studio project for a surgery; push masks into it as predictions; pull the annotations back.",
 )
-cvat_app = typer.Typer(no_args_is_help=True, help="Write masks as a file CVAT imports, or push them into a CVAT task.")
+cvat_app = typer.Typer(
+    no_args_is_help=True,
+    help="Write masks as a file CVAT imports, or push them into a CVAT task; pull the task's annotations back.",
+)
 for sub, name in (
     (surgeries_app, "surgeries"),
     (jobs_app, "jobs"),
@@ -59,14 +82,6 @@ for sub, name in (
     (cvat_app, "cvat"),
 ):
     app.add_typer(sub, name=name)
-
-out = Console(highlight=False, soft_wrap=True)
-err = Console(stderr=True, highlight=False, soft_wrap=True)
-
-
-class UsageError(ClientError):
-    """A bad argument or local file: exit status 2."""
-
 
 class Format(StrEnum):
     PNG_ZIP = "png-zip"
@@ -90,35 +105,12 @@ class Kind(StrEnum):
     PIPELINE = "pipeline"
 
 
-@dataclass
-class _Settings:
-    url: str
-    token: str | None
-
-    def client(self) -> Client:
-        return Client(self.url, self.token)
-
-
-AsJson = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON on stdout.")]
-SurgeryId = Annotated[str, typer.Argument(help="The surgery's id.", show_default=False)]
 JobId = Annotated[str, typer.Argument(help="The job's id.", show_default=False)]
-OutPath = Annotated[Path, typer.Option("--out", "-o", help="File to write (atomically).", show_default=False)]
 FramesOpt = Annotated[
     str | None, typer.Option("--frames", help="0-based frames: 'a-b', '1,5,9'; default every segmented frame.")
 ]
 SegmentationOpt = Annotated[
     str | None, typer.Option("--segmentation", help="A segmentation's id; default the newest.", show_default=False)
-]
-LsUrlOpt = Annotated[
-    str, typer.Option("--ls-url", envvar="LABEL_STUDIO_URL", help="Label Studio's address.", show_default=False)
-]
-LsTokenOpt = Annotated[
-    str,
-    typer.Option(
-        "--ls-token", envvar="LABEL_STUDIO_API_KEY",
-        help="Label Studio API token: a Personal Access Token (exchanged for access tokens) or a legacy token.",
-        show_default=False,
-    ),
 ]
 LinksOpt = Annotated[
     Links | None,
@@ -134,20 +126,10 @@ def _root(
         str | None, typer.Option("--token", envvar="SSTS_TOKEN", help="API token (`ssts token create`).")
     ] = None,
 ) -> None:
-    ctx.obj = _Settings(url, token)
-
-
-def _settings(ctx: typer.Context) -> _Settings:
-    settings = ctx.find_object(_Settings)
-    assert settings is not None
-    return settings
+    ctx.obj = Settings(url, token)
 
 
 # ---- rendering
-
-
-def _print_json(doc: Any) -> None:
-    sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
 
 
 def _kv(pairs: Iterable[tuple[str, Any]]) -> None:
@@ -204,28 +186,6 @@ def _verdict(quality: dict[str, Any], job: Job) -> str:
     return line
 
 
-def _when(t: dt.datetime | None) -> str | None:
-    return f"{t:%Y-%m-%d %H:%M}" if t is not None else None
-
-
-def _table(columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
-    table = Table()
-    for name in columns:
-        # Ids are what one copies: whole, on one line, however narrow the terminal.
-        table.add_column(name, no_wrap=name == "id", min_width=36 if name == "id" else None)
-    for row in rows:
-        table.add_row(*("-" if v is None else str(v) for v in row))
-    # Piped output has no width to fit: do not squeeze the table into 80 columns.
-    (out if out.is_terminal else Console(highlight=False, width=200)).print(table)
-
-
-def _render(as_json: bool, doc: Any, human: Callable[[], None]) -> None:
-    if as_json:
-        _print_json(doc)
-    else:
-        human()
-
-
 def _load_params(text: str | None) -> dict[str, Any]:
     """--params: a JSON object, or @FILE holding one."""
     if text is None:
@@ -257,10 +217,10 @@ def surgeries_create(
     as_json: AsJson = False,
 ) -> None:
     """Create a surgery; prints its id alone on stdout (ID=$(ssts-client surgeries create s.json))."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         surgery = client.surgeries.create(description)
     if as_json:
-        _print_json(surgery.raw)
+        print_json(surgery.raw)
     else:
         err.print(f"created surgery {surgery.name!r}:")
         out.print(surgery.id)
@@ -269,18 +229,18 @@ def surgeries_create(
 @surgeries_app.command("list")
 def surgeries_list(ctx: typer.Context, as_json: AsJson = False) -> None:
     """List the organisation's surgeries, newest first."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         surgeries = list(client.surgeries.list())
-    _render(
+    render(
         as_json,
         [s.raw for s in surgeries],
-        lambda: _table(
+        lambda: table(
             ("id", "name", "created (UTC)", "video", "joints"),
             (
                 (
                     s.id,
                     s.name,
-                    _when(s.created_at),
+                    when(s.created_at),
                     f"{s.video.info.get('frame_count')} frames" if s.video else None,
                     f"{s.joints.info.get('rows')} rows" if s.joints else None,
                 )
@@ -293,17 +253,17 @@ def surgeries_list(ctx: typer.Context, as_json: AsJson = False) -> None:
 @surgeries_app.command("get")
 def surgeries_get(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """Show a surgery and its uploads."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         surgery = client.surgeries.get(surgery_id)
-    _render(as_json, surgery.raw, lambda: _show_surgery(surgery))
+    render(as_json, surgery.raw, lambda: _show_surgery(surgery))
 
 
 @surgeries_app.command("delete")
 def surgeries_delete(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """Delete a surgery and everything it owns (uploads, jobs, results)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         client.surgeries.delete(surgery_id)
-    _render(as_json, {"deleted": surgery_id}, lambda: err.print(f"deleted surgery {surgery_id}"))
+    render(as_json, {"deleted": surgery_id}, lambda: err.print(f"deleted surgery {surgery_id}"))
 
 
 def _upload(
@@ -311,12 +271,12 @@ def _upload(
 ) -> None:
     if not path.is_file():
         raise UsageError(f"no file {path}")
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         if what == "video":
             upload = client.surgeries.upload_video(surgery_id, path, fps=fps)
         else:
             upload = client.surgeries.upload_joints(surgery_id, path)
-    _render(
+    render(
         as_json,
         upload.raw,
         lambda: err.print(f"uploaded {what} {upload.filename or path.name}: {_show_upload(upload, what)}"),
@@ -384,12 +344,12 @@ def jobs_create(
 ) -> None:
     """Queue a job; prints its id alone on stdout (or, with --wait, waits and shows the result)."""
     body = _load_params(params)
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         job = client.jobs.create(surgery_id, kind.value, body)
         if wait:
             job = _wait(client, job.id, progress=not no_progress and not as_json, timeout=timeout, poll=poll)
     if as_json:
-        _print_json(job.raw)
+        print_json(job.raw)
     elif wait:
         _show_job(job)
     else:
@@ -400,20 +360,20 @@ def jobs_create(
 @jobs_app.command("get")
 def jobs_get(ctx: typer.Context, job_id: JobId, as_json: AsJson = False) -> None:
     """Show a job: status, progress, phase, message, error, result."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         job = client.jobs.get(job_id)
-    _render(as_json, job.raw, lambda: _show_job(job))
+    render(as_json, job.raw, lambda: _show_job(job))
 
 
 @jobs_app.command("list")
 def jobs_list(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """List a surgery's jobs, newest first."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         jobs = list(client.jobs.list(surgery_id))
-    _render(
+    render(
         as_json,
         [j.raw for j in jobs],
-        lambda: _table(
+        lambda: table(
             ("id", "kind", "status", "progress", "phase", "message"),
             ((j.id, j.kind, j.status, f"{j.progress:.0%}", j.phase, j.message) for j in jobs),
         ),
@@ -423,9 +383,9 @@ def jobs_list(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False
 @jobs_app.command("cancel")
 def jobs_cancel(ctx: typer.Context, job_id: JobId, as_json: AsJson = False) -> None:
     """Cancel a job (a running one stops at its next progress step)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         job = client.jobs.cancel(job_id)
-    _render(as_json, job.raw, lambda: err.print(f"job {job.id}: {job.status}, cancel requested"))
+    render(as_json, job.raw, lambda: err.print(f"job {job.id}: {job.status}, cancel requested"))
 
 
 @jobs_app.command("wait")
@@ -438,9 +398,9 @@ def jobs_wait(
     as_json: AsJson = False,
 ) -> None:
     """Wait for a job to end, with a progress bar on stderr; exit 1 if it failed or was cancelled."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         job = _wait(client, job_id, progress=not no_progress and not as_json, timeout=timeout, poll=poll)
-    _render(as_json, job.raw, lambda: _show_job(job))
+    render(as_json, job.raw, lambda: _show_job(job))
 
 
 # ---- results
@@ -456,10 +416,10 @@ def _show_calibration(c: Calibration) -> None:
 @calibrations_app.command("latest")
 def calibrations_latest(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """Show the newest calibration (null / nothing before any)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         latest = client.calibrations.latest(surgery_id)
     if as_json:
-        _print_json(latest.raw if latest else None)
+        print_json(latest.raw if latest else None)
     elif latest is None:
         err.print(f"surgery {surgery_id} has no calibration yet")
     else:
@@ -469,14 +429,14 @@ def calibrations_latest(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJs
 @calibrations_app.command("list")
 def calibrations_list(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """List every calibration, newest first."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         items = client.calibrations.list(surgery_id)
-    _render(
+    render(
         as_json,
         [c.raw for c in items],
-        lambda: _table(
+        lambda: table(
             ("id", "version", "score", "method", "frames", "created (UTC)"),
-            ((c.id, c.version, f"{c.score:.4f}", c.method, len(c.frames), _when(c.created_at)) for c in items),
+            ((c.id, c.version, f"{c.score:.4f}", c.method, len(c.frames), when(c.created_at)) for c in items),
         ),
     )
 
@@ -486,18 +446,18 @@ def _iou(value: Any) -> str | None:
 
 
 def _show_models(items: list[TrainedModel]) -> None:
-    _table(
+    table(
         ("id", "version", "held-out IoU", "bytes", "created (UTC)"),
-        ((m.id, m.version, _iou(m.metrics.get("heldout_iou")), m.checkpoint_bytes, _when(m.created_at)) for m in items),
+        ((m.id, m.version, _iou(m.metrics.get("heldout_iou")), m.checkpoint_bytes, when(m.created_at)) for m in items),
     )
 
 
 @models_app.command("list")
 def models_list(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """List the trained models, newest first."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         items = client.models.list(surgery_id)
-    _render(as_json, [m.raw for m in items], lambda: _show_models(items))
+    render(as_json, [m.raw for m in items], lambda: _show_models(items))
 
 
 @models_app.command("download")
@@ -509,36 +469,27 @@ def models_download(
     as_json: AsJson = False,
 ) -> None:
     """Download a model's safetensors checkpoint (`ssts segment --model FILE` reads it)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         written = client.models.download_checkpoint(surgery_id, path, model_id=model_id)
-    _report_file(as_json, written)
+    report_file(as_json, written)
 
 
 @segmentations_app.command("list")
 def segmentations_list(ctx: typer.Context, surgery_id: SurgeryId, as_json: AsJson = False) -> None:
     """List the segmentations, newest first."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         items: list[Segmentation] = client.segmentations.list(surgery_id)
-    _render(
+    render(
         as_json,
         [s.raw for s in items],
-        lambda: _table(
+        lambda: table(
             ("id", "version", "frames", "encoding", "created (UTC)"),
-            ((s.id, s.version, s.frame_count, s.encoding, _when(s.created_at)) for s in items),
+            ((s.id, s.version, s.frame_count, s.encoding, when(s.created_at)) for s in items),
         ),
     )
 
 
 # ---- exports
-
-
-def _report_file(as_json: bool, path: Path, **extra: Any) -> None:
-    size = path.stat().st_size
-    _render(
-        as_json,
-        {"path": str(path), "bytes": size, **extra},
-        lambda: err.print(f"wrote {path} ({size} bytes)"),
-    )
 
 
 @masks_app.command("download")
@@ -553,12 +504,12 @@ def masks_download(
     as_json: AsJson = False,
 ) -> None:
     """Download the masks in one of the export formats (docs/api.md, 'Frames and pre-annotations')."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         written = client.masks.download(
             surgery_id, format.value, path, frames=frames, segmentation_id=segmentation,
             links=links.value if links else None,
         )
-    _report_file(as_json, written, format=format.value)
+    report_file(as_json, written, format=format.value)
 
 
 @frames_app.command("download")
@@ -570,9 +521,9 @@ def frames_download(
     as_json: AsJson = False,
 ) -> None:
     """Download frame N of the video as JPEG."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         written = client.frames.download(surgery_id, n, path)
-    _report_file(as_json, written, frame=n)
+    report_file(as_json, written, frame=n)
 
 
 @frames_app.command("download-all")
@@ -586,9 +537,9 @@ def frames_download_all(
     as_json: AsJson = False,
 ) -> None:
     """Download the video's frames as JPEGs in a zip (frame_NNNNNN.jpg, 0-based)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         written = client.frames.download_all(surgery_id, path, frames=frames)
-    _report_file(as_json, written, frames=frames)
+    report_file(as_json, written, frames=frames)
 
 
 @frames_app.command("link")
@@ -599,9 +550,9 @@ def frames_link(
     as_json: AsJson = False,
 ) -> None:
     """Signed links to frame N's JPEG and mask, readable without a token until they expire."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         doc = client.frames.link(surgery_id, n)
-    _render(
+    render(
         as_json,
         doc,
         lambda: _kv([("image", doc.get("image")), ("mask", doc.get("mask")), ("expires", doc.get("expires_at"))]),
@@ -618,38 +569,31 @@ def cvat_export(
     as_json: AsJson = False,
 ) -> None:
     """Write the masks as CVAT for images 1.1: the XML, or (FILE.zip) a zip of annotations.xml."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         written = cvat.export(client, surgery_id, path, frames=frames, segmentation_id=segmentation)
-    _report_file(as_json, written)
+    report_file(as_json, written)
 
 
 @cvat_app.command("push")
 def cvat_push(
     ctx: typer.Context,
     surgery_id: SurgeryId,
-    cvat_url: Annotated[str, typer.Option("--cvat-url", envvar="CVAT_URL", help="CVAT's address.", show_default=False)],
-    task: Annotated[int, typer.Option("--task", help="The CVAT task's id.", show_default=False)],
-    cvat_token: Annotated[
-        str | None,
-        typer.Option(
-            "--cvat-token", envvar="CVAT_ACCESS_TOKEN", help="A CVAT personal access token.", show_default=False
-        ),
-    ] = None,
-    cvat_user: Annotated[str | None, typer.Option("--cvat-user", envvar="CVAT_USER", help="Or a CVAT user...")] = None,
-    cvat_password: Annotated[
-        str | None, typer.Option("--cvat-password", envvar="CVAT_PASSWORD", help="...and password.", show_default=False)
-    ] = None,
+    cvat_url: CvatUrlOpt,
+    task: CvatTaskOpt,
+    cvat_token: CvatTokenOpt = None,
+    cvat_user: CvatUserOpt = None,
+    cvat_password: CvatPasswordOpt = None,
     frames: FramesOpt = None,
     segmentation: SegmentationOpt = None,
     as_json: AsJson = False,
 ) -> None:
     """Put the masks into a CVAT task made from the video, replacing those of an earlier push."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         result = cvat.push(
             client, surgery_id, cvat_url=cvat_url, task_id=task, access_token=cvat_token, user=cvat_user,
             password=cvat_password, frames=frames, segmentation_id=segmentation,
         )
-    _render(
+    render(
         as_json,
         result.to_json(),
         lambda: err.print(
@@ -670,14 +614,14 @@ def labelstudio_create_project(
     as_json: AsJson = False,
 ) -> None:
     """Make a Label Studio project whose labelling config shows the surgery's arms; print its id."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         surgery = client.surgeries.get(surgery_id)
     arms = [str(arm["name"]) for arm in ((surgery.description or {}).get("robot") or {}).get("arms") or []]
     with labelstudio.LabelStudio(ls_url, ls_token) as ls:
         made = ls.create_project(
             title or surgery.name or f"surgery {surgery_id}", labelstudio.label_config(arms or ["tool"])
         )
-    _render(as_json, made, lambda: print(made["id"]))
+    render(as_json, made, lambda: print(made["id"]))
 
 
 @labelstudio_app.command("push")
@@ -708,13 +652,13 @@ def labelstudio_push(
         public = labelstudio.public_base(public_url) if public_url is not None else None
     except ValueError as exc:
         raise UsageError(f"--public-url: {exc}") from exc
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         result = labelstudio.push(
             client, surgery_id, ls_url=ls_url, ls_token=ls_token, project=project, frames=frames,
             segmentation_id=segmentation, links=links.value if links else None, public_url=public,
             check_config=check_config,
         )
-    _render(
+    render(
         as_json,
         result.to_json(),
         lambda: err.print(
@@ -727,9 +671,16 @@ def labelstudio_push(
 @app.command("health")
 def health(ctx: typer.Context, as_json: AsJson = False) -> None:
     """Check that the server answers and is ready (/readyz; no token needed)."""
-    with _settings(ctx).client() as client:
+    with root_settings(ctx).client() as client:
         doc = client.health()
-    _render(as_json, doc, lambda: _kv([("status", doc.get("status")), *dict(doc.get("checks") or {}).items()]))
+    render(as_json, doc, lambda: _kv([("status", doc.get("status")), *dict(doc.get("checks") or {}).items()]))
+
+
+# The commands that bring labellers' corrections back (clients/_cli_corrections.py).
+app.add_typer(corrections_app, name="corrections")
+surgeries_app.command("set")(surgeries_set)
+labelstudio_app.command("pull")(labelstudio_pull)
+cvat_app.command("pull")(cvat_pull)
 
 
 # ---- entry point

@@ -8,6 +8,7 @@ from typing import Any
 import httpx
 
 from ._http import Transport
+from .corrections import Corrections
 from .exports import FrameImages, Masks
 from .jobs import Jobs
 from .results import Calibrations, Models, Segmentations
@@ -53,6 +54,7 @@ class Client:
         self.segmentations = Segmentations(self._transport)
         self.masks = Masks(self._transport)
         self.frames = FrameImages(self._transport)
+        self.corrections = Corrections(self._transport)
 
     @property
     def base_url(self) -> str:

@@ -13,6 +13,10 @@ mask labels the task lacks, adds the new shapes and then deletes the ones it rep
 each frame it pushes, the masks of the arms' labels whose source is "auto" (what a push or
 `cvat-cli task auto-annotate` left). A shape a labeller drew is "manual", and CVAT marks an
 "auto" shape that a labeller reshaped "semi-auto": both are kept.
+
+`pull`: the other way, the task's annotations exported by CVAT as "CVAT for images 1.1"
+without images (a zip of `annotations.xml`) and sent to the SSTS server as the surgery's
+corrections. The task is checked as for a push first: frame n must be the video's frame n.
 """
 
 from __future__ import annotations
@@ -30,8 +34,10 @@ from typing import Any
 from ._cvat_masks import MaskShape, frame_index, frame_name, read_export
 from ._http import atomic_file
 from .client import Client
+from .corrections import SOURCE_CHARS, Labels
 from .errors import ClientError
 from .exports import Frames
+from .models import CorrectionsStored
 
 ANNOTATIONS_NAME = "annotations.xml"
 
@@ -137,6 +143,72 @@ def push(
         with _cvat_errors(cvat_url, f"task {task_id}, removing the earlier masks; push again to remove them"):
             _delete_shapes(task, replaced)
     return PushResult(task_id, len(exported.frames), len(shapes), len(replaced), created_labels)
+
+
+# CVAT's name of the format the server reads as format=cvat.
+EXPORT_FORMAT = "CVAT for images 1.1"
+# Seconds between cvat-sdk's polls of an export CVAT prepares in the background.
+EXPORT_POLL_S = 1
+
+
+@dataclass(frozen=True)
+class PullResult:
+    """What a pull sent from the task, and what the server stored of it."""
+
+    task_id: int
+    export_bytes: int
+    corrections: CorrectionsStored
+
+    def to_json(self) -> dict[str, Any]:
+        return {"task_id": self.task_id, "export_bytes": self.export_bytes, **self.corrections.raw}
+
+
+def pull(
+    client: Client,
+    surgery_id: str,
+    *,
+    cvat_url: str,
+    task_id: int,
+    access_token: str | None = None,
+    user: str | None = None,
+    password: str | None = None,
+    labels: Labels | None = None,
+    source: str | None = None,
+) -> PullResult:
+    """Send the annotations of CVAT task `task_id` to surgery `surgery_id` as corrections: the
+    task's "CVAT for images 1.1" export without images (`format=cvat`). The server stores each
+    frame it matches, or refuses them all and says why.
+
+    Args:
+        labels: the task's label of each arm where they are not the arms' names (label -> arm).
+        source: kept with the corrections; default `cvat {cvat_url}/tasks/{task_id}`.
+
+    Raises:
+        CvatError: CVAT refused, cannot be reached or failed the export, `cvat-sdk` is not
+            installed, or the task's frames are not the video's (then nothing is sent).
+        ApiError: the SSTS server refused the annotations.
+    """
+    from cvat_sdk.core.proxies.types import Location
+
+    surgery = client.surgeries.get(surgery_id)
+    if surgery.video is None:
+        raise CvatError(f"surgery {surgery_id} has no video: its frames are what CVAT's annotations are matched to")
+    with (
+        _connect(cvat_url, access_token, user, password) as cvat,
+        tempfile.TemporaryDirectory(prefix="ssts-cvat-") as tmp,
+    ):
+        with _cvat_errors(cvat_url, f"task {task_id}"):
+            task = cvat.tasks.retrieve(task_id)
+            check_task_frames(task, task.get_meta(), surgery.video.info, surgery_id)
+        with _cvat_errors(cvat_url, f"task {task_id}, exporting its annotations as {EXPORT_FORMAT}"):
+            written = task.export_dataset(
+                EXPORT_FORMAT, Path(tmp) / "annotations.zip", include_images=False, location=Location.LOCAL,
+                status_check_period=EXPORT_POLL_S,
+            )
+        data = Path(written or Path(tmp) / "annotations.zip").read_bytes()
+    where = f"cvat {cvat_url.rstrip('/')}/tasks/{task_id}"
+    stored = client.corrections.put(surgery_id, data, "cvat", labels=labels, source=source or where[:SOURCE_CHARS])
+    return PullResult(task_id, len(data), stored)
 
 
 def check_task_frames(task: Any, meta: Any, video: dict[str, Any], surgery_id: str) -> None:
@@ -276,9 +348,12 @@ def _cvat_errors(url: str, what: str) -> Iterator[None]:
     """cvat_sdk's and urllib3's errors as one-line CvatErrors."""
     import urllib3
     from cvat_sdk.api_client import exceptions
+    from cvat_sdk.core.exceptions import BackgroundRequestException
 
     try:
         yield
+    except BackgroundRequestException as exc:
+        raise CvatError(f"CVAT at {url} failed ({what}): {' '.join(str(exc).split())[:300]}") from exc
     except exceptions.ApiException as exc:
         raise CvatError(f"CVAT at {url} answered {exc.status} ({what}): {_error_text(exc.body, exc.reason)}") from exc
     except exceptions.OpenApiException as exc:

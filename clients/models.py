@@ -19,6 +19,10 @@ def _str(value: Any) -> str | None:
     return None if value is None else str(value)
 
 
+def _int(value: Any) -> int | None:
+    return None if value is None else int(value)
+
+
 @dataclass(frozen=True)
 class Upload:
     """A surgery's video or joint log. `info` is what the server found in it: for a video
@@ -51,7 +55,10 @@ class Upload:
 
 @dataclass(frozen=True)
 class Surgery:
-    """A surgery: its description as posted and its uploads (None until uploaded)."""
+    """A surgery: its description as posted and its uploads (None until uploaded).
+
+    `auto_retrain_after`: the number of new corrections after which the server queues a
+    retrain by itself; None when it never does (docs/client.md, "Corrections")."""
 
     id: str
     name: str
@@ -59,6 +66,7 @@ class Surgery:
     description: dict[str, Any] | None
     video: Upload | None
     joints: Upload | None
+    auto_retrain_after: int | None
     raw: dict[str, Any] = field(repr=False, compare=False)
 
     @classmethod
@@ -71,6 +79,7 @@ class Surgery:
             description=doc.get("description"),
             video=Upload.from_json(video) if video else None,
             joints=Upload.from_json(joints) if joints else None,
+            auto_retrain_after=_int(doc.get("auto_retrain_after")),
             raw=doc,
         )
 
@@ -220,5 +229,93 @@ class Segmentation:
             frame_count=int(doc.get("frame_count") or 0),
             params=dict(doc.get("params") or {}),
             created_at=_time(doc.get("created_at")),
+            raw=doc,
+        )
+
+
+@dataclass(frozen=True)
+class CorrectionArm:
+    """One arm of a corrected frame: its name, its pixel count in the labeller's mask, and the
+    server's `flag` when that mask looks wrong (None when it does not)."""
+
+    name: str
+    pixels: int
+    flag: str | None
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> CorrectionArm:
+        return cls(name=str(doc["name"]), pixels=int(doc["pixels"]), flag=_str(doc.get("flag")))
+
+
+@dataclass(frozen=True)
+class Correction:
+    """A frame whose masks a labeller drew or fixed: the server's newest `version` of it, where
+    it came from (`source`), and each arm's pixels. `flagged` when an arm's mask looks wrong."""
+
+    frame: int
+    version: int
+    source: str
+    created_at: dt.datetime | None
+    arms: list[CorrectionArm]
+    flagged: bool
+    raw: dict[str, Any] = field(repr=False, compare=False)
+
+    @property
+    def flags(self) -> list[str]:
+        """The flags of the arms, `arm: flag`, in the arms' order."""
+        return [f"{arm.name}: {arm.flag}" for arm in self.arms if arm.flag]
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> Correction:
+        return cls(
+            frame=int(doc["frame"]),
+            version=int(doc["version"]),
+            source=str(doc.get("source") or ""),
+            created_at=_time(doc.get("created_at")),
+            arms=[CorrectionArm.from_json(arm) for arm in doc.get("arms") or []],
+            flagged=bool(doc.get("flagged")),
+            raw=doc,
+        )
+
+
+@dataclass(frozen=True)
+class CorrectionsStored:
+    """The server's answer to corrections sent: every frame it stored, those of them it flagged
+    (stored, but worth a look), and the retrain job they queued (the surgery's
+    `auto_retrain_after` reached), or None."""
+
+    stored: list[Correction]
+    flagged: list[Correction]
+    retrain_job_id: str | None
+    raw: dict[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> CorrectionsStored:
+        return cls(
+            stored=[Correction.from_json(item) for item in doc.get("stored") or []],
+            flagged=[Correction.from_json(item) for item in doc.get("flagged") or []],
+            retrain_job_id=_str(doc.get("retrain_job_id")),
+            raw=doc,
+        )
+
+
+@dataclass(frozen=True)
+class SuggestedFrame:
+    """A frame worth correcting next, by how much a correction of it would help (`usefulness`,
+    higher first) and why, as judged on segmentation `segmentation_id`."""
+
+    frame: int
+    usefulness: float
+    reason: str
+    segmentation_id: str
+    raw: dict[str, Any] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any], segmentation_id: str) -> SuggestedFrame:
+        return cls(
+            frame=int(doc["frame"]),
+            usefulness=float(doc["usefulness"]),
+            reason=str(doc.get("reason") or ""),
+            segmentation_id=segmentation_id,
             raw=doc,
         )

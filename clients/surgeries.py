@@ -53,6 +53,12 @@ class Surgeries:
             if not items or offset >= int(page["total"]):
                 return
 
+    def update(self, surgery_id: str, *, auto_retrain_after: int | None) -> Surgery:
+        """Change the surgery's settings: `auto_retrain_after`, the number of new corrections
+        after which the server queues a retrain by itself (None: never)."""
+        doc = self._t.json("PATCH", f"/v1/surgeries/{surgery_id}", json={"auto_retrain_after": auto_retrain_after})
+        return Surgery.from_json(doc)
+
     def delete(self, surgery_id: str) -> None:
         """Delete the surgery and everything it owns (uploads, jobs, results)."""
         self._t.request("DELETE", f"/v1/surgeries/{surgery_id}")

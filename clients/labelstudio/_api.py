@@ -16,6 +16,13 @@
 - `GET /api/predictions?task=ID` and `DELETE /api/predictions/{id}`: one task's predictions.
 - `POST /api/projects/{id}/import/predictions`: `[{"task": ID, "result", "score",
   "model_version"}, ...]`, answered `{"created": N}`.
+
+And the one call of a pull:
+
+- `GET /api/projects/{id}/export?exportType=JSON`: Label Studio's JSON export, a list of the
+  tasks that have an annotation (`download_all_tasks=false`), each with `id`, `data`,
+  `annotations` (`result`, `was_cancelled`, `completed_by`, ...), `predictions` and `drafts`;
+  `download_resources=false` keeps Label Studio from fetching the tasks' images meanwhile.
 """
 
 from __future__ import annotations
@@ -145,6 +152,16 @@ class LabelStudio:
         """Add predictions (`{"task": ID, "result", "score", "model_version"}`) to existing tasks."""
         doc = self._call("POST", f"/api/projects/{project}/import/predictions", json=list(predictions))
         return int(doc.get("created") or 0)
+
+    def export_tasks(self, project: int) -> list[dict[str, Any]]:
+        """The project's tasks that have an annotation, as Label Studio's JSON export holds them."""
+        params = {"exportType": "JSON", "download_all_tasks": "false", "download_resources": "false"}
+        doc = self._call("GET", f"/api/projects/{project}/export", params=params)
+        if not isinstance(doc, list):
+            raise LabelStudioError(
+                f"Label Studio's JSON export of project {project} is not a list of tasks; is {self.url} Label Studio?"
+            )
+        return doc
 
     def _call(self, method: str, path: str, *, json: Any = None, params: dict[str, Any] | None = None) -> Any:
         url = self.url + path
