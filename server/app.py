@@ -15,6 +15,8 @@ from .auth.failures import AuthFailureLimit, AuthFailures
 from .calibrations.endpoints import router as calibrations_router
 from .client_text import refuse_unstorable_json
 from .config import Settings
+from .corrections.endpoints import router as corrections_router
+from .corrections.endpoints import uploads_router as corrections_uploads_router
 from .errors import Problem, install_handlers
 from .exports.endpoints import router as exports_router
 from .health.endpoints import router as health_router
@@ -105,10 +107,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # app-wide: the app-wide limit answers a declared Content-Length over it in plain text, past our
     # middleware, where the routes' limits answer through it (server/limits.py makes it a problem).
     for router in (health_router, surgeries_router, jobs_router, calibrations_router, models_router,
-                   segmentations_router, exports_router):
+                   segmentations_router, exports_router, corrections_router):
         app.include_router(router, max_body_size=settings.max_body_bytes)
     # Uploads stream into storage and check their own limits as they go (server/streaming.py).
     app.include_router(uploads_router)
+    app.include_router(corrections_uploads_router)
     # Label Studio's /predict holds every selected task with its annotations and predictions.
     app.include_router(labelstudio_router, max_body_size=settings.max_labelstudio_body_bytes)
     _register_problem_schema(app)

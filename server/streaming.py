@@ -12,14 +12,18 @@ import asyncio
 import contextlib
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Any
 
+from fastapi import Depends
 from python_multipart.exceptions import MultipartParseError
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 
+from .auth.deps import BearerToken
+from .auth.service import hash_token
 from .errors import BadRequest, PayloadTooLarge, UnprocessableContent
+from .limits import UploadTurns
 from .storage import StagedObject, Storage
 
 if TYPE_CHECKING:
@@ -31,6 +35,33 @@ _MAX_PART_HEADERS = 16
 _MAX_HEADER_BYTES = 8 * 1024
 # What a multipart body may hold besides the file: boundaries, part headers, small fields.
 _MULTIPART_SLACK = 64 * 1024
+
+
+async def _upload_turn(request: Request, token: BearerToken) -> AsyncIterator[None]:
+    """One of the token's SSTS_MAX_UPLOADS_PER_TOKEN upload turns, held until the answer is sent."""
+    turns: UploadTurns = request.app.state.upload_turns
+    with turns.turn(hash_token(token)):
+        yield
+
+
+UploadTurn = Annotated[None, Depends(_upload_turn)]
+
+
+def upload_body_schema(what: str) -> dict[str, Any]:
+    """OpenAPI for a body read as a stream: raw bytes, or a multipart `file` field."""
+    binary = {"type": "string", "format": "binary"}
+    return {
+        "requestBody": {
+            "required": True,
+            "description": f"The {what}: the raw request body, or the `file` field of a multipart/form-data body.",
+            "content": {
+                "application/octet-stream": {"schema": binary},
+                "multipart/form-data": {
+                    "schema": {"type": "object", "properties": {"file": binary}, "required": ["file"]}
+                },
+            },
+        }
+    }
 
 
 class UploadTooLarge(PayloadTooLarge):

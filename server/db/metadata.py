@@ -2,6 +2,7 @@
 
 from ..auth import models as _auth  # noqa: F401
 from ..calibrations import models as _calibrations  # noqa: F401
+from ..corrections import models as _corrections  # noqa: F401
 from ..jobs import models as _jobs  # noqa: F401
 from ..labelstudio import models as _labelstudio  # noqa: F401
 from ..segmentations import models as _segmentations  # noqa: F401

@@ -14,6 +14,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from ..calibrations.models import Calibration, CalibrationLabel
+from ..corrections.models import Correction
 from ..segmentations.models import Segmentation, SegmentationMask
 from ..storage import Storage
 from ..surgeries.models import Upload
@@ -26,6 +27,7 @@ KEY_COLUMNS: tuple[InstrumentedAttribute[str] | InstrumentedAttribute[str | None
     Calibration.trace_key,
     Calibration.overview_key,
     CalibrationLabel.storage_key,
+    Correction.labels_key,
     TrainedModel.checkpoint_key,
     SegmentationMask.storage_key,
     Segmentation.encodings_key,
@@ -41,6 +43,7 @@ def keys_of_surgery(session: Session, surgery_id: uuid.UUID) -> set[str]:
         select(Calibration.trace_key).where(Calibration.surgery_id == surgery_id),
         select(Calibration.overview_key).where(Calibration.surgery_id == surgery_id),
         select(CalibrationLabel.storage_key).join(Calibration).where(Calibration.surgery_id == surgery_id),
+        select(Correction.labels_key).where(Correction.surgery_id == surgery_id),
         select(TrainedModel.checkpoint_key).where(TrainedModel.surgery_id == surgery_id),
         select(SegmentationMask.storage_key).join(Segmentation).where(Segmentation.surgery_id == surgery_id),
         select(Segmentation.encodings_key).where(Segmentation.surgery_id == surgery_id),

@@ -25,7 +25,7 @@ class Job(Base):
 
     __tablename__ = "jobs"
     __table_args__ = (
-        CheckConstraint("kind IN ('calibrate', 'train', 'segment', 'pipeline')", name="kind"),
+        CheckConstraint("kind IN ('calibrate', 'train', 'segment', 'pipeline', 'retrain')", name="kind"),
         CheckConstraint("status IN ('queued', 'running', 'succeeded', 'failed', 'cancelled')", name="status"),
         CheckConstraint("progress >= 0 AND progress <= 1", name="progress"),
         Index("ix_jobs_surgery_id_created_at", "surgery_id", "created_at"),

@@ -45,6 +45,12 @@ class JobRepository:
             .offset(offset)
         ).all()
 
+    def queued_of_kind(self, surgery_id: uuid.UUID, kind: str) -> Job | None:
+        """A job of `kind` on the surgery that is queued and not started, if there is one."""
+        return self.session.scalar(
+            select(Job).where(Job.surgery_id == surgery_id, Job.kind == kind, Job.status == "queued").limit(1)
+        )
+
     def count(self, surgery_id: uuid.UUID) -> int:
         return self.session.scalar(select(func.count()).select_from(Job).where(Job.surgery_id == surgery_id)) or 0
 

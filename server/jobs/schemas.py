@@ -19,7 +19,9 @@ def _json_object(value: object) -> dict[str, Any]:
 
 
 class JobCreate(BaseModel):
-    kind: KindName = Field(description="calibrate, train, segment, or pipeline (the three in order).")
+    kind: KindName = Field(
+        description="calibrate, train, segment, pipeline (the three in order) or retrain (train, then segment)."
+    )
     # Validated against `kind` by the service, which names each bad field; the schema shows each kind's params.
     params: Annotated[dict[str, Any], PlainValidator(_json_object, json_schema_input_type=AnyParams)] = Field(
         default_factory=dict, description="The kind's params (docs/api.md)."
@@ -42,7 +44,9 @@ class JobOut(BaseModel):
     params: dict[str, Any] = Field(description="The params as validated, with defaults filled in.")
     status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     progress: float = Field(description="0 to 1.")
-    phase: str | None = Field(description="calibrate, train or segment (a pipeline goes through all three).")
+    phase: str | None = Field(
+        description="calibrate, train or segment (a pipeline goes through all three, a retrain the last two)."
+    )
     message: str | None = Field(description="What the job is doing now, or did.")
     error: JobError | None
     result: dict[str, Any] | None = Field(

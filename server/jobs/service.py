@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from ..auth.models import Organisation
 from ..db.base import utcnow
 from ..db.engine import on_commit
+from ..surgeries.models import Surgery
 from ..surgeries.service import get_surgery
 from .errors import (
     JobAlreadyFinished,
@@ -45,7 +46,20 @@ def create_job(
         JobInputMissing: what the job needs is not there yet; the detail says what to run first.
         CalibrationNotFound, ModelNotFound: a `calibration_id` / `model_id` not of this surgery.
     """
-    surgery = get_surgery(session, organisation, surgery_id)
+    return create_job_for_surgery(
+        session, queue, get_surgery(session, organisation, surgery_id), kind, raw_params, max_attempts
+    )
+
+
+def create_job_for_surgery(
+    session: Session,
+    queue: JobQueue,
+    surgery: Surgery,
+    kind: str,
+    raw_params: dict[str, object],
+    max_attempts: int,
+) -> Job:
+    """`create_job` on a surgery already read (and checked to be the caller's)."""
     job_kind = KINDS[kind]
     params = job_kind.parse(dict(raw_params))
     job_kind.check(session, surgery, params)

@@ -11,18 +11,20 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Iterator
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Body
 from fastapi.responses import StreamingResponse
 
 from ..auth.deps import LabelStudioOrg
 from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
-from ..deps import SessionDep, SettingsDep, StorageDep
+from ..corrections.errors import FORMAT_PROBLEMS
+from ..deps import RuntimeDep, SessionDep, SettingsDep, StorageDep
 from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
 from ..surgeries.errors import SurgeryNotFound
 from . import service
-from .errors import ExtraParamsInvalid, TooManyTasks
+from . import webhook as labelstudio_webhook
+from .errors import ExtraParamsInvalid, TooManyTasks, WebhookPayloadMissing
 from .schemas import HealthResponse, PredictRequest, PredictResponse, SetupRequest, SetupResponse
 
 router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
@@ -95,9 +97,26 @@ def _results_json(predictions: Iterator[dict[str, Any]]) -> Iterator[bytes]:
 
 
 @router.post(
-    "/webhook", summary="Label Studio's events (annotations, training): acknowledged",
-    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, *_BODY_ERRORS),
+    "/webhook",
+    summary="Label Studio's events: a submitted or updated annotation becomes its frame's correction",
+    description=(
+        "ANNOTATION_CREATED and ANNOTATION_UPDATED with their payload store the annotation of a task matched as "
+        "`/predict` matches it, as that frame's next correction (it may queue a retrain: the surgery's "
+        "auto_retrain_after). Other actions, skipped annotations and tasks of no surgery of the organisation are "
+        "acknowledged (`status: ignored`, with the reason). Set up: docs/api.md, 'Corrections from Label Studio'."
+    ),
+    responses=problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest, WebhookPayloadMissing,
+                                *FORMAT_PROBLEMS, *_BODY_ERRORS),
 )
-def webhook(_: LabelStudioOrg) -> dict[str, Any]:
-    # Nothing to train: the masks come from the robot's kinematics, not from the annotations.
-    return {}
+def webhook(
+    payload: Annotated[
+        dict[str, Any], Body(description="Label Studio's webhook body: action, annotation, task, project.")
+    ],
+    org: LabelStudioOrg, session: SessionDep, runtime: RuntimeDep,
+) -> dict[str, Any]:
+    try:
+        return labelstudio_webhook.handle(session, runtime, org, payload).to_json()
+    except ProblemError as exc:
+        # Label Studio does not show a webhook's answer: the reason goes to the log too.
+        log.warning("labelstudio webhook refused: %s", exc.detail)
+        raise

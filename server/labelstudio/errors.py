@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import BadRequest, PayloadTooLarge
+from ..errors import BadRequest, PayloadTooLarge, UnprocessableContent
 
 
 class ExtraParamsInvalid(BadRequest):
@@ -24,3 +24,10 @@ class TooManyTasks(PayloadTooLarge):
 
     slug = "labelstudio-too-many-tasks"
     title = "Too many tasks in one prediction request"
+
+
+class WebhookPayloadMissing(UnprocessableContent):
+    """An annotation event came without its annotation and task."""
+
+    slug = "labelstudio-webhook-payload-missing"
+    title = "The webhook sent no payload"

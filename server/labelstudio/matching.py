@@ -8,6 +8,7 @@ A task of a team's own project names neither: its surgery comes from the connect
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import re
 import uuid
@@ -78,6 +79,21 @@ def connection_params(raw: Any) -> ConnectionParams:
     if frame_base not in (0, 1) or isinstance(frame_base, bool):
         raise ExtraParamsInvalid(f"extra_params.frame_base must be 0 or 1, got {frame_base!r}")
     return ConnectionParams(surgery=surgery_id, labels=labels, frame_base=int(frame_base))
+
+
+def project_uid(project: Mapping[str, Any]) -> str | None:
+    """The uid Label Studio's model calls name a project by (`{id}.{created_at as whole seconds}`,
+    its `api_connector`), from the project a webhook sends (`id`, ISO `created_at`); None without them."""
+    project_id, created = project.get("id"), project.get("created_at")
+    if isinstance(project_id, bool) or not isinstance(project_id, int) or not isinstance(created, str):
+        return None
+    try:
+        when = dt.datetime.fromisoformat(created)
+    except ValueError:
+        return None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.UTC)  # Label Studio stores UTC
+    return f"{project_id}.{int(when.timestamp())}"
 
 
 def frame_number(value: Any, frame_base: int = 0) -> int | None:

@@ -41,7 +41,10 @@ class Segmentation(VersionedColumns, Base):
 
 
 class SegmentationMask(Base):
-    """The stored mask PNG of one frame (0-based index), and the frame's mean tool probability."""
+    """The stored mask PNG of one frame (0-based index); `score`, how sure the segmentation is of
+    it (0 to 1; the Label Studio prediction's score, lowest first = most worth correcting);
+    `doubt`, what that rests on (`FrameDoubt.to_dict()`: the network's uncertainty and its
+    disagreement with the projection at T*), None for segmentations made before it was kept."""
 
     __tablename__ = "segmentation_masks"
 
@@ -51,5 +54,6 @@ class SegmentationMask(Base):
     frame_index: Mapped[int] = mapped_column(Integer, primary_key=True)
     storage_key: Mapped[str] = mapped_column(String(80), index=True)
     score: Mapped[float | None] = mapped_column(Float, default=None)
+    doubt: Mapped[dict[str, float] | None] = mapped_column(JSON, default=None)
 
     segmentation: Mapped[Segmentation] = relationship(back_populates="masks")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import json
 import uuid
-from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
@@ -14,10 +13,9 @@ from starlette.concurrency import run_in_threadpool
 
 from ssts_engine import Camera
 
-from ..auth.deps import BearerToken, CurrentOrg
+from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
 from ..auth.models import Organisation
-from ..auth.service import hash_token
 from ..client_text import json_path, unstorable_text
 from ..deps import MAX_OFFSET, RuntimeDep, SessionDep, StorageDep
 from ..errors import (
@@ -28,8 +26,16 @@ from ..errors import (
     body_error_detail,
     problem_responses,
 )
-from ..limits import TooManyUploads, UploadTurns
-from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, stage
+from ..limits import TooManyUploads
+from ..streaming import (
+    MultipartInvalid,
+    UploadBody,
+    UploadEmpty,
+    UploadTooLarge,
+    UploadTurn,
+    stage,
+    upload_body_schema,
+)
 from . import service
 from .errors import (
     FrameArchiveInvalid,
@@ -42,7 +48,7 @@ from .errors import (
     VideoNotCoveredByJointLog,
     VideoUnreadable,
 )
-from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, VideoUpload
+from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, SurgerySettings, VideoUpload
 
 router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
 # The routes that stream a body into storage, which check their own limits as it streams
@@ -81,14 +87,6 @@ async def _description_text(request: Request) -> bytes:
     return await request.body()
 
 
-async def _upload_turn(request: Request, token: BearerToken) -> AsyncIterator[None]:
-    """One of the token's SSTS_MAX_UPLOADS_PER_TOKEN upload turns, held until the answer is sent."""
-    turns: UploadTurns = request.app.state.upload_turns
-    with turns.turn(hash_token(token)):
-        yield
-
-
-UploadTurn = Annotated[None, Depends(_upload_turn)]
 
 
 def _check_description(text: bytes) -> None:
@@ -110,23 +108,6 @@ def _check_description(text: bytes) -> None:
         location, why = found
         field = json_path(location)
         raise SurgeryDescriptionInvalid(f"{field}: {why}", field=field)
-
-
-def _upload_body(what: str) -> dict[str, Any]:
-    """OpenAPI for a body read as a stream: raw bytes, or a multipart `file` field."""
-    binary = {"type": "string", "format": "binary"}
-    return {
-        "requestBody": {
-            "required": True,
-            "description": f"The {what}: the raw request body, or the `file` field of a multipart/form-data body.",
-            "content": {
-                "application/octet-stream": {"schema": binary},
-                "multipart/form-data": {
-                    "schema": {"type": "object", "properties": {"file": binary}, "required": ["file"]}
-                },
-            },
-        }
-    }
 
 
 @router.post(
@@ -173,6 +154,18 @@ def get_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> 
     return SurgeryOut.of(service.get_surgery(session, org, surgery_id))
 
 
+@router.patch(
+    "/{surgery_id}",
+    summary="Change a surgery's settings (auto_retrain_after)",
+    description="Only the fields given change; the description and uploads do not change here.",
+    responses=_errors(SurgeryNotFound),
+)
+def update_surgery(
+    surgery_id: uuid.UUID, changes: SurgerySettings, org: CurrentOrg, session: SessionDep
+) -> SurgeryOut:
+    return SurgeryOut.of(service.update_settings(session, org, surgery_id, changes.model_dump(exclude_unset=True)))
+
+
 @router.delete(
     "/{surgery_id}",
     status_code=status.HTTP_204_NO_CONTENT,
@@ -206,7 +199,7 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
         RequestBodyTimeout,
         TooManyUploads,
     ),
-    openapi_extra=_upload_body("video (MP4, MKV, ...) or zip/tar of numbered PNG/JPEG frames"),
+    openapi_extra=upload_body_schema("video (MP4, MKV, ...) or zip/tar of numbered PNG/JPEG frames"),
 )
 async def put_video(
     surgery_id: uuid.UUID,
@@ -270,7 +263,7 @@ async def put_video(
         SurgeryNotFound, UploadTooLarge, UploadEmpty, MultipartInvalid, JointLogInvalid, JointLogDoesNotCoverVideo,
         RequestBodyTimeout, TooManyUploads,
     ),
-    openapi_extra=_upload_body("joint log CSV"),
+    openapi_extra=upload_body_schema("joint log CSV"),
 )
 async def put_joints(
     surgery_id: uuid.UUID, request: Request, org: CurrentOrg, _: UploadTurn, session: SessionDep,

@@ -6,7 +6,7 @@ import datetime as dt
 import uuid
 from typing import Any
 
-from sqlalchemy import JSON, BigInteger, CheckConstraint, ForeignKey, String, UniqueConstraint
+from sqlalchemy import JSON, BigInteger, CheckConstraint, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from ..db.base import Base, created_at, uuid_pk
@@ -15,7 +15,10 @@ UPLOAD_KINDS = ("video", "joints")
 
 
 class Surgery(Base):
-    """`description` is the surgery description JSON as the user posted it (docs/surgery-format.md)."""
+    """`description` is the surgery description JSON as the user posted it (docs/surgery-format.md).
+
+    `auto_retrain_after`: after this many new corrections, a `retrain` job is queued (None: never);
+    `corrections_pending` counts the corrections stored since the last one was queued."""
 
     __tablename__ = "surgeries"
 
@@ -24,6 +27,8 @@ class Surgery(Base):
     name: Mapped[str] = mapped_column(String(200))
     description: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = created_at()
+    auto_retrain_after: Mapped[int | None] = mapped_column(Integer, default=None)
+    corrections_pending: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
     uploads: Mapped[list[Upload]] = relationship(
         back_populates="surgery", passive_deletes=True, order_by="Upload.kind"

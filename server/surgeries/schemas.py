@@ -6,7 +6,7 @@ import datetime as dt
 import uuid
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from .models import Surgery, Upload
 
@@ -89,6 +89,10 @@ class SurgeryOut(BaseModel):
     created_at: dt.datetime
     video: VideoUpload | None = Field(description="The uploaded video, or null.")
     joints: JointLogUpload | None = Field(description="The uploaded joint log, or null.")
+    auto_retrain_after: int | None = Field(
+        description="After this many new corrections a retrain job (train, then segment) is queued; null: never."
+    )
+    corrections_pending: int = Field(description="Corrections stored since the last retrain job was queued.")
 
     @classmethod
     def of(cls, surgery: Surgery) -> SurgeryOut:
@@ -100,7 +104,21 @@ class SurgeryOut(BaseModel):
             created_at=surgery.created_at,
             video=VideoUpload.of(video) if video else None,
             joints=JointLogUpload.of(joints) if joints else None,
+            auto_retrain_after=surgery.auto_retrain_after,
+            corrections_pending=surgery.corrections_pending or 0,
         )
+
+
+class SurgerySettings(BaseModel):
+    """The settings of a surgery that may change after it is created (only the fields given change)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    auto_retrain_after: StrictInt | None = Field(
+        default=None, ge=1, le=100_000,
+        description="Queue a retrain job (train on the latest calibration with every correction, then segment) "
+        "after this many new corrections; null switches it off.",
+    )
 
 
 class SurgeryPage(BaseModel):

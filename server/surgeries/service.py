@@ -114,6 +114,19 @@ def get_surgery(
     return surgery
 
 
+def update_settings(
+    session: Session, organisation: Organisation, surgery_id: uuid.UUID, changes: dict[str, Any]
+) -> models.Surgery:
+    """Apply the settings given (`SurgerySettings` fields); switching automatic retraining on or
+    off starts its count of new corrections afresh."""
+    surgery = get_surgery(session, organisation, surgery_id, lock=True)
+    if "auto_retrain_after" in changes:
+        surgery.auto_retrain_after = changes["auto_retrain_after"]
+        surgery.corrections_pending = 0
+    session.flush()
+    return surgery
+
+
 def surgery_not_found(surgery_id: uuid.UUID, organisation_name: str) -> SurgeryNotFound:
     return SurgeryNotFound(f"no surgery {surgery_id} in organisation {organisation_name!r}")
 

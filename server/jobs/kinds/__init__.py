@@ -8,16 +8,19 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from . import calibrate, pipeline, segment, train
+from . import calibrate, pipeline, retrain, segment, train
 from .base import JobKind, Phase
 from .calibrate import CalibrateParams
 from .pipeline import PipelineParams
+from .retrain import RetrainParams
 from .segment import SegmentParams
 from .train import TrainParams
 
-KindName = Literal["calibrate", "train", "segment", "pipeline"]
-AnyParams = CalibrateParams | TrainParams | SegmentParams | PipelineParams
-KINDS: dict[str, JobKind[Any]] = {k.name: k for k in (calibrate.KIND, train.KIND, segment.KIND, pipeline.KIND)}
+KindName = Literal["calibrate", "train", "segment", "pipeline", "retrain"]
+AnyParams = CalibrateParams | TrainParams | SegmentParams | PipelineParams | RetrainParams
+KINDS: dict[str, JobKind[Any]] = {
+    k.name: k for k in (calibrate.KIND, train.KIND, segment.KIND, pipeline.KIND, retrain.KIND)
+}
 
 __all__ = [
     "KINDS",
@@ -27,6 +30,7 @@ __all__ = [
     "KindName",
     "Phase",
     "PipelineParams",
+    "RetrainParams",
     "SegmentParams",
     "TrainParams",
 ]

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from ssts_engine import io
 from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, calibrate, calibration_overview
+from ssts_engine.corrections import CorrectedFrame
 from ssts_engine.errors import SstsError
 from ssts_engine.frames import default_calibration_frames
 from ssts_engine.joints import joints_at_frames, parse_joint_log, require_coverage
@@ -19,6 +20,7 @@ from ssts_engine.surgery import surgery_from_dict
 
 from ...calibrations.models import Calibration
 from ...calibrations.repository import CalibrationRepository
+from ...corrections.repository import CorrectionRepository
 from ...surgeries.models import Surgery
 from ...surgeries.service import frame_timestamps
 from ..params import SEED_LIMIT, Frames, JobParams, check_frames_form, check_job_frames, frame_indices
@@ -34,6 +36,12 @@ class CalibrateParams(JobParams):
     seed: StrictInt = Field(default=0, ge=0, lt=SEED_LIMIT)
     method: Literal["robust", "paper"] = "robust"
     refine: bool = Field(default=True, description="Local refinement after the global search.")
+    use_corrections: bool = Field(
+        default=True,
+        description="Anchor the search on the labellers' corrections: their agreement with the projection joins "
+        "the label-free cost and the search reaches guesses far outside search_bounds; false calibrates "
+        "label-free, to compare.",
+    )
 
     _frames = field_validator("frames")(check_frames_form)
 
@@ -53,6 +61,7 @@ class SavedCalibration:
     id: uuid.UUID
     version: int
     quality: dict[str, Any] | None
+    corrections_used: int = 0
 
 
 def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibration:
@@ -64,16 +73,26 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
         timestamps = frame_timestamps(ctx.storage, video)
         frame_count = int(video.info["frame_count"])
         video_key, joints_key = video.storage_key, joints.storage_key
+        correction_keys = (
+            {row.frame_index: row.labels_key for row in CorrectionRepository(session).current(ctx.surgery_id)}
+            if params.use_corrections else {}
+        )
     if params.frames is not None:
         indices = frame_indices(params.frames, frame_count)
     else:
         indices = default_calibration_frames(frame_count)
+    read = sorted(set(indices) | set(correction_keys))
     log = parse_joint_log(ctx.storage.read_bytes(joints_key), parsed)
-    fj = joints_at_frames(log, parsed, timestamps[indices], indices)
+    fj = joints_at_frames(log, parsed, timestamps[read], read)
     require_coverage(fj)
     with stored_video(ctx.storage, video_key) as video_path:
-        images = io.read_frames(video_path, indices)
+        images = io.read_frames(video_path, read)
     frames = [CalibrationFrame(index=i, image=images[i], joints=fj.for_frame(i)) for i in indices]
+    corrections = [
+        CorrectedFrame(index=i, image=images[i], joints=fj.for_frame(i),
+                       labels=io.decode_png(ctx.storage.read_bytes(key)))
+        for i, key in sorted(correction_keys.items())
+    ]
     config = CalibrationConfig(
         method=params.method,
         iterations=params.iterations,
@@ -81,7 +100,8 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
         refine=params.refine,
         workers=ctx.calibration_workers,
     )
-    ctx.progress(0.0, f"calibrating on {len(frames)} frames")
+    anchored = f", anchored by {len(corrections)} corrected frames" if corrections else ""
+    ctx.progress(0.0, f"calibrating on {len(frames)} frames{anchored}")
     result = calibrate(
         parsed,
         frames,
@@ -89,6 +109,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
         lambda p: ctx.progress(
             min(1.0, p.iteration / max(1, p.total)), f"{p.stage} {p.iteration}/{p.total}, best {p.best_score:.3f}"
         ),
+        corrections=corrections,
     )
     created: set[str] = set()
     trace = put(ctx.storage, json.dumps(result.to_document()).encode(), created)
@@ -106,7 +127,12 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
                 method=result.method,
                 frames=[int(i) for i in result.frames],
                 trace_key=trace,
-                config={**dataclasses.asdict(config), "f1_prime": float(result.f1_prime)},
+                config={
+                    **dataclasses.asdict(config),
+                    "f1_prime": float(result.f1_prime),
+                    "corrections_used": [int(i) for i in result.corrections_used],
+                    "correction_agreement": result.correction_agreement,
+                },
                 elapsed_s=float(result.elapsed_s),
                 quality=quality,
                 overview_key=overview,
@@ -114,7 +140,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
             ),
             labels,
         )
-    return SavedCalibration(calibration.id, version, quality)
+    return SavedCalibration(calibration.id, version, quality, len(result.corrections_used))
 
 
 def check_calibration_for_training(surgery_id: uuid.UUID, saved: SavedCalibration) -> None:
@@ -141,6 +167,7 @@ def record(ctx: PhaseContext, params: CalibrateParams, result: dict[str, Any]) -
     """Run the phase and write the calibration's id and verdict into the job's result."""
     saved = run_calibrate(ctx, params)
     result["calibration_id"] = str(saved.id)
+    result["calibration_corrections_used"] = saved.corrections_used
     if saved.quality is not None:
         result["calibration_quality"] = {k: saved.quality[k] for k in ("verdict", "reasons")}
     return saved

@@ -69,7 +69,7 @@ SEGMENT_BATCH = 4
 
 def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -> uuid.UUID:
     # Here, not at the top: the API processes look the kind up without importing the network's torch.
-    from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, frame_confidence, segment_video
+    from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, frame_doubt, segment_video, usefulness
 
     with ctx.read() as session:
         surgery, video, joints = surgery_inputs(session, ctx.surgery_id)
@@ -121,10 +121,17 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 tool = labels != 0
             else:  # one arm and no joint log: every tool pixel is its
                 labels = tool.astype(np.uint8)
-            score = frame_confidence(result.probability, tool)
+            projection = (
+                np.logical_or.reduce(labeller.silhouettes(arm_joints.for_frame(result.index)))
+                if arm_joints is not None else None
+            )
+            doubt = frame_doubt(result.probability, tool, projection)
+            # How sure the product is of the frame: Label Studio lists the lowest first, the most worth correcting.
+            score = 1.0 - usefulness(doubt)
             parts = split_labels(labels, len(arm_names))
             key = put(ctx.storage, io.encode_png(labels), created)
-            masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score))
+            masks.append(SegmentationMask(frame_index=result.index, storage_key=key, score=score,
+                                          doubt=doubt.to_dict()))
             encoded.append(export_store.encode_frame(
                 result.index, io.encode_mask_png(tool), parts, score, float(timestamps[result.index]),
                 [_mean_probability(result.probability, part) for part in parts],

@@ -9,9 +9,11 @@ from pydantic import Field, StrictInt
 from sqlalchemy.orm import Session
 
 from ssts_engine import io
+from ssts_engine.corrections import merge_training_labels
 from ssts_engine.field_of_view import recorded_view
 
 from ...calibrations.repository import CalibrationRepository
+from ...corrections.repository import CorrectionRepository
 from ...surgeries.models import Surgery
 from ...trained_models.models import TrainedModel
 from ...trained_models.repository import ModelRepository
@@ -32,6 +34,11 @@ class TrainParams(JobParams):
     calibration_id: uuid.UUID | None = Field(
         default=None, description="The calibration whose labels to train on; default: the latest."
     )
+    use_corrections: bool = Field(
+        default=True,
+        description="Train on the labellers' corrections too: a corrected frame's mask replaces the "
+        "calibration's label of that frame, and weighs more; false trains on the calibration's labels alone.",
+    )
 
 
 def check(session: Session, surgery: Surgery, params: TrainParams) -> None:
@@ -44,7 +51,8 @@ def check(session: Session, surgery: Surgery, params: TrainParams) -> None:
     ).id
 
 
-def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> uuid.UUID:
+def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID) -> tuple[uuid.UUID, int]:
+    """Train, save the model; returns its id and how many corrected frames it trained on."""
     # Here, not at the top: the API processes look the kind up without importing the network's torch.
     from ssts_engine.segmentation import checkpoint_to_bytes, train, training_config
 
@@ -56,6 +64,10 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         if calibration is None:
             raise InputGone(f"calibration {calibration_id} is gone: run a calibrate job, then train again")
         label_keys = {label.frame_index: label.storage_key for label in calibration.labels}
+        correction_keys = (
+            {row.frame_index: row.labels_key for row in CorrectionRepository(session).current(ctx.surgery_id)}
+            if params.use_corrections else {}
+        )
         facts = {
             "calibration_id": str(calibration.id),
             "version": calibration.version,
@@ -66,24 +78,30 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
             **({"field_of_view": calibration.field_of_view} if calibration.field_of_view is not None else {}),
         }
         video_key = video.storage_key
-    order = sorted(label_keys)
-    masks = [io.decode_mask_png(ctx.storage.read_bytes(label_keys[i])) for i in order]
+    labels = merge_training_labels(
+        {i: io.decode_mask_png(ctx.storage.read_bytes(key)) for i, key in label_keys.items()},
+        {i: io.decode_png(ctx.storage.read_bytes(key)) for i, key in correction_keys.items()},
+    )
+    order = list(labels.frames)
     with stored_video(ctx.storage, video_key) as video_path:
         frames = io.read_frames(video_path, order)
     config = training_config(
         params.profile, epochs=params.epochs, seed=params.seed, device=ctx.device, grabcut_labels=params.grabcut_labels
     )
-    ctx.progress(0.0, f"training on {len(order)} labelled frames")
+    corrected = labels.corrected_count
+    ctx.progress(0.0, f"training on {len(order)} labelled frames ({corrected} corrected)")
     images = [frames[i] for i in order]
     fov = recorded_view(facts, images[0])
     trained = train(
         images,
-        masks,
+        list(labels.masks),
         config,
         lambda p: ctx.progress(
             p.epoch / p.total_epochs, f"epoch {p.epoch}/{p.total_epochs}, loss {p.train_loss:.4f}"
         ),
         view=fov,
+        # Without corrections the call is the one it always was (the same weights for a seed).
+        corrected=list(labels.corrected) if corrected else None,
     )
     data = checkpoint_to_bytes(trained, facts)
     created: set[str] = set()
@@ -100,6 +118,8 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         "device": trained.device,
         "pretrained": trained.pretrained,
         "notices": list(trained.notices),
+        "corrections_used": corrected,
+        "corrected_frames": [i for i, c in zip(order, labels.corrected, strict=True) if c],
     }
     with saving(ctx, ModelRepository, created) as (repo, version):
         model = repo.add(
@@ -114,12 +134,15 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
                 metrics=metrics,
             )
         )
-    return model.id
+    return model.id, corrected
 
 
 def record(ctx: PhaseContext, params: TrainParams, result: dict[str, Any], calibration_id: uuid.UUID) -> None:
-    """Run the phase on `calibration_id`'s labels and write the model's id into the job's result."""
-    result["model_id"] = str(run_train(ctx, params, calibration_id))
+    """Run the phase on `calibration_id`'s labels (and the corrections) and write the model's id and
+    the number of corrected frames it trained on into the job's result."""
+    model_id, corrected = run_train(ctx, params, calibration_id)
+    result["model_id"] = str(model_id)
+    result["corrections_used"] = corrected
 
 
 def _phase(ctx: PhaseContext, params: TrainParams, result: dict[str, Any]) -> None:

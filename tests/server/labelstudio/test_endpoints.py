@@ -92,12 +92,6 @@ def test_health_and_setup_as_label_studio_calls_them(client: TestClient, auth: H
     assert setup.status_code == 200 and setup.json() == {"model_version": "ssts-segmentation"}
 
 
-def test_webhook_acknowledges(client: TestClient, auth: Headers) -> None:
-    body = {"action": "ANNOTATION_CREATED", "project": {"id": 3, "label_config": "<View/>"}, "annotation": {}}
-    response = client.post("/labelstudio/webhook", json=body, auth=("ls", token_of(auth)))
-    assert response.status_code == 200 and response.json() == {}
-
-
 def test_predictions_are_the_stored_masks(client: TestClient, auth: Headers, segmented: Segmented) -> None:
     tasks = exported_tasks(client, segmented, auth)
     results = predict(client, as_label_studio_sends(tasks), basic("ls", token_of(auth)))
