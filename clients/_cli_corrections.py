@@ -34,6 +34,7 @@ from ._cli_common import (
 )
 from ._http import atomic_file
 from .corrections import parse_labels
+from .exports import frame_set
 from .models import Correction, CorrectionsStored
 
 corrections_app = typer.Typer(
@@ -222,17 +223,44 @@ def cvat_pull(
     cvat_token: CvatTokenOpt = None,
     cvat_user: CvatUserOpt = None,
     cvat_password: CvatPasswordOpt = None,
+    frames: Annotated[
+        str | None,
+        typer.Option(
+            "--frames",
+            help="Send these 0-based frames ('a-b', '1,5,9') as CVAT has them; default the frames with a shape "
+            "a labeller drew or reshaped.",
+            show_default=False,
+        ),
+    ] = None,
     labels: LabelsOpt = None,
     as_json: AsJson = False,
 ) -> None:
     """Send a CVAT task's annotations (exported as CVAT for images 1.1) to the surgery as corrections."""
     mapping = _labels(labels)
+    try:
+        frame_set(frames)
+    except ValueError as exc:
+        raise UsageError(f"--frames: {exc}") from exc
     with root_settings(ctx).client() as client:
         result = cvat.pull(
             client, surgery_id, cvat_url=cvat_url, task_id=task, access_token=cvat_token, user=cvat_user,
-            password=cvat_password, labels=mapping,
+            password=cvat_password, frames=frames, labels=mapping,
         )
-    render(as_json, result.to_json(), lambda: err.print(f"CVAT task {task}: {stored_line(result.corrections)}"))
+
+    def human() -> None:
+        if not result.frames_sent:
+            which = "of the frames asked for" if frames is not None else "with a shape a labeller drew or reshaped"
+            err.print(
+                f"CVAT task {task}: no frame {which} (of {result.frames_exported}): nothing sent"
+                + ("; --frames sends frames as they are" if frames is None else "")
+            )
+            return
+        err.print(
+            f"CVAT task {task}: sent {_plural(len(result.frames_sent), 'frame')} of {result.frames_exported}; "
+            f"{stored_line(result.corrections)}"
+        )
+
+    render(as_json, result.to_json(), human)
 
 
 # ---- when the server retrains on them

@@ -103,6 +103,7 @@ class Kind(StrEnum):
     TRAIN = "train"
     SEGMENT = "segment"
     PIPELINE = "pipeline"
+    RETRAIN = "retrain"
 
 
 JobId = Annotated[str, typer.Argument(help="The job's id.", show_default=False)]
@@ -331,7 +332,7 @@ Poll = Annotated[float, typer.Option("--poll", help="Seconds between polls.", mi
 def jobs_create(
     ctx: typer.Context,
     surgery_id: SurgeryId,
-    kind: Annotated[Kind, typer.Argument(help="calibrate, train, segment or pipeline.")],
+    kind: Annotated[Kind, typer.Argument(help="calibrate, train, segment, pipeline or retrain.")],
     params: Annotated[
         str | None,
         typer.Option("--params", help="The kind's params as a JSON object, or @FILE (docs/api.md, 'Jobs')."),

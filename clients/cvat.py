@@ -15,8 +15,9 @@ each frame it pushes, the masks of the arms' labels whose source is "auto" (what
 "auto" shape that a labeller reshaped "semi-auto": both are kept.
 
 `pull`: the other way, the task's annotations exported by CVAT as "CVAT for images 1.1"
-without images (a zip of `annotations.xml`) and sent to the SSTS server as the surgery's
-corrections. The task is checked as for a push first: frame n must be the video's frame n.
+without images (a zip of `annotations.xml`), cut to the frames a labeller drew or edited on,
+and sent to the SSTS server as the surgery's corrections. The task is checked as for a push
+first: frame n must be the video's frame n.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import contextlib
 import json
 import os
 import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -36,7 +38,7 @@ from ._http import atomic_file
 from .client import Client
 from .corrections import SOURCE_CHARS, Labels
 from .errors import ClientError
-from .exports import Frames
+from .exports import Frames, frame_set
 from .models import CorrectionsStored
 
 ANNOTATIONS_NAME = "annotations.xml"
@@ -149,18 +151,25 @@ def push(
 EXPORT_FORMAT = "CVAT for images 1.1"
 # Seconds between cvat-sdk's polls of an export CVAT prepares in the background.
 EXPORT_POLL_S = 1
+# The sources of shapes no labeller changed: a push's or auto-annotation's, and an imported file's.
+UNTOUCHED_SOURCES = frozenset({OUR_SOURCE, "file"})
 
 
 @dataclass(frozen=True)
 class PullResult:
-    """What a pull sent from the task, and what the server stored of it."""
+    """What a pull found in the task, sent, and what the server stored of it."""
 
     task_id: int
-    export_bytes: int
-    corrections: CorrectionsStored
+    frames_exported: int  # the task's frames, as CVAT exported them
+    frames_sent: list[int]  # those sent: the ones a labeller drew or edited on, or those asked for
+    corrections: CorrectionsStored | None  # None when no frame was sent
 
     def to_json(self) -> dict[str, Any]:
-        return {"task_id": self.task_id, "export_bytes": self.export_bytes, **self.corrections.raw}
+        answer = self.corrections.raw if self.corrections is not None else {"stored": [], "flagged": []}
+        return {
+            "task_id": self.task_id, "frames_exported": self.frames_exported, "frames_sent": self.frames_sent,
+            **answer,
+        }
 
 
 def pull(
@@ -172,12 +181,19 @@ def pull(
     access_token: str | None = None,
     user: str | None = None,
     password: str | None = None,
+    frames: Frames = None,
     labels: Labels | None = None,
     source: str | None = None,
 ) -> PullResult:
     """Send the annotations of CVAT task `task_id` to surgery `surgery_id` as corrections: the
-    task's "CVAT for images 1.1" export without images (`format=cvat`). The server stores each
-    frame it matches, or refuses them all and says why.
+    task's "CVAT for images 1.1" export without images (`format=cvat`), cut to the frames that
+    are corrections. The server stores each frame sent, or refuses them all and says why.
+
+    CVAT's export lists every frame of the task, those no labeller looked at too, and keeps a
+    push's masks as they were pushed. So, by default, a frame is sent when it holds a shape a
+    labeller drew or reshaped: one whose source is not "auto" (a push's, auto-annotation's) nor
+    "file" (an upload's). A frame where the labeller only deleted masks or changed a label shows
+    nothing of that; `frames` ("a-b", "1,5,9" or indices) sends exactly the frames given instead.
 
     Args:
         labels: the task's label of each arm where they are not the arms' names (label -> arm).
@@ -187,9 +203,11 @@ def pull(
         CvatError: CVAT refused, cannot be reached or failed the export, `cvat-sdk` is not
             installed, or the task's frames are not the video's (then nothing is sent).
         ApiError: the SSTS server refused the annotations.
+        ValueError: `frames` is not a frame selection.
     """
     from cvat_sdk.core.proxies.types import Location
 
+    chosen = frame_set(frames)
     surgery = client.surgeries.get(surgery_id)
     if surgery.video is None:
         raise CvatError(f"surgery {surgery_id} has no video: its frames are what CVAT's annotations are matched to")
@@ -200,15 +218,47 @@ def pull(
         with _cvat_errors(cvat_url, f"task {task_id}"):
             task = cvat.tasks.retrieve(task_id)
             check_task_frames(task, task.get_meta(), surgery.video.info, surgery_id)
+        target = Path(tmp) / "annotations.zip"
         with _cvat_errors(cvat_url, f"task {task_id}, exporting its annotations as {EXPORT_FORMAT}"):
             written = task.export_dataset(
-                EXPORT_FORMAT, Path(tmp) / "annotations.zip", include_images=False, location=Location.LOCAL,
+                EXPORT_FORMAT, target, include_images=False, location=Location.LOCAL,
                 status_check_period=EXPORT_POLL_S,
             )
-        data = Path(written or Path(tmp) / "annotations.zip").read_bytes()
+        root = _exported_annotations(Path(written or target), task_id)
+    exported, sent = _keep_corrected(root, chosen)
+    if not sent:
+        return PullResult(task_id, exported, [], None)
     where = f"cvat {cvat_url.rstrip('/')}/tasks/{task_id}"
-    stored = client.corrections.put(surgery_id, data, "cvat", labels=labels, source=source or where[:SOURCE_CHARS])
-    return PullResult(task_id, len(data), stored)
+    body = ET.tostring(root, encoding="utf-8", xml_declaration=True)
+    stored = client.corrections.put(surgery_id, body, "cvat", labels=labels, source=source or where[:SOURCE_CHARS])
+    return PullResult(task_id, exported, sent, stored)
+
+
+def _exported_annotations(path: Path, task_id: int) -> ET.Element:
+    """The `annotations.xml` of CVAT's export zip, parsed."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return ET.fromstring(archive.read(ANNOTATIONS_NAME))
+    except (zipfile.BadZipFile, KeyError, ET.ParseError) as exc:
+        raise CvatError(
+            f"CVAT's {EXPORT_FORMAT} export of task {task_id} is not a zip of a readable {ANNOTATIONS_NAME} ({exc})"
+        ) from exc
+
+
+def _keep_corrected(root: ET.Element, chosen: set[int] | None) -> tuple[int, list[int]]:
+    """Drop from the export the `<image>`s that are no corrections: those outside `chosen`, or
+    (`chosen` None) those with no shape a labeller drew or reshaped. The number of images
+    exported, and the frames kept (the task's frame n is the video's: `check_task_frames`)."""
+    images = root.findall("image")
+    kept: list[int] = []
+    for image in images:
+        frame = int(image.get("id", "-1"))
+        touched = any(shape.get("source", "manual") not in UNTOUCHED_SOURCES for shape in image)
+        if (frame in chosen) if chosen is not None else touched:
+            kept.append(frame)
+        else:
+            root.remove(image)
+    return len(images), kept
 
 
 def check_task_frames(task: Any, meta: Any, video: dict[str, Any], surgery_id: str) -> None:

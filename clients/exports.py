@@ -20,6 +20,26 @@ def frames_param(frames: Frames) -> str | None:
     return ",".join(str(int(i)) for i in frames)
 
 
+def frame_set(frames: Frames) -> set[int] | None:
+    """A selection read here as the server reads `frames=`: "0-4", "0,7,14", "0-4,9" or a list
+    of 0-based indices; None stays None (every frame).
+
+    Raises:
+        ValueError: a part that is not a frame index or a range a-b with a <= b.
+    """
+    if frames is None:
+        return None
+    if not isinstance(frames, str):
+        return {int(i) for i in frames}
+    chosen: set[int] = set()
+    for part in frames.split(","):
+        first, dash, last = part.strip().partition("-")
+        if not (first.isdigit() and (not dash or last.isdigit())) or (dash and int(last) < int(first)):
+            raise ValueError(f"{part.strip()!r} is not a frame selection; use 'a-b' or '1,5,9' (0-based)")
+        chosen.update(range(int(first), int(last if dash else first) + 1))
+    return chosen
+
+
 class Masks:
     def __init__(self, transport: Transport) -> None:
         self._t = transport

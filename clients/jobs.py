@@ -1,4 +1,4 @@
-"""`client.jobs`: queue calibrate, train, segment and pipeline jobs, follow and cancel them."""
+"""`client.jobs`: queue calibrate, train, segment, pipeline and retrain jobs, follow and cancel them."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from ._http import Transport
 from .errors import JobFailed, JobTimeout
 from .models import Job
 
-KINDS = ("calibrate", "train", "segment", "pipeline")
+KINDS = ("calibrate", "train", "segment", "pipeline", "retrain")
 
 
 class Jobs:
@@ -22,7 +22,7 @@ class Jobs:
         self._t = transport
 
     def create(self, surgery_id: str, kind: str, params: Mapping[str, Any] | None = None) -> Job:
-        """Queue a job of `kind` (calibrate, train, segment, pipeline) with its params (docs/api.md)."""
+        """Queue a job of `kind` (calibrate, train, segment, pipeline, retrain) with its params (docs/api.md)."""
         body = {"kind": kind, "params": dict(params or {})}
         return Job.from_json(self._t.json("POST", f"/v1/surgeries/{surgery_id}/jobs", json=body))
 
