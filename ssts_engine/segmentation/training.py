@@ -63,7 +63,12 @@ class TrainingConfig:
             (`grabcut_labels`, the paper's trimap and settings) before training. Beyond the
             paper, which trains on the projections themselves; on in its `fast` profile,
             where the benchmark measured it (docs/benchmarks.md). Meant for kinematic
-            labels: leave it off for hand-drawn masks.
+            labels: leave it off for hand-drawn masks. Frames marked corrected are never refined.
+        corrected_weight: how many times a corrected frame's pixels count in the loss against a
+            projected frame's (`train`'s `corrected`): a labeller's mask is the better label.
+        corrected_validation_min: from this many corrected frames on, the held-out frames are
+            corrected ones (early stopping then judges the network on the labeller's masks);
+            with fewer, every corrected frame trains and projected frames are held out.
     """
 
     input_size: int = 480
@@ -81,6 +86,8 @@ class TrainingConfig:
     mixed_precision: bool = True
     threshold: float = 0.5
     grabcut_labels: bool = False
+    corrected_weight: float = 3.0
+    corrected_validation_min: int = 6
 
     def __post_init__(self) -> None:
         if self.input_size < 16 or self.input_size % 4:
@@ -103,6 +110,10 @@ class TrainingConfig:
             raise SstsError(f"patience must be at least 1 epoch or None, got {self.patience}")
         if not 0 < self.threshold < 1:
             raise SstsError(f"threshold must be in (0, 1), got {self.threshold}")
+        if not (math.isfinite(self.corrected_weight) and self.corrected_weight > 0):
+            raise SstsError(f"corrected_weight must be positive, got {self.corrected_weight}")
+        if self.corrected_validation_min < 1:
+            raise SstsError(f"corrected_validation_min must be at least 1, got {self.corrected_validation_min}")
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict; `from_dict` reads it back."""
@@ -169,7 +180,8 @@ ProgressCallback = Callable[[TrainingProgress], None]
 @dataclass(frozen=True)
 class TrainingHistory:
     """Per-epoch losses (and held-out IoU), the epoch whose weights were kept (1-based),
-    whether training stopped before `epochs`, and the wall time."""
+    whether training stopped before `epochs`, the wall time, and how many of the trained
+    and of the held-out frames a labeller corrected."""
 
     train_loss: tuple[float, ...]
     heldout_loss: tuple[float, ...]
@@ -177,6 +189,8 @@ class TrainingHistory:
     best_epoch: int
     stopped_early: bool
     elapsed_s: float
+    corrected_trained: int = 0
+    corrected_heldout: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -186,6 +200,8 @@ class TrainingHistory:
             "best_epoch": self.best_epoch,
             "stopped_early": self.stopped_early,
             "elapsed_s": self.elapsed_s,
+            "corrected_trained": self.corrected_trained,
+            "corrected_heldout": self.corrected_heldout,
         }
 
 
@@ -213,16 +229,22 @@ class TrainedModel:
     notices: tuple[str, ...] = ()
 
 
-def weighted_bce(logits: Tensor, target: Tensor, pos_weight: float, seen: Tensor | None = None) -> Tensor:
+def weighted_bce(
+    logits: Tensor, target: Tensor, pos_weight: float, seen: Tensor | None = None, frame_weight: Tensor | None = None
+) -> Tensor:
     """Eq. 4 without its L2 term: -mean(delta y log(p) + (1 - y) log(1 - p)), p = sigmoid(logits);
-    with `seen` (0..1 per pixel), the mean over the pixels in view only."""
+    with `seen` (0..1 per pixel), the mean over the pixels in view only; with `frame_weight`
+    (N,), the mean in which each pixel of frame i counts frame_weight[i] times."""
     weight = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
-    if seen is None:
+    if seen is None and frame_weight is None:
         return nnf.binary_cross_entropy_with_logits(logits, target.to(logits.dtype), pos_weight=weight)
     per_pixel = nnf.binary_cross_entropy_with_logits(
         logits, target.to(logits.dtype), pos_weight=weight, reduction="none"
     )
-    return (per_pixel * seen).sum() / seen.sum().clamp_min(1.0)
+    counted = torch.ones_like(per_pixel) if seen is None else seen
+    if frame_weight is not None:
+        counted = counted * frame_weight.to(per_pixel.dtype).view(-1, 1, 1, 1)
+    return (per_pixel * counted).sum() / counted.sum().clamp_min(1.0)
 
 
 def train(
@@ -232,6 +254,7 @@ def train(
     progress: ProgressCallback | None = None,
     pretrained: Mapping[str, Tensor] | None = None,
     view: NDArray[np.bool_] | None = None,
+    corrected: Sequence[bool] | None = None,
 ) -> TrainedModel:
     """Train the FCN on frames and their tool masks.
 
@@ -244,9 +267,14 @@ def train(
             random weights (and says so in `notices`).
         view: (H, W) True where the frames show the scene (the camera's field of view); the
             pixels outside take no part in the loss. None: every pixel does.
+        corrected: per frame, True where a labeller corrected the mask (`merge_training_labels`).
+            Such a frame weighs `config.corrected_weight` times in the loss, is never refined by
+            GrabCut, and is held out for early stopping only from `config.corrected_validation_min`
+            corrected frames on. None: no frame is corrected.
 
     Raises:
-        TrainingDataError: fewer than 2 frames, counts or shapes that disagree, non-binary masks.
+        TrainingDataError: fewer than 2 frames, counts or shapes that disagree, non-binary masks,
+            a `corrected` of another length than the frames'.
         PretrainedWeightsError: `pretrained` lacks a resnet18 key or has a wrong shape.
     """
     config = config if config is not None else TrainingConfig()
@@ -256,10 +284,15 @@ def train(
             f"the view is {view.shape[1]}x{view.shape[0]} but the frames are "
             f"{images[0].shape[1]}x{images[0].shape[0]}: give the field of view of the frames' own grid"
         )
+    if corrected is not None and len(corrected) != len(images):
+        raise TrainingDataError(
+            f"got {len(images)} frames but {len(corrected)} corrected flags; give one flag per frame"
+        )
+    is_corrected = [bool(c) for c in corrected] if corrected is not None else [False] * len(images)
     device = resolve_device(config.device)
     start = time.perf_counter()
     if config.grabcut_labels:
-        masks = grabcut_labels(images, [np.asarray(m, dtype=np.uint8) for m in masks], config.seed)
+        masks = _refine_projected(images, masks, is_corrected, config.seed)
 
     with torch.random.fork_rng(devices=[]):
         # Seeds only the initial weights; the caller's global RNG state is restored.
@@ -278,8 +311,15 @@ def train(
     n = len(images)
     holdout_count = min(config.holdout_frames, max(1, n // 4)) if config.holdout_frames else 0
     order = torch.randperm(n, generator=generator).tolist()
+    # Held out first from the preferred frames, in the seeded order (a stable sort: without
+    # corrections the order, and so the held-out frames, are as they always were).
+    validate_on_corrected = sum(is_corrected) >= config.corrected_validation_min
+    order.sort(key=lambda i: is_corrected[i] != validate_on_corrected)
     heldout = tuple(sorted(order[:holdout_count]))
     kept = tuple(sorted(order[holdout_count:]))
+    weights: Tensor | None = None
+    if any(is_corrected):
+        weights = torch.tensor([config.corrected_weight if c else 1.0 for c in is_corrected], dtype=torch.float32)
 
     x_all = images_to_tensor(images, config.input_size)
     y_all = masks_to_tensor(masks, config.input_size)
@@ -289,6 +329,8 @@ def train(
         y_all = torch.cat([y_all, view_plane], dim=1)
     x_train, y_train = x_all[list(kept)].to(device), y_all[list(kept)].to(device)
     x_held, y_held = x_all[list(heldout)].to(device), y_all[list(heldout)].to(device)
+    w_train = weights[list(kept)].to(device) if weights is not None else None
+    w_held = weights[list(heldout)].to(device) if weights is not None else None
 
     model.to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
@@ -315,7 +357,8 @@ def train(
             optimiser.zero_grad(set_to_none=True)
             with torch.autocast(device_type=device.type, dtype=torch.float16, enabled=use_amp):
                 logits = model(xb)
-            loss = weighted_bce(logits.float(), yb[:, :1], config.pos_weight, _wholly_seen(yb))
+            wb = w_train[idx] if w_train is not None else None
+            loss = weighted_bce(logits.float(), yb[:, :1], config.pos_weight, _wholly_seen(yb), wb)
             # Tensor.backward is untyped in torch's stubs; autograd.backward is the same call, typed.
             torch.autograd.backward(scaler.scale(loss))
             scaler.step(optimiser)
@@ -326,7 +369,7 @@ def train(
         held_loss: float | None = None
         held_iou: float | None = None
         if heldout:
-            held_loss, held_iou = _evaluate(model, x_held, y_held, config, use_amp)
+            held_loss, held_iou = _evaluate(model, x_held, y_held, config, use_amp, w_held)
             held_losses.append(held_loss)
             held_ious.append(held_iou)
             if held_loss < best_loss:
@@ -352,6 +395,8 @@ def train(
         best_epoch=best_epoch,
         stopped_early=stopped_early,
         elapsed_s=time.perf_counter() - start,
+        corrected_trained=sum(is_corrected[i] for i in kept),
+        corrected_heldout=sum(is_corrected[i] for i in heldout),
     )
     return TrainedModel(
         model=model,
@@ -365,15 +410,17 @@ def train(
     )
 
 
-def _evaluate(model: SstsFcn, x: Tensor, y: Tensor, config: TrainingConfig, use_amp: bool) -> tuple[float, float]:
-    """Held-out loss and mean per-frame IoU (an empty prediction of an empty mask counts 1);
-    `y` may carry the view as its second channel (see `train`)."""
+def _evaluate(
+    model: SstsFcn, x: Tensor, y: Tensor, config: TrainingConfig, use_amp: bool, frame_weight: Tensor | None = None
+) -> tuple[float, float]:
+    """Held-out loss (weighted as in training) and mean per-frame IoU (an empty prediction of
+    an empty mask counts 1); `y` may carry the view as its second channel (see `train`)."""
     model.eval()
     with torch.inference_mode(), torch.autocast(device_type=x.device.type, dtype=torch.float16, enabled=use_amp):
         logits = torch.cat([model(x[i : i + 4]) for i in range(0, x.shape[0], 4)]).float()
         seen = _wholly_seen(y)
         target = y[:, :1]
-        loss = float(weighted_bce(logits, target, config.pos_weight, seen))
+        loss = float(weighted_bce(logits, target, config.pos_weight, seen, frame_weight))
         predicted = torch.sigmoid(logits) >= config.threshold
         truth = target >= 0.5
         if seen is not None:  # the IoU in view: a network that draws beyond it is not rewarded there
@@ -383,6 +430,20 @@ def _evaluate(model: SstsFcn, x: Tensor, y: Tensor, config: TrainingConfig, use_
         union = (predicted | truth).sum(dim=(1, 2, 3)).double()
         iou = torch.where(union > 0, inter / union.clamp(min=1), torch.ones_like(union))
     return loss, float(iou.mean())
+
+
+def _refine_projected(
+    images: Sequence[NDArray[np.uint8]], masks: Sequence[NDArray[Any]], is_corrected: Sequence[bool], seed: int
+) -> list[NDArray[Any]]:
+    """The masks with GrabCut's refinement of the projected ones; a labeller's mask stays as drawn."""
+    projected = [i for i, c in enumerate(is_corrected) if not c]
+    refined = grabcut_labels(
+        [images[i] for i in projected], [np.asarray(masks[i], dtype=np.uint8) for i in projected], seed
+    ) if projected else []
+    out = list(masks)
+    for i, mask in zip(projected, refined, strict=True):
+        out[i] = mask
+    return out
 
 
 def _wholly_seen(y: Tensor) -> Tensor | None:
