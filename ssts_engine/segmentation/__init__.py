@@ -1,5 +1,6 @@
-"""Tool segmentation: the paper's FCN, its training on calibration labels, checkpoints and streaming inference,
-CRF post-processing, metrics and the GrabCut baseline."""
+"""Tool segmentation: the paper's FCN, its training on calibration labels and labellers' corrections,
+checkpoints and streaming inference, CRF post-processing, metrics, the GrabCut baseline, and which
+frames to correct next."""
 
 from ._augment import AugmentConfig
 from .baselines import grabcut_baseline, grabcut_labels
@@ -8,6 +9,7 @@ from .crf import CrfConfig, dense_crf, refine_probability
 from .inference import InferenceStats, SegmentedFrame, Segmenter, frame_confidence
 from .metrics import ConfusionCounts, MetricsAccumulator, RocCurve, SegmentationMetrics, confusion_counts, evaluate
 from .network import SstsFcn, load_resnet18_weights, parameter_count
+from .suggestions import FrameDoubt, Suggestion, frame_doubt, suggest_frames, usefulness
 from .training import (
     PROFILES,
     TrainedModel,
@@ -26,6 +28,7 @@ __all__ = [
     "Checkpoint",
     "ConfusionCounts",
     "CrfConfig",
+    "FrameDoubt",
     "InferenceStats",
     "MetricsAccumulator",
     "RocCurve",
@@ -33,6 +36,7 @@ __all__ = [
     "SegmentedFrame",
     "Segmenter",
     "SstsFcn",
+    "Suggestion",
     "TrainedModel",
     "TrainingConfig",
     "TrainingHistory",
@@ -43,6 +47,7 @@ __all__ = [
     "dense_crf",
     "evaluate",
     "frame_confidence",
+    "frame_doubt",
     "grabcut_baseline",
     "grabcut_labels",
     "load_resnet18_weights",
@@ -50,6 +55,8 @@ __all__ = [
     "profile",
     "refine_probability",
     "segment_video",
+    "suggest_frames",
     "train",
     "training_config",
+    "usefulness",
 ]
