@@ -1,4 +1,5 @@
-"""A stand-in for the few REST endpoints of CVAT that `clients.cvat.push` calls through cvat-sdk.
+"""A stand-in for the few REST endpoints of CVAT that `clients.cvat.push` and `pull` call
+through cvat-sdk.
 
 Why a stand-in: CVAT's server (Django, PostgreSQL, Redis, its frame decoding) cannot run on
 the test machine, and `push` talks to it only through the official cvat-sdk, whose client
@@ -10,12 +11,20 @@ request model of that endpoint (PatchedTaskWriteRequest, PatchedLabeledDataReque
 the SDK's validation, and a body that does not validate is answered 400 and kept in
 `invalid`. What it keeps of a task is only what a push reads and changes: its size, frames,
 labels and shapes.
+
+A pull's export runs as CVAT runs it: `POST /api/tasks/{id}/dataset/export?format=...` answers
+202 with an RqId, `GET /api/requests/{rq_id}` the Request (finished, with its `result_url`),
+and that URL the file: for "CVAT for images 1.1", a zip of `annotations.xml` written from the
+task's shapes as CVAT's dumper writes them (every frame an `<image>`, named `frame_NNNNNN` in
+a video task and by its file in a task of images; a mask's `rle` its points but the last four,
+which are its box's left, top, right and bottom, inclusive).
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import io
+import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +40,7 @@ from .stubs import Reply, Request, StubServer
 
 UPDATED = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
 CHUNK_FRAMES = 8
+EXPORT_FORMAT = "CVAT for images 1.1"
 
 
 def parse_as(model: Any, doc: Any) -> Any:
@@ -99,11 +109,16 @@ class CvatTask:
 class CvatStub:
     """`with CvatStub(task) as cvat:` serves `task` at `cvat.url`; `cvat.requests` lists what came.
 
-    `refuse_create_after`: answer 400 to the create PATCH after this many were accepted."""
+    `refuse_create_after`: answer 400 to the create PATCH after this many were accepted.
+    `fail_export`: the export's background request fails with this message."""
 
-    def __init__(self, task: CvatTask, *, refuse_create_after: int | None = None) -> None:
+    def __init__(
+        self, task: CvatTask, *, refuse_create_after: int | None = None, fail_export: str | None = None
+    ) -> None:
         self.task = task
         self.refuse_create_after = refuse_create_after
+        self.fail_export = fail_export
+        self.exports: list[dict[str, str]] = []  # the query of each export asked for
         self.creates = 0
         self.invalid: list[str] = []
         self.logins: list[Any] = []
@@ -137,6 +152,9 @@ class CvatStub:
             ("GET", "/api/labels"): self._labels,
             ("GET", f"/api/tasks/{self.task.id}/annotations/"): lambda r, q: self._json(self._annotations()),
             ("PATCH", f"/api/tasks/{self.task.id}/annotations/"): self._patch_annotations,
+            ("POST", f"/api/tasks/{self.task.id}/dataset/export"): self._export,
+            ("GET", f"/api/requests/{self._rq_id}"): self._export_request,
+            ("GET", f"/files/{self._rq_id}.zip"): self._export_file,
         }
         route = routes.get((request.method, url.path))
         if route is None:
@@ -221,6 +239,69 @@ class CvatStub:
 
     def _annotations(self) -> Any:
         return models.LabeledData._from_openapi_data(version=0, tags=[], shapes=self.task.shapes, tracks=[])
+
+    # ---- the export of a pull: a background request, then its file
+
+    @property
+    def _rq_id(self) -> str:
+        return f"export-task-{self.task.id}"
+
+    def _export(self, request: Request, query: dict[str, str]) -> Reply:
+        self.exports.append(query)
+        if query.get("format") != EXPORT_FORMAT:
+            return Reply.json(400, {"detail": f"the stand-in exports {EXPORT_FORMAT} only, not {query.get('format')}"})
+        return self._json(models.RqId._from_openapi_data(rq_id=self._rq_id), status=202)
+
+    def _export_request(self, request: Request, query: dict[str, str]) -> Reply:
+        failed = self.fail_export is not None
+        return self._json(
+            models.Request._from_openapi_data(
+                status=models.RequestStatus("failed" if failed else "finished"),
+                id=self._rq_id,
+                operation=models.RequestDataOperation._from_openapi_data(
+                    type="export:dataset", target="task", task_id=self.task.id, format=EXPORT_FORMAT
+                ),
+                created_date=UPDATED,
+                message=self.fail_export or "",
+                result_url=None if failed else f"{self.url}/files/{self._rq_id}.zip",
+            )
+        )
+
+    def _export_file(self, request: Request, query: dict[str, str]) -> Reply:
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as archive:
+            archive.writestr("annotations.xml", self.annotations_xml())
+        return Reply(200, buffer.getvalue(), content_type="application/zip")
+
+    def annotations_xml(self) -> bytes:
+        """The task's labels and mask shapes as CVAT for images 1.1."""
+        t = self.task
+        root = ET.Element("annotations")
+        ET.SubElement(root, "version").text = "1.1"
+        meta = ET.SubElement(ET.SubElement(root, "meta"), "task")
+        ET.SubElement(meta, "id").text = str(t.id)
+        ET.SubElement(meta, "size").text = str(t.size)
+        labels = ET.SubElement(meta, "labels")
+        for label in t.labels:
+            element = ET.SubElement(labels, "label")
+            ET.SubElement(element, "name").text = str(label.name)
+            ET.SubElement(element, "type").text = str(label.type)
+        names = {int(label.id): str(label.name) for label in t.labels}
+        for frame in range(t.size):
+            name = t.image_names[frame] if t.chunk_type == "imageset" and t.image_names else f"frame_{frame:06d}"
+            image = ET.SubElement(
+                root, "image", {"id": str(frame), "name": name, "width": str(t.width), "height": str(t.height)}
+            )
+            for shape in t.shapes:
+                if int(shape.frame) != frame or str(shape.type) != "mask":
+                    continue
+                *counts, left, top, right, bottom = (int(v) for v in shape.points)
+                ET.SubElement(image, "mask", {
+                    "label": names[int(shape.label_id)], "source": str(shape.source), "occluded": "0",
+                    "rle": ", ".join(map(str, counts)), "left": str(left), "top": str(top),
+                    "width": str(right - left + 1), "height": str(bottom - top + 1), "z_order": "0",
+                })
+        return bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True))
 
     # ---- changes, each body read into the SDK's request model
 
