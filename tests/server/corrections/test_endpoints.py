@@ -26,7 +26,6 @@ from server.storage import LocalStorage
 from ssts_engine.io import decode_png, encode_png
 from ssts_engine.synth import SyntheticSurgeryFiles
 
-from ..exports.conftest import video_surgery  # noqa: F401 (fixture)
 from ..helpers import Inputs, assert_problem, stored_files
 from ..testclient import TestClient
 
