@@ -35,6 +35,10 @@ class Surgery:
 
 @pytest.fixture
 def surgery(server: LiveServer, synthetic: SyntheticSurgeryFiles, description: dict[str, Any]) -> Surgery:
+    return segmented_surgery(server, synthetic, description)
+
+
+def segmented_surgery(server: LiveServer, synthetic: SyntheticSurgeryFiles, description: dict[str, Any]) -> Surgery:
     """A surgery of its own (the tests add segmentations to it), segmented on FRAMES."""
     token = server.token()
     with Client(server.url, token) as client:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import time
+from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
 import httpx
@@ -16,13 +17,18 @@ from clients import Client
 from clients.labelstudio import label_config
 from server.exports.encodings import labelstudio_rle
 from ssts_engine.io import decode_png
+from ssts_engine.synth import SyntheticSurgeryFiles
 
 from .conftest import LiveServer
 from .labelstudio_server import LabelStudioServer
-from .test_labelstudio_backend import Surgery, import_tasks
-from .test_labelstudio_backend import surgery as surgery_fixture  # noqa: F401 (the `surgery` fixture)
+from .test_labelstudio_backend import Surgery, import_tasks, segmented_surgery
 
 pytestmark = pytest.mark.slow  # needs the session's real Label Studio
+
+
+@pytest.fixture
+def surgery(server: LiveServer, synthetic: SyntheticSurgeryFiles, description: dict[str, Any]) -> Surgery:
+    return segmented_surgery(server, synthetic, description)
 
 
 def with_credentials(url: str, token: str) -> str:
