@@ -469,7 +469,7 @@ def labelstudio_prediction(enc: SegmentationEncodings, index: int) -> dict[str, 
     score = enc.frames[index].score
     return {
         "model_version": labelstudio_model_version(enc.version),
-        "score": score,  # the network's confidence in the frame's mask (lowest: the first to check)
+        "score": score,  # how sure the segmentation is of the frame (lowest: the most worth correcting)
         "result": labelstudio_result(enc, index),
     }
 

@@ -35,8 +35,9 @@ class Prediction(BaseModel):
     )
     score: float | None = Field(
         description=(
-            "The network's confidence in the frame's masks, 0..1, tool or no tool (Label Studio lists the lowest "
-            "first: the frames most worth a labeller's look); null for no answer."
+            "How sure the segmentation is of the frame's masks, 0..1, tool or no tool: 1 - the frame's usefulness "
+            "as a correction (GET .../suggested-frames). Label Studio lists the lowest first: the frames most worth "
+            "a labeller's correction; null for no answer."
         )
     )
     result: list[dict[str, Any]] = Field(description="Brush regions (brushlabels, RLE); empty for no answer.")
