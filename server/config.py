@@ -84,7 +84,7 @@ class Settings(BaseSettings):
         default=256 * MiB, gt=0, description="Largest joint log upload accepted, in bytes (it is parsed in memory)."
     )
     max_corrections_bytes: int = Field(
-        default=256 * MiB, gt=0,
+        default=64 * MiB, gt=0,
         description=(
             "Largest corrections file accepted (PUT .../corrections): a labelling tool's export of a "
             "project's annotations (Label Studio's brush masks take tens of kB a frame)."
