@@ -118,11 +118,12 @@ def test_frames_sends_those_frames_as_cvat_has_them(server: LiveServer, segmente
         untouched = _pull(client, segmented, cvat)
         assert (untouched.frames_sent, untouched.corrections) == ([], None)  # nothing a labeller did: nothing sent
         assert client.corrections.list(segmented.surgery_id) == []
-        accepted = _pull(client, segmented, cvat, frames="0,4-5")  # frame 5: nothing on it, so no arm there
+        accepted = _pull(client, segmented, cvat, frames="0,4-5")
         assert accepted.frames_sent == [0, 4, 5]
-        masks = {f: decode_png(client.corrections.mask(segmented.surgery_id, f)) for f in (0, 4, 5)}
+        # Frame 5 holds no mask: in a tool's export that is a frame nobody corrected, and the server leaves it out.
+        assert accepted.corrections is not None and [c.frame for c in accepted.corrections.stored] == [0, 4]
+        masks = {f: decode_png(client.corrections.mask(segmented.surgery_id, f)) for f in (0, 4)}
     assert np.array_equal(masks[0], segmented.label_maps[0]) and np.array_equal(masks[4], segmented.label_maps[4])
-    assert not masks[5].any()
 
 
 def test_the_servers_refusal_and_a_labels_mapping(server: LiveServer, segmented: Segmented) -> None:
