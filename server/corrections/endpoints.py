@@ -6,8 +6,10 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response, status
+from fastapi import APIRouter, Path, Query, Request, Response, status
 from starlette.concurrency import run_in_threadpool
+
+from ssts_engine.frames import MAX_FRAME_COUNT
 
 from ..auth.deps import CurrentOrg
 from ..deps import RuntimeDep, SessionDep, StorageDep
@@ -47,6 +49,7 @@ LabelsQuery = Annotated[
         "(default: labels named as the arms, or `tool` for a one-arm surgery).",
     ),
 ]
+FramePath = Annotated[int, Path(ge=0, lt=MAX_FRAME_COUNT, description="0-based frame index.")]
 SourceQuery = Annotated[
     str | None, Query(max_length=100, description="Where the file came from, kept with each correction.")
 ]
@@ -119,7 +122,9 @@ def list_corrections(surgery: CurrentSurgery, session: SessionDep, org: CurrentO
     responses={200: {"content": {"image/png": {}}}, **surgery_problems(CorrectionNotFound)},
     response_class=Response,
 )
-def get_correction_mask(frame: int, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep) -> Response:
+def get_correction_mask(
+    frame: FramePath, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
+) -> Response:
     row = service.newest_of_frame(session, surgery.id, frame)
     return Response(storage.read_bytes(row.labels_key), media_type="image/png")
 
@@ -130,7 +135,7 @@ def get_correction_mask(frame: int, surgery: CurrentSurgery, session: SessionDep
     summary="Remove one frame's correction (every version of it)",
     responses=surgery_problems(CorrectionNotFound),
 )
-def delete_correction(frame: int, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep) -> Response:
+def delete_correction(frame: FramePath, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep) -> Response:
     service.delete_frame(session, storage, surgery.id, frame)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 

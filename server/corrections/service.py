@@ -29,7 +29,6 @@ from ..auth.models import Organisation
 from ..calibrations.models import Calibration
 from ..calibrations.repository import CalibrationRepository
 from ..db import references
-from ..db.engine import on_rollback
 from ..jobs.models import Job
 from ..jobs.queue import JobQueue
 from ..jobs.repository import JobRepository
@@ -184,7 +183,7 @@ def store(
     projections = _projections(session, storage, surgery, parsed, frames)
     rows: list[Correction] = []
     for item in decoded:
-        key = _put(session, storage, io.encode_png(item.labels))
+        key = references.store(session, storage, io.encode_png(item.labels)).key
         arms = _arm_entries(item.labels, parsed, projections.get(item.frame))
         rows.append(
             Correction(
@@ -227,18 +226,6 @@ def delete_frame(session: Session, storage: Storage, surgery_id: uuid.UUID, fram
     if not keys:
         raise CorrectionNotFound(f"surgery {surgery_id} has no correction of frame {frame}: nothing to delete")
     references.release(session, storage, keys)
-
-
-def _put(session: Session, storage: Storage, data: bytes) -> str:
-    staged = storage.stage()
-    try:
-        staged.write(data)
-        stored, created = staged.commit()
-    finally:
-        staged.discard()
-    if created:
-        on_rollback(session, lambda: storage.delete(stored.key))
-    return stored.key
 
 
 def _arm_entries(

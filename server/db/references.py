@@ -16,10 +16,10 @@ from sqlalchemy.orm import InstrumentedAttribute, Session
 from ..calibrations.models import Calibration, CalibrationLabel
 from ..corrections.models import Correction
 from ..segmentations.models import Segmentation, SegmentationMask
-from ..storage import Storage
+from ..storage import Storage, StoredObject
 from ..surgeries.models import Upload
 from ..trained_models.models import TrainedModel
-from .engine import on_commit
+from .engine import on_commit, on_rollback
 
 KEY_COLUMNS: tuple[InstrumentedAttribute[str] | InstrumentedAttribute[str | None], ...] = (
     Upload.storage_key,
@@ -63,6 +63,20 @@ def referenced(session: Session, keys: Iterable[str]) -> set[str]:
         for column in KEY_COLUMNS:
             found.update(k for k in session.scalars(select(column).where(column.in_(batch)).distinct()) if k)
     return found
+
+
+def store(session: Session, storage: Storage, data: bytes) -> StoredObject:
+    """Store `data` for a row of this transaction: a file it created is deleted again if the
+    transaction rolls back (one the storage already held stays)."""
+    staged = storage.stage()
+    try:
+        staged.write(data)
+        stored, created = staged.commit()
+    finally:
+        staged.discard()
+    if created:
+        on_rollback(session, lambda: storage.delete(stored.key))
+    return stored
 
 
 def release(session: Session, storage: Storage, keys: Iterable[str]) -> None:

@@ -231,7 +231,7 @@ def attach_video(
                 f"/v1/surgeries/{surgery.id}/joints first, then upload this video and a joint log that covers it"
             )
     stored = _commit(session, storage, video.staged)
-    timestamps = _store_bytes(session, storage, info.timestamps.astype(TIMESTAMP_DTYPE).tobytes())
+    timestamps = references.store(session, storage, info.timestamps.astype(TIMESTAMP_DTYPE).tobytes())
     upload = models.Upload(
         kind="video",
         storage_key=stored.key,
@@ -413,15 +413,6 @@ def _commit(session: Session, storage: Storage, staged: StagedObject) -> StoredO
     if created:
         on_rollback(session, lambda: storage.delete(stored.key))
     return stored
-
-
-def _store_bytes(session: Session, storage: Storage, data: bytes) -> StoredObject:
-    staged = storage.stage()
-    try:
-        staged.write(data)
-        return _commit(session, storage, staged)
-    finally:
-        staged.discard()
 
 
 def _replace(session: Session, storage: Storage, surgery: models.Surgery, upload: models.Upload) -> None:

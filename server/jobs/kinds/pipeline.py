@@ -14,7 +14,7 @@ from ..phases import PhaseContext
 from . import calibrate, segment, train
 from .base import JobKind, Phase, require_uploads
 from .calibrate import CalibrateParams
-from .segment import SegmentParams
+from .segment import SegmentParams, segments_with_its_own_model
 from .train import TrainParams
 
 
@@ -35,12 +35,7 @@ class PipelineParams(JobParams):
             raise ValueError("a pipeline trains on its own calibration: leave calibration_id out")
         return value
 
-    @field_validator("segment")
-    @classmethod
-    def _no_model_id(cls, value: SegmentParams) -> SegmentParams:
-        if value.model_id is not None:
-            raise ValueError("a pipeline segments with its own model: leave model_id out")
-        return value
+    _segment = field_validator("segment")(segments_with_its_own_model)
 
 
 def check(session: Session, surgery: Surgery, params: PipelineParams) -> None:

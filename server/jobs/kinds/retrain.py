@@ -15,7 +15,7 @@ from ..params import JobParams, check_job_frames
 from ..phases import PhaseContext
 from . import segment, train
 from .base import JobKind, Phase, named_or_latest, require_uploads
-from .segment import SegmentParams
+from .segment import SegmentParams, segments_with_its_own_model
 from .train import TrainParams
 
 
@@ -23,12 +23,7 @@ class RetrainParams(JobParams):
     train: TrainParams = Field(default_factory=TrainParams)
     segment: SegmentParams = Field(default_factory=SegmentParams)
 
-    @field_validator("segment")
-    @classmethod
-    def _no_model_id(cls, value: SegmentParams) -> SegmentParams:
-        if value.model_id is not None:
-            raise ValueError("retrain segments with the model it trains: leave model_id out")
-        return value
+    _segment = field_validator("segment")(segments_with_its_own_model)
 
 
 def check(session: Session, surgery: Surgery, params: RetrainParams) -> None:

@@ -54,6 +54,13 @@ class SegmentParams(JobParams):
     _frames = field_validator("frames")(check_frames_form)
 
 
+def segments_with_its_own_model(value: SegmentParams) -> SegmentParams:
+    """The `segment` params of a kind that trains the model it segments with (pipeline, retrain)."""
+    if value.model_id is not None:
+        raise ValueError("this job segments with the model it trains: leave model_id out")
+    return value
+
+
 def check(session: Session, surgery: Surgery, params: SegmentParams) -> None:
     """The frames lie in the video; the model to segment with: the one named, or the surgery's latest."""
     check_job_frames(params.frames, require_uploads(surgery, joints=False), "frames")

@@ -28,7 +28,8 @@ def test_a_calibrate_job_is_queued_with_its_params(
     assert response.status_code == 202, response.text
     job = response.json()
     assert job["status"] == "queued" and job["progress"] == 0 and job["kind"] == "calibrate"
-    assert job["params"] == {"frames": "0-4", "iterations": 3, "seed": 0, "method": "robust", "refine": True}
+    assert job["params"] == {"frames": "0-4", "iterations": 3, "seed": 0, "method": "robust", "refine": True,
+                             "use_corrections": True}
     assert job["error"] is None and job["result"] is None and job["attempts"] == 0
     assert runtime.queue.pending() == before + 1  # enqueued once the job was committed
     assert client.get(f"/v1/jobs/{job['id']}", headers=auth).json() == job
@@ -124,7 +125,7 @@ def test_the_largest_seed_and_list_are_accepted(client: TestClient, auth: Header
 def test_openapi_shows_each_kind_s_params_with_their_bounds(client: TestClient) -> None:
     schemas = client.get("/openapi.json").json()["components"]["schemas"]
     refs = [item["$ref"].rsplit("/", 1)[-1] for item in schemas["JobCreate"]["properties"]["params"]["anyOf"]]
-    assert refs == ["CalibrateParams", "TrainParams", "SegmentParams", "PipelineParams"]
+    assert refs == ["CalibrateParams", "TrainParams", "SegmentParams", "PipelineParams", "RetrainParams"]
     calibrate = schemas["CalibrateParams"]["properties"]
     as_list, as_text = calibrate["frames"]["anyOf"][0]["oneOf"]
     assert (as_list["minItems"], as_list["maxItems"]) == (1, 100_000)
