@@ -132,7 +132,7 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
                 np.logical_or.reduce(labeller.silhouettes(arm_joints.for_frame(result.index)))
                 if arm_joints is not None else None
             )
-            doubt = frame_doubt(result.probability, tool, projection)
+            doubt = frame_doubt(result.probability, tool, projection, segmenter.threshold)
             # How sure the product is of the frame: Label Studio lists the lowest first, the most worth correcting.
             score = 1.0 - usefulness(doubt)
             parts = split_labels(labels, len(arm_names))
