@@ -101,6 +101,10 @@ class Storage(Protocol):
 
     def put_bytes(self, data: bytes) -> StoredObject: ...
 
+    def put_new(self, data: bytes) -> tuple[StoredObject, bool]:
+        """Store `data`; True when this call created the file (False: the store held those bytes)."""
+        ...
+
     def open(self, key: str) -> BinaryIO: ...
 
     def read_bytes(self, key: str) -> bytes: ...
@@ -136,17 +140,22 @@ class LocalStorage:
         return _LocalStaged(self)
 
     def put_stream(self, chunks: Iterable[bytes]) -> StoredObject:
+        return self._put(chunks)[0]
+
+    def put_bytes(self, data: bytes) -> StoredObject:
+        return self._put([data])[0]
+
+    def put_new(self, data: bytes) -> tuple[StoredObject, bool]:
+        return self._put([data])
+
+    def _put(self, chunks: Iterable[bytes]) -> tuple[StoredObject, bool]:
         staged = self.stage()
         try:
             for chunk in chunks:
                 staged.write(chunk)
-            stored, _ = staged.commit()
-            return stored
+            return staged.commit()
         finally:
             staged.discard()
-
-    def put_bytes(self, data: bytes) -> StoredObject:
-        return self.put_stream([data])
 
     def path_of(self, key: str) -> Path:
         return self.root / check_key(key)

@@ -68,12 +68,7 @@ def referenced(session: Session, keys: Iterable[str]) -> set[str]:
 def store(session: Session, storage: Storage, data: bytes) -> StoredObject:
     """Store `data` for a row of this transaction: a file it created is deleted again if the
     transaction rolls back (one the storage already held stays)."""
-    staged = storage.stage()
-    try:
-        staged.write(data)
-        stored, created = staged.commit()
-    finally:
-        staged.discard()
+    stored, created = storage.put_new(data)
     if created:
         on_rollback(session, lambda: storage.delete(stored.key))
     return stored

@@ -107,12 +107,8 @@ def saving(
 
 
 def put(storage: Storage, data: bytes, created: set[str]) -> str:
-    staged = storage.stage()
-    try:
-        staged.write(data)
-        stored, new = staged.commit()
-    finally:
-        staged.discard()
+    """Store `data`; its key joins `created` when this call created the file."""
+    stored, new = storage.put_new(data)
     if new:
         created.add(stored.key)
     return stored.key
