@@ -11,7 +11,6 @@ import logging
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +21,7 @@ from ssts_engine.arms import ArmLabeller
 from ssts_engine.errors import SstsError
 from ssts_engine.field_of_view import field_of_view_from_dict
 from ssts_engine.joints import joints_at_frames, parse_joint_log
+from ssts_engine.suggestions import FrameDoubt, Suggestion, suggest_frames
 from ssts_engine.surgery import Surgery as ParsedSurgery
 from ssts_engine.surgery import surgery_from_dict
 
@@ -139,15 +139,13 @@ def put_file(
                  runtime.settings.job_max_attempts)
 
 
-def suggested_frames(session: Session, surgery_id: uuid.UUID, count: int) -> tuple[uuid.UUID, list[Any]]:
+def suggested_frames(session: Session, surgery_id: uuid.UUID, count: int) -> tuple[uuid.UUID, list[Suggestion]]:
     """The `count` frames most worth correcting, from the latest segmentation's doubts, spread
     over the video, corrected frames left out.
 
     Raises:
         SuggestionsNeedSegmentation: no segmentation yet, or one made before doubts were kept.
     """
-    from ssts_engine.segmentation.suggestions import FrameDoubt, suggest_frames  # TEMP: moves out of segmentation
-
     segmentation = SegmentationRepository(session).latest(surgery_id)
     base = f"/v1/surgeries/{surgery_id}"
     if segmentation is None:

@@ -2,6 +2,7 @@
 checkpoints and streaming inference, CRF post-processing, metrics, the GrabCut baseline, and which
 frames to correct next."""
 
+from ..suggestions import FrameDoubt, Suggestion, frame_doubt, suggest_frames, usefulness
 from ._augment import AugmentConfig
 from .baselines import grabcut_baseline, grabcut_labels
 from .checkpoint import Checkpoint, checkpoint_from_bytes, checkpoint_to_bytes
@@ -9,7 +10,6 @@ from .crf import CrfConfig, dense_crf, refine_probability
 from .inference import InferenceStats, SegmentedFrame, Segmenter, frame_confidence
 from .metrics import ConfusionCounts, MetricsAccumulator, RocCurve, SegmentationMetrics, confusion_counts, evaluate
 from .network import SstsFcn, load_resnet18_weights, parameter_count
-from .suggestions import FrameDoubt, Suggestion, frame_doubt, suggest_frames, usefulness
 from .training import (
     PROFILES,
     TrainedModel,

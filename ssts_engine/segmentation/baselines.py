@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checks import check_binary_mask, check_image, check_same_grid, check_scale, reduced_size, shrink
 from ..grabcut_cost import GrabCutSettings, grabcut_score
-from ._checks import check_binary_mask, check_image, check_same_grid, check_scale, reduced_size, shrink
 
 Mask = NDArray[np.uint8]
 

@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 from pydensecrf.densecrf import DenseCRF2D
 from pydensecrf.utils import unary_from_softmax
 
+from .._checks import check_image, check_probability, check_same_grid, check_scale, reduced_size, shrink
 from ..errors import SstsError
-from ._checks import check_image, check_probability, check_same_grid, check_scale, reduced_size, shrink
 
 Mask = NDArray[np.uint8]
 Probability = NDArray[np.float32]

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from ..errors import SstsError
 from ..field_of_view import field_of_view_from_dict
+from ..suggestions import CONTESTED_PROBABILITY
 from ._device import inference_precision, resolve_device
 from ._preprocess import check_frame, images_to_tensor
 from .checkpoint import Checkpoint
@@ -32,10 +33,6 @@ class SegmentedFrame:
     index: int
     probability: NDArray[np.float32]
     mask: NDArray[np.uint8]
-
-
-# Pixels below this tool probability, and outside the mask, count as plainly background.
-CONTESTED_PROBABILITY = 0.05
 
 
 def frame_confidence(probability: NDArray[np.float32], tool: NDArray[np.bool_]) -> float:

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checks import check_binary_mask, check_probability, check_same_grid
 from ..errors import SstsError
-from ._checks import check_binary_mask, check_probability, check_same_grid
 
 FloatArray = NDArray[np.float64]
 

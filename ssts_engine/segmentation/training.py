@@ -25,9 +25,9 @@ import torch.nn.functional as nnf
 from numpy.typing import NDArray
 from torch import Tensor
 
+from .._checks import check_binary_mask
 from ..errors import SstsError, TrainingDataError
 from ._augment import AugmentConfig, augment
-from ._checks import check_binary_mask
 from ._device import resolve_device
 from ._preprocess import check_frame, images_to_tensor, masks_to_tensor
 from .baselines import grabcut_labels

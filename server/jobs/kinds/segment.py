@@ -14,6 +14,7 @@ from ssts_engine import io
 from ssts_engine.arms import ArmLabeller, split_labels
 from ssts_engine.errors import SstsError
 from ssts_engine.joints import compact_ranges, joints_at_frames, parse_joint_log
+from ssts_engine.suggestions import frame_doubt, usefulness
 from ssts_engine.surgery import surgery_from_dict
 
 from ...calibrations.repository import CalibrationRepository
@@ -76,7 +77,7 @@ SEGMENT_BATCH = 4
 
 def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -> uuid.UUID:
     # Here, not at the top: the API processes look the kind up without importing the network's torch.
-    from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, frame_doubt, segment_video, usefulness
+    from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, segment_video
 
     with ctx.read() as session:
         surgery, video, joints = surgery_inputs(session, ctx.surgery_id)

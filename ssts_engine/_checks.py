@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SstsError
+from .errors import SstsError
 
 
 def check_image(image_rgb: NDArray[Any], what: str = "image_rgb") -> None:

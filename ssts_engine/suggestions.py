@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SstsError
 from ._checks import check_probability
-from .inference import CONTESTED_PROBABILITY
+from .errors import SstsError
 
+# Pixels below this tool probability, and outside the mask, count as plainly background.
+CONTESTED_PROBABILITY = 0.05
 # The default minimum gap between suggested frames: this fraction of the span the candidate
 # frames cover, divided by the number asked for (so the suggestions cannot all fit in one
 # half of the video's span, and a bad stretch gives one suggestion, not all of them).

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ssts_engine.errors import SstsError
-from ssts_engine.segmentation import FrameDoubt, Suggestion, frame_doubt, suggest_frames, usefulness
+from ssts_engine.suggestions import FrameDoubt, Suggestion, frame_doubt, suggest_frames, usefulness
 
 
 def binary_entropy(q: float) -> float:
