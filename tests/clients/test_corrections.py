@@ -338,3 +338,29 @@ def test_frame_set() -> None:
     for bad in ("3-1", "a", "1,,2", "-1"):
         with pytest.raises(ValueError, match="not a frame selection"):
             frame_set(bad)
+
+
+
+def test_an_arm_left_empty_where_the_projection_shows_it_is_flagged(
+    pipeline: PipelineRun, pipeline_cli: Cli, pipeline_client: Client, tmp_path: Path
+) -> None:
+    """Every frame the pipeline calibrated, sent with no arm: stored, and flagged where the
+    projection at T* shows the arm. (The corrections are deleted again: the pipeline is shared.)"""
+    sid = pipeline.surgery_id
+    video = pipeline_client.surgeries.get(sid).video
+    assert video is not None
+    height, width = int(video.info["height"]), int(video.info["width"])
+    archive = tmp_path / "empty.zip"
+    archive.write_bytes(png_zip({i: np.zeros((height, width), np.uint8) for i in range(5)}))
+    try:
+        status, _, err = pipeline_cli("corrections", "put", sid, str(archive), "--format", "png-zip")
+        assert status == 0 and err.startswith("stored 5 corrections (frames 0, 1, 2, 3, 4); ")
+        listed = pipeline_client.corrections.list(sid)
+        flagged = [c for c in listed if c.flagged]
+        assert flagged and all(c.arms[0].pixels == 0 for c in listed)
+        assert f"{len(flagged)} flagged, check" in err
+        assert all(f.startswith("left: no pixel of 'left', but the projection at T* shows it over ") for c in flagged
+                   for f in c.flags)
+    finally:
+        for frame in range(5):
+            pipeline_client.corrections.delete(sid, frame)
