@@ -240,8 +240,9 @@ class _Frames:
             shown = self._unmatched[:SHOWN_ENTRIES]
             more = len(self._unmatched) - len(shown)
             count = len(self._unmatched)
+            entries = "1 entry of the {} file matches" if count == 1 else f"{count} entries of the {{}} file match"
             raise CorrectionsUnmatched(
-                f"{count} {'entry' if count == 1 else 'entries'} of the {self.fmt} file match no frame of surgery "
+                f"{entries.format(self.fmt)} no frame of surgery "
                 f"{target.surgery_id}: {'; '.join(shown)}" + (f"; and {more} more" if more else "")
                 + f". Frames are matched by {HOW_MATCHED[self.fmt]}; the video has frames 0-{target.frame_count - 1}. "
                 "Nothing was stored: remove those entries, or send them to their own surgery",

@@ -45,6 +45,12 @@ TEMPLATES = [
     ("get", "/v1/surgeries/{surgery_id}/frames/{frame}/mask.png"),
     ("post", "/v1/surgeries/{surgery_id}/frames/{frame}/link"),
     ("get", "/v1/surgeries/{surgery_id}/masks"),
+    ("patch", "/v1/surgeries/{surgery_id}"),
+    ("put", "/v1/surgeries/{surgery_id}/corrections"),
+    ("get", "/v1/surgeries/{surgery_id}/corrections"),
+    ("get", "/v1/surgeries/{surgery_id}/corrections/{frame}/mask.png"),
+    ("delete", "/v1/surgeries/{surgery_id}/corrections/{frame}"),
+    ("get", "/v1/surgeries/{surgery_id}/suggested-frames"),
 ]
 
 
