@@ -8,17 +8,20 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ..corrections import CorrectedFrame
 from ..geometry import correction_between
 from ..surgery import Surgery
+from ._corrections import Agreement, agreement, corrected_views, find_anchor
 from ._overview import contact_sheet
 from ._paper import PaperCost, calibrate_paper
 from ._problem import CalibrationFrame, Problem
 from ._quality import CalibrationQuality, assess_problem
-from ._robust import calibrate_robust
+from ._robust import calibrate_robust, hidden_points
 from ._types import (
     CalibrationConfig,
     CalibrationProgress,
     CalibrationResult,
+    CorrectionsConfig,
     JudgeConfig,
     MapsConfig,
     PaperCostConfig,
@@ -28,11 +31,13 @@ from ._types import (
 )
 
 __all__ = [
+    "Agreement",
     "CalibrationConfig",
     "CalibrationFrame",
     "CalibrationProgress",
     "CalibrationQuality",
     "CalibrationResult",
+    "CorrectionsConfig",
     "JudgeConfig",
     "MapsConfig",
     "PaperCost",
@@ -52,18 +57,39 @@ def calibrate(
     frames: Sequence[CalibrationFrame],
     config: CalibrationConfig = CalibrationConfig(),
     progress: ProgressCallback | None = None,
+    corrections: Sequence[CorrectedFrame] = (),
 ) -> CalibrationResult:
-    """Find T* (robot frame -> camera frame) and the label masks of `frames` at T*."""
+    """Find T* (robot frame -> camera frame) and the label masks of `frames` at T*.
+
+    `corrections`: frames whose masks a labeller drew (among `frames` or not). They anchor
+    the search, from guesses well beyond the label-free search box
+    (`config.corrections`), and their agreement with T*'s projection joins the judge and the
+    verdict. Without them the calibration is label-free.
+
+    Raises:
+        SstsError: a frame or a correction whose image is not of the camera's size, or whose
+            joint values are not one per arm.
+    """
     started = time.perf_counter()
     problem = Problem(surgery, frames)
+    views = corrected_views(problem, corrections)
+    trace: list[TraceEntry] = []
+    evaluations = 0
+    if views:
+        anchor, evaluations = find_anchor(problem, views, config, hidden_points(problem, config), trace, progress)
+        problem.centre_box_at(anchor)
+    agrees = (lambda T: agreement(problem, views, T).mean) if views else None
     if config.method == "paper":
-        x, score, trace, evaluations = calibrate_paper(problem, config, progress)
-        f1 = score
+        x, score, search_trace, n = calibrate_paper(problem, config, progress, agrees)
+        f1 = score if agrees is None else score - config.corrections.judge_weight * agrees(problem.transform(x))
     else:
         # The robust judge's score is F'1 (with shortcuts that keep its answer) plus the motion contrast.
-        x, score, f1, trace, evaluations = calibrate_robust(problem, config, progress)
+        x, score, f1, search_trace, n = calibrate_robust(problem, config, progress, agrees)
+    trace += search_trace
+    evaluations += n
     T = problem.transform(x)
     labels = problem.labels(T)
+    agreed = agreement(problem, views, T) if views else None
     return CalibrationResult(
         T_cam_robot=T,
         score=score,
@@ -76,8 +102,10 @@ def calibrate(
         labels=labels,
         elapsed_s=time.perf_counter() - started,
         evaluations=evaluations,
-        quality=assess_problem(problem, labels, x, trace, config),
+        quality=assess_problem(problem, labels, x, trace, config, agreed),
         field_of_view=problem.surgery.camera.field_of_view,
+        corrections_used=tuple(v.index for v in views),
+        correction_agreement=agreed.mean if agreed is not None else None,
     )
 
 
@@ -87,12 +115,18 @@ def assess_calibration(
     T_cam_robot: NDArray[np.float64],
     trace: Sequence[TraceEntry] = (),
     config: CalibrationConfig = CalibrationConfig(),
+    corrections: Sequence[CorrectedFrame] = (),
 ) -> CalibrationQuality:
     """The verdict on a pose `T_cam_robot` of these frames (as `calibrate` gives it for T*);
-    `trace` is the search's, for the ambiguity check (without it that check is left out)."""
+    `trace` is the search's, for the ambiguity check (without it that check is left out);
+    `corrections`, labellers' corrected frames, add their agreement with the pose's
+    projection. `at_bounds` is measured in the box about the surgery's guess."""
     problem = Problem(surgery, frames)
+    views = corrected_views(problem, corrections)
     rotvec, translation = correction_between(problem.T_guess, T_cam_robot, problem.pivot)
-    return assess_problem(problem, problem.labels(T_cam_robot), np.concatenate([rotvec, translation]), trace, config)
+    agreed = agreement(problem, views, T_cam_robot) if views else None
+    return assess_problem(problem, problem.labels(T_cam_robot), np.concatenate([rotvec, translation]), trace,
+                          config, agreed)
 
 
 def calibration_overview(

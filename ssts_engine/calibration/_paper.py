@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -44,9 +45,19 @@ class PaperCost:
 
 
 def calibrate_paper(
-    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
+    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None,
+    agreement: Callable[[Array], float] | None = None,
 ) -> tuple[Array, float, list[TraceEntry], int]:
-    cost = PaperCost(problem, config.paper_cost, config.workers)
+    """T* (x), its score, the trace and the number of evaluations. `agreement` (of a pose
+    with labellers' corrected masks, 0 to 1) joins the cost at
+    `config.corrections.judge_weight`."""
+    f1 = PaperCost(problem, config.paper_cost, config.workers)
+    weight = config.corrections.judge_weight
+
+    def cost(x: Array) -> float:
+        value = f1(x)
+        return value if agreement is None else value + weight * agreement(problem.transform(x))
+
     iterations = 300 if config.iterations is None else config.iterations
     rng = np.random.default_rng(config.seed)
     try:
@@ -55,7 +66,7 @@ def calibrate_paper(
                 progress(CalibrationProgress("branch-and-bound", it, iterations, best))
 
         found = stochastic_branch_and_bound(
-            cost, problem.lower, problem.upper, iterations, rng, start=np.zeros(6), progress=report
+            cost, problem.lower, problem.upper, iterations, rng, start=problem.centre, progress=report
         )
         trace = [TraceEntry("branch-and-bound", e.iteration, tuple(e.x), e.value, e.best) for e in found.trace]
         x, score = found.x, found.value
@@ -70,6 +81,6 @@ def calibrate_paper(
                 x, score = refined.x, refined.value
             if progress is not None:
                 progress(CalibrationProgress("refine", 1, 1, score))
-        return x, score, trace, cost.evaluations
+        return x, score, trace, f1.evaluations
     finally:
-        cost.close()
+        f1.close()

@@ -77,8 +77,17 @@ class Problem:
         self.pivot = np.array(bounds.pivot_mm) if bounds.pivot_mm is not None else self._workspace_centre()
         r = np.radians(bounds.rotation_deg)
         t = bounds.translation_mm
+        # The search box: `half_width` about `centre` (the guess, or an anchor found first).
+        self.centre = np.zeros(6)
+        self.half_width = np.array([r, r, r, t, t, t])
         self.lower = np.array([-r, -r, -r, -t, -t, -t])
         self.upper = -self.lower
+
+    def centre_box_at(self, x: Array) -> None:
+        """Move the search box (same size) to be centred at the pose x."""
+        self.centre = np.asarray(x, np.float64).copy()
+        self.lower = self.centre - self.half_width
+        self.upper = self.centre + self.half_width
 
     def _tubes(self, joints: tuple[ArmJoints, ...], samples: int) -> list[Tube]:
         return [Tube.from_backbone(backbone(a, q, samples)) for a, q in zip(self.surgery.arms, joints, strict=True)]

@@ -34,6 +34,7 @@ from ..camera import mask_to_raw, visible_pixels
 from ..field_of_view import dark_pixels
 from ..render.raster import Tube
 from ..surgery import Camera
+from ._corrections import Agreement
 from ._maps import _resample
 from ._paper import PaperCost
 from ._problem import Array, Image, Problem
@@ -63,6 +64,11 @@ OK_COLOUR = 0.45  # below this: doubtful
 RIVAL_GAP = 0.02  # a pose that draws something else within this of T*'s judged score: doubtful
 MIN_OUTLINE_POINTS = 30  # fewer outline points in view than this: too little to judge
 MAX_UNSEEN_SHARE = 0.9
+# With labellers' corrections: the mean per-arm IoU of T*'s projection with their masks. At
+# the true pose of generated surgeries it is 0.72-0.96 per arm (the kinematic model is
+# inexact, most where tissue pushes an arm); beside the tool, or on the other arm, below 0.3.
+OK_AGREEMENT = 0.6
+FAILED_AGREEMENT = 0.4
 
 
 @dataclass(frozen=True)
@@ -273,7 +279,8 @@ def evidence(
         "unseen_share": unseen / max(1, area),
         "f1_mean": float(f1.mean()),
         "f1_worst_frame": float(f1.min()),
-        "at_bounds": float(np.max(np.abs(x) / np.where(problem.upper > 0, problem.upper, 1.0))),
+        "at_bounds": float(np.max(np.abs(x - problem.centre)
+                                  / np.where(problem.half_width > 0, problem.half_width, 1.0))),
     }
     rival = ambiguity(problem, T, trace)
     if rival is not None:
@@ -314,10 +321,49 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
     return "ok", ()
 
 
+def judge_with_corrections(
+    verdict: Verdict, reasons: tuple[str, ...], agreed: Agreement
+) -> tuple[Verdict, tuple[str, ...]]:
+    """The verdict once labellers' corrections are known: their masks are stronger evidence
+    than any label-free check, so T*'s agreement with them decides, and the label-free
+    reasons follow as what they are."""
+    by_frame = agreed.frame_means()
+    mean = agreed.mean
+    listed = ", ".join(f"{i} ({v:.2f})" for i, v in sorted(by_frame.items()))
+    label_free = tuple(f"label-free evidence: {r}" for r in reasons)
+    if mean < FAILED_AGREEMENT:
+        low = sorted(i for i, v in by_frame.items() if v < FAILED_AGREEMENT) or sorted(by_frame)
+        return "failed", (
+            f"T*'s projection disagrees with the labeller's masks on frame(s) {', '.join(map(str, low))} "
+            f"(mean IoU by arm {mean:.2f}; by frame {listed}): the arms are drawn elsewhere than the labeller saw them",
+            *label_free,
+        )
+    low = sorted(i for i, v in by_frame.items() if v < FAILED_AGREEMENT)
+    if low:
+        return "doubtful", (
+            f"T*'s projection disagrees with the labeller's masks on frame(s) {', '.join(map(str, low))} "
+            f"(IoU by frame {listed}) while it agrees with the others: check those corrections",
+            *label_free,
+        )
+    if mean < OK_AGREEMENT:
+        return "doubtful" if verdict != "failed" else "failed", (
+            f"T*'s projection agrees only in part with the labeller's masks (mean IoU by arm {mean:.2f}; "
+            f"by frame {listed})",
+            *label_free,
+        )
+    return "ok", (
+        f"T*'s projection agrees with the labeller's masks (mean IoU by arm {mean:.2f}; by frame {listed}): "
+        "the corrections vouch for it",
+        *label_free,
+    )
+
+
 def assess_problem(
-    problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], config: CalibrationConfig
+    problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], config: CalibrationConfig,
+    agreed: Agreement | None = None,
 ) -> CalibrationQuality:
-    """The verdict on the pose `x` of the problem (`labels`: its masks on the raw grid)."""
+    """The verdict on the pose `x` of the problem (`labels`: its masks on the raw grid);
+    `agreed`: its agreement with labellers' corrected masks, where there are any."""
     cost = PaperCost(problem, config.judge.cost, config.workers)
     try:
         frame_f1 = cost.frame_scores(problem.transform(x))
@@ -325,4 +371,13 @@ def assess_problem(
         cost.close()
     checks, frames, arms = evidence(problem, labels, x, trace, frame_f1)
     verdict, reasons = judge(checks, arms)
+    if agreed is not None:
+        by_frame = agreed.frame_means()
+        checks["correction_agreement"] = agreed.mean
+        checks["correction_worst_frame"] = min(by_frame.values())
+        checks["correction_worst_arm"] = min(v for arms_ in agreed.frames.values() for v in arms_)
+        for i, v in by_frame.items():
+            if i in frames:
+                frames[i]["correction_iou"] = v
+        verdict, reasons = judge_with_corrections(verdict, reasons, agreed)
     return CalibrationQuality(verdict, reasons, checks, frames)

@@ -21,6 +21,7 @@ frames), which no longer mistakes a grey patch of tissue or a highlight for the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -68,6 +69,7 @@ class _CoarseJob:
     blur_px: float
     hidden: Array | None
     view: NDArray[np.bool_] | None
+    start: Array  # the box's centre, evaluated first
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ def _run_coarse(job: _CoarseJob) -> _CoarseResult:
     global_score = edge if job.global_on_edges else region
     found = stochastic_branch_and_bound(
         lambda x: global_score(pose(x)), job.lower, job.upper, job.iterations,
-        np.random.default_rng(job.seed), start=np.zeros(6),
+        np.random.default_rng(job.seed), start=job.start,
     )
     xs = np.array([e.x for e in found.trace])
     scores = np.array([e.value for e in found.trace])
@@ -129,6 +131,21 @@ def hidden_points(problem: Problem, config: CalibrationConfig) -> Array | None:
     if not config.search.channels_beside_lens:
         return None
     return np.array([arm.T_robot_arm[:3, 3] for arm in problem.surgery.arms])
+
+
+def label_free_region_score(problem: Problem, config: CalibrationConfig) -> SampledMapScore:
+    """The first round's region contrast at the coarse scale (greyness and motion maps,
+    blurred): the label-free evidence of all frames, for the anchor search to weigh."""
+    camera = problem.camera.scaled(config.maps.coarse_scale)
+    view = resized_view(problem.view, camera)
+    images = [resize_image(im, camera) for im in problem.images]
+    w = config.maps.motion_weight
+    maps = [((g + w * m) / (1.0 + w)).astype(np.float32)
+            for g, m in zip([greyness_map(im, view) for im in images], motion_maps(images), strict=True)]
+    blur = config.maps.coarse_blur_px * config.maps.coarse_scale
+    blurred = [cv2.GaussianBlur(m, (0, 0), blur) for m in maps] if blur > 0 else maps
+    return SampledMapScore(blurred, camera, problem.tubes, _RING_FULL_RES_PX * config.maps.coarse_scale,
+                           hidden_points_robot=hidden_points(problem, config), view=view)
 
 
 class _FineStage:
@@ -209,6 +226,7 @@ def _coarse_round(
             blur_px=config.maps.coarse_blur_px * config.maps.coarse_scale,
             hidden=hidden_points(problem, config),
             view=view,
+            start=problem.centre,
         )
         for r in range(max(1, config.search.restarts))
     ]
@@ -229,8 +247,12 @@ def _coarse_round(
 
 
 def calibrate_robust(
-    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None
+    problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None,
+    agreement: Callable[[Array], float] | None = None,
 ) -> tuple[Array, float, float, list[TraceEntry], int]:
+    """T* (x), its judged value and F'1, the trace and the number of evaluations.
+    `agreement` (of a pose with labellers' corrected masks, 0 to 1) joins the judge's value
+    at `config.corrections.judge_weight`."""
     coarse_cam = problem.camera.scaled(config.maps.coarse_scale)
     coarse_view = resized_view(problem.view, coarse_cam)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
@@ -262,13 +284,16 @@ def calibrate_robust(
     def judge(x: Array) -> tuple[float, float]:
         f1 = f1_judge(x)
         value = f1 + config.maps.motion_weight * motion(problem.transform(x))
+        if agreement is not None:
+            # The labeller's masks outweigh any label-free near-tie.
+            value += config.corrections.judge_weight * agreement(problem.transform(x))
         if hidden is not None and shows_any(problem.transform(x), hidden, problem.camera):
             value -= 10.0  # rejected, but still ordered should every candidate be
         return value, f1
 
     trace: list[TraceEntry] = []
     evaluations = 0
-    best_x, best_value, best_f1 = np.zeros(6), -np.inf, 0.0
+    best_x, best_value, best_f1 = problem.centre.copy(), -np.inf, 0.0
     carried: list[Array] = []  # the previous round's best judged poses
     rounds = max(1, config.search.rounds)
     try:

@@ -76,6 +76,32 @@ class JudgeConfig:
 
 
 @dataclass(frozen=True)
+class CorrectionsConfig:
+    """How labellers' corrected frames anchor the calibration (docs/calibration.md).
+
+    The anchor search covers `±anchor_rotation_deg` and `±anchor_translation_mm` about the
+    guess (wider than the label-free box: a corrected frame tells where the arms are from
+    anywhere in it) on the agreement of each arm's silhouette with its corrected mask at
+    `anchor_scale` (IoU, minus `chamfer_weight` times a chamfer distance over the image
+    diagonal): `anchor_restarts` branch-and-bound searches of `anchor_iterations` (one per
+    core), Nelder-Mead of `anchor_local_evaluations` from each one's `anchor_local_starts`
+    best distinct poses, the best two polished at twice the scale. The label-free search then
+    runs in its usual box about the anchor, and the judge adds `judge_weight` times the mean
+    per-arm IoU with the corrected masks."""
+
+    anchor_rotation_deg: float = 35.0
+    anchor_translation_mm: float = 40.0
+    anchor_scale: float = 0.25
+    anchor_iterations: int = 1500
+    anchor_restarts: int = 2
+    anchor_local_starts: int = 4
+    anchor_local_evaluations: int = 200
+    chamfer_weight: float = 1.0
+    label_free_weight: float = 1.0
+    judge_weight: float = 0.5
+
+
+@dataclass(frozen=True)
 class CalibrationConfig:
     """How to calibrate. `method="paper"` is the published recipe (GrabCut F'1 maximised by a
     stochastic branch-and-bound, `paper_cost`); `"robust"` (the default) is the staged search
@@ -83,7 +109,8 @@ class CalibrationConfig:
     `iterations` is the branch-and-bound's: None takes the method's default (paper: 300;
     robust: `search.coarse_iterations` per restart). `refine`: the local refinement after the
     global search, of `refine_evaluations` at most. `workers`: processes (robust) or threads
-    (paper's GrabCut) to use."""
+    (paper's GrabCut) to use. `corrections`: how labellers' corrected frames, where given,
+    anchor the search."""
 
     method: Method = "robust"
     iterations: int | None = None
@@ -95,6 +122,7 @@ class CalibrationConfig:
     maps: MapsConfig = MapsConfig()
     search: SearchConfig = SearchConfig()
     judge: JudgeConfig = JudgeConfig()
+    corrections: CorrectionsConfig = CorrectionsConfig()
 
 
 @dataclass(frozen=True)
@@ -129,7 +157,10 @@ class CalibrationResult:
     evidence (`ok`, `doubtful`, `failed`, with reasons and the checks it rests on).
     `field_of_view` is the camera's, as the calibration used it: the description's, or the
     one the frames showed (`source` "detected"); None when the whole frame shows the scene.
-    The labels lie inside it; training and segmentation keep to it."""
+    The labels lie inside it; training and segmentation keep to it. `corrections_used`: the
+    indices of the labellers' corrected frames the calibration was anchored by (empty: it was
+    label-free); `correction_agreement`: the mean per-arm IoU of T*'s projection with their
+    masks (None without corrections)."""
 
     T_cam_robot: Array
     score: float
@@ -144,10 +175,12 @@ class CalibrationResult:
     evaluations: int = 0
     quality: CalibrationQuality | None = None
     field_of_view: FieldOfView | None = None
+    corrections_used: tuple[int, ...] = ()
+    correction_agreement: float | None = None
 
     def to_document(self) -> dict[str, Any]:
-        """calibration.json: T*, the facts beside it, the verdict, the field of view and the
-        search's trace (the labels are written beside it)."""
+        """calibration.json: T*, the facts beside it, the verdict, the field of view, the
+        corrections it was anchored by and the search's trace (the labels are written beside it)."""
         return {
             "T_cam_robot": self.T_cam_robot.tolist(),
             "score": float(self.score),
@@ -160,6 +193,10 @@ class CalibrationResult:
             "evaluations": int(self.evaluations),
             "quality": self.quality.to_dict() if self.quality is not None else None,
             "field_of_view": self.field_of_view.to_dict() if self.field_of_view is not None else None,
+            "corrections_used": [int(i) for i in self.corrections_used],
+            "correction_agreement": (
+                float(self.correction_agreement) if self.correction_agreement is not None else None
+            ),
             "trace": [
                 {"stage": t.stage, "iteration": t.iteration, "score": t.score, "best": t.best, "x": list(t.x)}
                 for t in self.trace
