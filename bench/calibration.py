@@ -12,8 +12,16 @@ the field of view it finds from the frames; the JSON also gives each IoU with th
 clipped to the true field of view (`*_in_fov`), which differs from the plain IoU by what the
 found field of view gets wrong.
 
+With `--corrections K`, every calibration is also given K labellers' corrected frames: the
+ground truth of K of the calibration frames (chosen evenly among them, the first one first:
+with K = 1 the first calibration frame), each tool pixel labelled with the arm whose true
+silhouette lies nearest. `--guess-deg D --guess-mm M` draw the random guesses up to D
+degrees and M mm off instead of up to the search bounds.
+
     .venv/bin/python bench/calibration.py                  # everything (long: ~1.5 h)
     .venv/bin/python bench/calibration.py --runs 0 --paper-iterations 0 --paper-full-iterations 0
+    .venv/bin/python bench/calibration.py --corrections 1 --guess-deg 30 --guess-mm 30 --paper-iterations 0 \
+        --paper-full-iterations 0
 """
 
 from __future__ import annotations
@@ -26,17 +34,22 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ssts_engine import io
-from ssts_engine.calibration import CalibrationConfig, PaperCostConfig, Problem, calibrate
+from ssts_engine.calibration import CalibrationConfig, CalibrationFrame, PaperCostConfig, Problem, calibrate
+from ssts_engine.camera import mask_to_raw
 from ssts_engine.cli import load_calibration_frames
+from ssts_engine.corrections import CorrectedFrame
 from ssts_engine.geometry import camera_correction, pose_error
+from ssts_engine.render.raster import Tube
 from ssts_engine.surgery import Surgery
-from ssts_engine.synth import generate, preset, write_synthetic_surgery
+from ssts_engine.synth import SyntheticSurgery, generate, preset, write_synthetic_surgery
 
 # New presets go at the end: a surgery's random guesses are drawn from its index here.
 PRESETS = ("phantom", "colon", "invivo", "colon_stained", "wide_angle", "dark_tools")
@@ -79,17 +92,40 @@ def share_beyond(labels: dict[int, np.ndarray], fov: np.ndarray) -> float:
     return beyond / total if total else 0.0
 
 
-def random_guess(surgery: Surgery, T_true: np.ndarray, pivot: np.ndarray, rng: np.random.Generator) -> Surgery:
-    """A guess whose error is uniform up to the search bounds (angle and distance)."""
+def random_guess(surgery: Surgery, T_true: np.ndarray, pivot: np.ndarray, rng: np.random.Generator,
+                 degrees: float | None = None, mm: float | None = None) -> Surgery:
+    """A guess whose error is uniform up to `degrees` about a random axis and `mm` in a
+    random direction (None: the search bounds)."""
     b = surgery.search_bounds
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
-    rot = np.radians(rng.uniform(0.0, b.rotation_deg)) * axis
-    trans = rng.uniform(0.0, b.translation_mm) * direction
+    rot = np.radians(rng.uniform(0.0, b.rotation_deg if degrees is None else degrees)) * axis
+    trans = rng.uniform(0.0, b.translation_mm if mm is None else mm) * direction
     guess = camera_correction(rot, trans, pivot) @ T_true
     return replace(surgery, T_cam_robot_guess=guess)
+
+
+def arm_labels(synth: SyntheticSurgery, problem: Problem, index: int, tool: np.ndarray) -> np.ndarray:
+    """A frame's 0/1 ground truth as a labeller sends it back: each tool pixel labelled with
+    the arm (1, 2, ...) whose true silhouette (true shape at the true pose) lies nearest."""
+    distances = []
+    for backbone in synth.true_backbones(index):
+        drawn = problem.render(0, synth.T_cam_robot_true, tubes=[Tube.from_backbone(backbone)])
+        distances.append(cv2.distanceTransform((mask_to_raw(drawn, problem.lens) == 0).astype(np.uint8),
+                                               cv2.DIST_L2, 5))
+    return np.where(tool > 0, np.argmin(np.stack(distances), axis=0) + 1, 0).astype(np.uint8)
+
+
+def corrected_frames(synth: SyntheticSurgery, problem: Problem, frames: list[CalibrationFrame],
+                     truth: dict[int, np.ndarray], count: int) -> list[CorrectedFrame]:
+    """`count` corrected frames: calibration frames chosen evenly, the first one first, with
+    their ground truth split by arm."""
+    picks = sorted({frames[round(k * len(frames) / count)].index for k in range(count)}) if count else []
+    by_index = {f.index: f for f in frames}
+    return [CorrectedFrame(i, by_index[i].image, by_index[i].joints, arm_labels(synth, problem, i, truth[i]))
+            for i in picks]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -110,11 +146,12 @@ def run(args: argparse.Namespace) -> dict:
             fov = io.read_mask_png(Path(tmp) / "field_of_view.png").astype(bool)
         T_true = synth.T_cam_robot_true
         problem = Problem(surgery, frames)
+        corrections = corrected_frames(synth, problem, frames, truth, args.corrections)
         iou_guess = mean_iou(problem.labels(surgery.T_cam_robot_guess), truth)
         labels_true = problem.labels(T_true)
         iou_true = mean_iou(labels_true, truth)
         spec = synth.spec
-        entry = {
+        entry: dict[str, Any] = {
             "generation_s": gen_s, "iou_guess": iou_guess, "iou_true": iou_true,
             "iou_true_in_fov": mean_iou(labels_true, truth, fov),
             "label_share_beyond_fov_true": share_beyond(labels_true, fov),
@@ -123,6 +160,9 @@ def run(args: argparse.Namespace) -> dict:
                        "tool_sheath_albedo": spec.tool_sheath_albedo, "stain": spec.stain,
                        "log_clock": spec.log_clock},
             "methods": {},
+            "corrections": [c.index for c in corrections],
+            "guess_deg": args.guess_deg if args.guess_deg is not None else surgery.search_bounds.rotation_deg,
+            "guess_mm": args.guess_mm if args.guess_mm is not None else surgery.search_bounds.translation_mm,
         }
         methods = [("robust", CalibrationConfig(seed=args.seed))]
         if args.paper_iterations > 0:
@@ -135,7 +175,7 @@ def run(args: argparse.Namespace) -> dict:
             methods.append(("paper, unaccelerated", CalibrationConfig(
                 method="paper", iterations=args.paper_full_iterations, refine=False, seed=args.seed)))
         for label, config in methods:
-            result = calibrate(surgery, frames, config)
+            result = calibrate(surgery, frames, config, corrections=corrections)
             rot, trans = pose_error(result.T_cam_robot, T_true, result.pivot_cam)
             m = {
                 "iou_tstar": mean_iou(result.labels, truth),
@@ -150,6 +190,8 @@ def run(args: argparse.Namespace) -> dict:
                 or (300 if config.method == "paper" else config.search.coarse_iterations),
                 # Seconds 300 iterations would take at this run's cost per evaluation.
                 "wall_s_at_300": result.elapsed_s / result.evaluations * 601 if config.method == "paper" else None,
+                "correction_agreement": result.correction_agreement,
+                "verdict": verdict_of(result),
             }
             entry["methods"][label] = m
             rows.append((name, label, iou_guess, m, iou_true))
@@ -162,9 +204,9 @@ def run(args: argparse.Namespace) -> dict:
         # Its own generator, so the guesses do not depend on which other rows were run.
         guess_rng = np.random.default_rng([args.seed, PRESETS.index(name)])
         for r in range(args.runs):
-            guessed = random_guess(surgery, T_true, synth.pivot_cam, guess_rng)
+            guessed = random_guess(surgery, T_true, synth.pivot_cam, guess_rng, args.guess_deg, args.guess_mm)
             g_problem = Problem(guessed, frames)
-            result = calibrate(guessed, frames, CalibrationConfig(seed=args.seed + r + 1))
+            result = calibrate(guessed, frames, CalibrationConfig(seed=args.seed + r + 1), corrections=corrections)
             iou = mean_iou(result.labels, truth)
             ok = iou >= iou_true - 0.05
             successes.append(ok)
@@ -180,13 +222,17 @@ def run(args: argparse.Namespace) -> dict:
                              "iou_tstar": iou, "iou_tstar_in_fov": iou_fov, "ok_in_fov": bool(ok_fov),
                              "rotation_error_deg": rot, "translation_error_mm": trans, "ok": bool(ok),
                              "wall_s": result.elapsed_s, "verdict": verdict_of(result),
+                             "correction_agreement": result.correction_agreement,
                              "checks": dict(result.quality.checks) if result.quality is not None else None,
                              "reasons": list(result.quality.reasons) if result.quality is not None else None})
             print(f"  {name} random guess {r:2d}: IoU guess {g_iou:.3f} -> T* {iou:.3f} "
                   f"(true {iou_true:.3f}) {'ok' if ok else 'MISS'}; in the field of view {iou_fov:.3f} "
                   f"(true {entry['iou_true_in_fov']:.3f}) {'ok' if ok_fov else 'MISS'}  verdict {verdict_of(result)}  "
-                  f"{result.elapsed_s:.1f} s", flush=True)
+                  + (f"agreement {result.correction_agreement:.3f}  " if result.correction_agreement is not None
+                     else "")
+                  + f"{result.elapsed_s:.1f} s", flush=True)
         if args.runs:
+            print(f"  {name}: success {np.mean(successes) * 100:.0f}% ({sum(successes)} of {args.runs})", flush=True)
             entry["success_rate"] = float(np.mean(successes))
             entry["success_rate_in_fov"] = float(np.mean(successes_fov))
             entry["runs"] = args.runs
@@ -211,8 +257,25 @@ def run(args: argparse.Namespace) -> dict:
         for name, e in report["surgeries"].items():
             print(f"| {name} | {e['success_rate'] * 100:.0f}% of {e['runs']} |")
         print()
+        print("| surgery | success rate | runs missed (IoU at T*, verdict) | IoU at T* over the runs "
+              "| wall per run |")
+        print("|---|---|---|---|---|")
+        for name, e in report["surgeries"].items():
+            print(success_row(name, e))
+        print()
         print(verdict_shares([g for e in report["surgeries"].values() for g in e.get("random_guesses", [])]))
     return report
+
+
+def success_row(name: str, entry: dict[str, Any]) -> str:
+    """One surgery's random guesses as a row of docs/benchmarks.md's success tables."""
+    runs = entry["random_guesses"]
+    missed = [g for g in runs if not g["ok"]]
+    ious = [g["iou_tstar"] for g in runs]
+    walls = [g["wall_s"] for g in runs]
+    misses = ", ".join(f"guess {g['guess']} ({g['iou_tstar']:.3f}, `{g['verdict']}`)" for g in missed) or "none"
+    return (f"| {name} | **{entry['success_rate'] * 100:.0f}%** ({len(runs) - len(missed)} of {len(runs)}) "
+            f"| {misses} | {min(ious):.3f}-{max(ious):.3f} | {min(walls):.0f}-{max(walls):.0f} s |")
 
 
 def verdict_of(result) -> str:
@@ -246,6 +309,10 @@ def main() -> None:
     p.add_argument("--paper-full-iterations", type=int, default=20,
                    help="iterations of the paper's unaccelerated cost; its time at 300 is extrapolated (0 skips)")
     p.add_argument("--trace-samples", type=int, default=300)
+    p.add_argument("--corrections", type=int, default=0,
+                   help="corrected frames given to every calibration (the first of the calibration frames, ...)")
+    p.add_argument("--guess-deg", type=float, help="random guesses up to this many degrees off (default: the bounds)")
+    p.add_argument("--guess-mm", type=float, help="random guesses up to this many mm off (default: the bounds)")
     p.add_argument("--json", type=Path, help="also write the figures as JSON here (after each surgery)")
     args = p.parse_args()
     report = run(args)
