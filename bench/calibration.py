@@ -15,7 +15,9 @@ found field of view gets wrong.
 With `--corrections K`, every calibration is also given K labellers' corrected frames: the
 ground truth of K of the calibration frames (chosen evenly among them, the first one first:
 with K = 1 the first calibration frame), each tool pixel labelled with the arm whose true
-silhouette lies nearest. `--guess-deg D --guess-mm M` draw the random guesses up to D
+silhouette lies nearest; `--corrections-from others` takes them evenly among the frames
+outside the calibration frames instead (later in the video, where tissue may push the arms
+and the kinematic model is off). `--guess-deg D --guess-mm M` draw the random guesses up to D
 degrees and M mm off instead of up to the search bounds.
 
     .venv/bin/python bench/calibration.py                  # everything (long: ~1.5 h)
@@ -118,14 +120,23 @@ def arm_labels(synth: SyntheticSurgery, problem: Problem, index: int, tool: np.n
     return np.where(tool > 0, np.argmin(np.stack(distances), axis=0) + 1, 0).astype(np.uint8)
 
 
-def corrected_frames(synth: SyntheticSurgery, problem: Problem, frames: list[CalibrationFrame],
-                     truth: dict[int, np.ndarray], count: int) -> list[CorrectedFrame]:
-    """`count` corrected frames: calibration frames chosen evenly, the first one first, with
-    their ground truth split by arm."""
-    picks = sorted({frames[round(k * len(frames) / count)].index for k in range(count)}) if count else []
-    by_index = {f.index: f for f in frames}
-    return [CorrectedFrame(i, by_index[i].image, by_index[i].joints, arm_labels(synth, problem, i, truth[i]))
-            for i in picks]
+def correction_picks(calibration: list[int], frame_count: int, count: int, source: str) -> list[int]:
+    """Which `count` frames are corrected: chosen evenly among the calibration frames, the
+    first one first (`source` "calibration"), or evenly among the frames outside them, each
+    in the middle of its share ("others")."""
+    if count <= 0:
+        return []
+    if source == "calibration":
+        return sorted({calibration[round(k * len(calibration) / count)] for k in range(count)})
+    others = [i for i in range(frame_count) if i not in set(calibration)]
+    return sorted({others[int((k + 0.5) * len(others) / count)] for k in range(count)})
+
+
+def corrected_frames(synth: SyntheticSurgery, problem: Problem, sources: list[CalibrationFrame],
+                     truth: dict[int, np.ndarray]) -> list[CorrectedFrame]:
+    """The frames `sources` as labellers' corrections: their ground truth split by arm."""
+    return [CorrectedFrame(f.index, f.image, f.joints, arm_labels(synth, problem, f.index, truth[f.index]))
+            for f in sources]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -144,9 +155,16 @@ def run(args: argparse.Namespace) -> dict:
             truth = {f.index: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(f.index))
                      for f in frames}
             fov = io.read_mask_png(Path(tmp) / "field_of_view.png").astype(bool)
+            picks = correction_picks([f.index for f in frames], synth.frame_count, args.corrections,
+                                     args.corrections_from)
+            sources = [f for f in frames if f.index in picks]
+            if picks and not sources:
+                sources = load_calibration_frames(Path(tmp) / "video.mp4", Path(tmp) / "joints.csv", surgery,
+                                                  ",".join(map(str, picks)))
+            correction_truth = {i: io.read_mask_png(Path(tmp) / "ground_truth" / io.mask_filename(i)) for i in picks}
         T_true = synth.T_cam_robot_true
         problem = Problem(surgery, frames)
-        corrections = corrected_frames(synth, problem, frames, truth, args.corrections)
+        corrections = corrected_frames(synth, problem, sources, correction_truth)
         iou_guess = mean_iou(problem.labels(surgery.T_cam_robot_guess), truth)
         labels_true = problem.labels(T_true)
         iou_true = mean_iou(labels_true, truth)
@@ -161,6 +179,7 @@ def run(args: argparse.Namespace) -> dict:
                        "log_clock": spec.log_clock},
             "methods": {},
             "corrections": [c.index for c in corrections],
+            "corrections_in_contact": [bool(synth.in_contact[c.index]) for c in corrections],
             "guess_deg": args.guess_deg if args.guess_deg is not None else surgery.search_bounds.rotation_deg,
             "guess_mm": args.guess_mm if args.guess_mm is not None else surgery.search_bounds.translation_mm,
         }
@@ -311,6 +330,8 @@ def main() -> None:
     p.add_argument("--trace-samples", type=int, default=300)
     p.add_argument("--corrections", type=int, default=0,
                    help="corrected frames given to every calibration (the first of the calibration frames, ...)")
+    p.add_argument("--corrections-from", choices=("calibration", "others"), default="calibration",
+                   help="the corrected frames: among the calibration frames, or among the frames outside them")
     p.add_argument("--guess-deg", type=float, help="random guesses up to this many degrees off (default: the bounds)")
     p.add_argument("--guess-mm", type=float, help="random guesses up to this many mm off (default: the bounds)")
     p.add_argument("--json", type=Path, help="also write the figures as JSON here (after each surgery)")
