@@ -4,9 +4,10 @@ Each segmented frame gets a `FrameDoubt` from two label-free signs that the netw
 there: its own uncertainty, and its disagreement with the projection of the arms at T*. The
 network and the projection err in different ways (the projection where the arm bends off
 the model, the network where the image misleads it), so where they part one of them is
-wrong, and a labeller's mask settles which. `usefulness` folds the two into one score and
-`suggest_frames` picks the most useful frames spread over the video: neighbouring frames
-look alike, and a second correction beside the first teaches the network little more.
+wrong, and a labeller's mask settles which. `usefulness` ranks the frames by the sign that
+measured the better one (the uncertainty; the disagreement breaks ties), and `suggest_frames`
+picks the most useful frames spread over the video: neighbouring frames look alike, and a
+second correction beside the first teaches the network little more.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from numpy.typing import NDArray
 from ._checks import check_probability
 from .errors import SstsError
 
-# Pixels below this tool probability, and outside the mask, count as plainly background.
+# Pixels below this tool probability (`frame_doubt`: posterior), and outside the mask, count as
+# plainly background.
 CONTESTED_PROBABILITY = 0.05
 # The default minimum gap between suggested frames: this fraction of the span the candidate
 # frames cover, divided by the number asked for (so the suggestions cannot all fit in one
@@ -35,8 +37,8 @@ class FrameDoubt:
 
     Attributes:
         uncertainty: the network's mean binary entropy (bits) over the frame's contested
-            pixels (those of its mask and those with some tool probability), its
-            probability first mapped so that the decision threshold is the even posterior.
+            pixels (those of its mask and those with a tool posterior of 5% or more), its
+            probability first mapped to a posterior whose 1/2 is the decision threshold.
         disagreement: 1 - IoU of the network's tool mask and the projection at T*; 0 when
             both are empty, or when no projection was given.
     """
@@ -101,13 +103,15 @@ def frame_doubt(
 
 
 def usefulness(doubt: FrameDoubt) -> float:
-    """How much a correction of the frame would help, in [0, 1]: 1 - (1 - u)(1 - d), the
-    chance that at least one of the two signs is right if each were a probability of error.
+    """How much a correction of the frame would help, in [0, 1]: the network's uncertainty.
 
-    Either sign alone makes a frame worth a look (a network that is sure and wrong shows
-    only as disagreement, a projection that is right and a network that hesitates only as
-    uncertainty); both together make it more so."""
-    return 1.0 - (1.0 - doubt.uncertainty) * (1.0 - doubt.disagreement)
+    Measured against the network's true error per frame (1 - IoU with the ground truth, over
+    a generated in-vivo-like video, docs/benchmarks.md), the uncertainty ranks the frames
+    best (Spearman 0.68), the disagreement worse (0.48): where the arm bends off the
+    kinematic model the projection is wrong and the network right. Every mix of the two
+    ranked worse than the uncertainty alone (0.9 u + 0.1 d: 0.63; 1 - (1 - u)(1 - d): 0.49),
+    so the disagreement only breaks ties (`suggest_frames`) and explains (`Suggestion.reason`)."""
+    return doubt.uncertainty
 
 
 @dataclass(frozen=True)
@@ -127,7 +131,8 @@ def suggest_frames(
 ) -> list[Suggestion]:
     """The `count` most useful frames, spread over the video, most useful first.
 
-    Greedy: frames in order of usefulness (ties: the earlier frame), each taken when it is at
+    Greedy: frames in order of usefulness (ties: the larger disagreement, then the earlier
+    frame), each taken when it is at
     least `min_gap` frames from every frame taken and every excluded one. The default gap is
     GAP_FRACTION x the span of the candidate frames / `count`. When the gap leaves fewer
     than `count` frames, it is halved and the greedy goes on, down to a gap of 1.
@@ -147,7 +152,10 @@ def suggest_frames(
     if min_gap is not None and min_gap < 1:
         raise SstsError(f"min_gap must be at least 1 frame, got {min_gap}")
     excluded = set(exclude)
-    candidates = sorted((i for i in doubts if i not in excluded), key=lambda i: (-usefulness(doubts[i]), i))
+    def rank(i: int) -> tuple[float, float, int]:
+        return (-usefulness(doubts[i]), -doubts[i].disagreement, i)
+
+    candidates = sorted((i for i in doubts if i not in excluded), key=rank)
     if count == 0 or not candidates:
         return []
     if min_gap is None:
@@ -164,7 +172,7 @@ def suggest_frames(
         if len(chosen) == min(count, len(candidates)) or gap == 1:
             break
         gap = max(1, gap // 2)
-    chosen.sort(key=lambda i: (-usefulness(doubts[i]), i))
+    chosen.sort(key=rank)
     return [Suggestion(i, usefulness(doubts[i]), _reason(doubts[i])) for i in chosen]
 
 
@@ -177,13 +185,16 @@ def _reason(doubt: FrameDoubt) -> str:
 
 
 def _uncertainty(probability: NDArray[np.float32], tool: NDArray[np.bool_], threshold: float) -> float:
-    contested = tool | (probability >= CONTESTED_PROBABILITY)
-    if not contested.any():
-        return 0.0
-    p = probability[contested].astype(np.float64)
+    p = probability.astype(np.float64)
     # The odds divided by the threshold's: the threshold becomes 1/2, the peak of the entropy.
     q = p * (1.0 - threshold) / (p * (1.0 - threshold) + (1.0 - p) * threshold)
-    entropy = -(_x_log2_x(q) + _x_log2_x(1.0 - q))
+    # Contested on the posterior, not the raw probability: at threshold 0.75 a raw 0.05 is a
+    # posterior of 0.017, and that faint halo over the tissue flattened every frame's score
+    # (Spearman with the frame's error 0.48 against 0.68, docs/benchmarks.md).
+    contested = tool | (q >= CONTESTED_PROBABILITY)
+    if not contested.any():
+        return 0.0
+    entropy = -(_x_log2_x(q[contested]) + _x_log2_x(1.0 - q[contested]))
     return float(np.clip(entropy.mean(), 0.0, 1.0))
 
 

@@ -49,6 +49,17 @@ def test_uncertainty_is_taken_about_the_decision_threshold() -> None:
     assert got == pytest.approx(binary_entropy(0.25), rel=1e-6)
 
 
+def test_a_faint_halo_below_a_posterior_of_5_percent_is_not_contested() -> None:
+    probability = np.zeros((10, 10), np.float32)
+    probability[0, :] = 1.0  # a sure tool
+    probability[1:3, :] = 0.1  # at threshold 0.75 a posterior of 0.025 / 0.7 = 0.036: plain background
+    tool = probability >= 0.75
+    assert frame_doubt(probability, tool, None, threshold=0.75).uncertainty == pytest.approx(0.0, abs=1e-9)
+    # At threshold 0.5 the same halo is a posterior of 0.1, contested.
+    expected = 20 * binary_entropy(0.1) / 30
+    assert frame_doubt(probability, tool, None, threshold=0.5).uncertainty == pytest.approx(expected, rel=1e-6)
+
+
 def test_disagreement_is_one_minus_the_iou_with_the_projection() -> None:
     probability = np.zeros((20, 20), np.float32)
     probability[0:10, 0:4] = 1.0  # 40 tool pixels
@@ -85,13 +96,11 @@ def test_a_doubt_round_trips_and_is_checked() -> None:
 # ----------------------------------------------------------------------------- usefulness
 
 
-def test_usefulness_grows_with_either_sign_and_stays_in_range() -> None:
-    assert usefulness(FrameDoubt(0.0, 0.0)) == 0.0
-    assert usefulness(FrameDoubt(1.0, 0.0)) == usefulness(FrameDoubt(0.0, 1.0)) == 1.0
-    assert usefulness(FrameDoubt(0.2, 0.5)) == pytest.approx(1 - 0.8 * 0.5)
-    grid = [FrameDoubt(u, d) for u in np.linspace(0, 1, 5) for d in np.linspace(0, 1, 5)]
-    assert all(0.0 <= usefulness(g) <= 1.0 for g in grid)
-    assert usefulness(FrameDoubt(0.3, 0.4)) > usefulness(FrameDoubt(0.3, 0.3)) > usefulness(FrameDoubt(0.2, 0.3))
+def test_usefulness_is_the_uncertainty_and_the_disagreement_breaks_ties() -> None:
+    assert usefulness(FrameDoubt(0.0, 1.0)) == 0.0
+    assert usefulness(FrameDoubt(0.4, 0.2)) == 0.4
+    doubts = {3: FrameDoubt(0.5, 0.1), 7: FrameDoubt(0.5, 0.8), 9: FrameDoubt(0.6, 0.0)}
+    assert [s.frame for s in suggest_frames(doubts, 3, min_gap=1)] == [9, 7, 3]
 
 
 # ----------------------------------------------------------------------------- suggestions
