@@ -248,12 +248,11 @@ def _coarse_round(
 
 def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None,
-    agreement: Callable[[Array], float] | None = None, anchor: Array | None = None,
+    agreement: Callable[[Array], float] | None = None,
 ) -> tuple[Array, float, float, list[TraceEntry], int]:
     """T* (x), its judged value and F'1, the trace and the number of evaluations.
     `agreement` (of a pose with labellers' corrected masks, 0 to 1) joins the judge's value
-    at `config.corrections.judge_weight`; `anchor`, the pose that agrees best with them, is
-    refined and judged in the first round beside the search's own candidates."""
+    at `config.corrections.judge_weight`."""
     coarse_cam = problem.camera.scaled(config.maps.coarse_scale)
     coarse_view = resized_view(problem.view, coarse_cam)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
@@ -295,10 +294,7 @@ def calibrate_robust(
     trace: list[TraceEntry] = []
     evaluations = 0
     best_x, best_value, best_f1 = problem.centre.copy(), -np.inf, 0.0
-    # The previous round's best judged poses; in the first, the anchor: the label-free search
-    # can end on something else that looks like a tool (an undescribed instrument), and the
-    # judge can only prefer the pose the corrections point to if it is among its candidates.
-    carried: list[Array] = [] if anchor is None else [anchor]
+    carried: list[Array] = []  # the previous round's best judged poses
     rounds = max(1, config.search.rounds)
     try:
         for round_ in range(rounds):
