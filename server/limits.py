@@ -222,6 +222,10 @@ class UploadTurns:
         self.per_token = per_token
         self._streaming: dict[str, int] = {}
 
+    def in_flight(self, token_hash: str) -> int:
+        """How many uploads the token is sending now."""
+        return self._streaming.get(token_hash, 0)
+
     @contextmanager
     def turn(self, token_hash: str) -> Iterator[None]:
         """Raises TooManyUploads when the token has `per_token` uploads in flight already."""

@@ -237,7 +237,7 @@ def test_cli_refusals_are_the_servers_detail_in_one_line(video_cli: Cli, video: 
     archive.write_bytes(png_zip({999: box(video)}))
     status, out, err = video_cli("corrections", "put", video.surgery_id, str(archive), "--format", "png-zip")
     assert status == 1 and out == ""
-    assert "match no frame of surgery" in one_error_line(err) and "frame 999" in err
+    assert "1 entry of the png-zip file matches no frame of surgery" in one_error_line(err) and "frame 999" in err
     status, _, err = video_cli("corrections", "suggest", video.surgery_id, "--count", "3")
     assert status == 1 and "has no segmentation" in one_error_line(err)
 

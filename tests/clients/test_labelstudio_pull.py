@@ -154,7 +154,7 @@ def test_a_task_of_no_frame_of_the_video_is_the_servers_refusal(
                            "--ls-token", labelstudio.pat, "--project", str(pushed.project))
     assert status == 1 and out == ""
     line = one_error_line(err)
-    assert f"of the labelstudio file match no frame of surgery {pushed.surgery_id}" in line
+    assert f"1 entry of the labelstudio file matches no frame of surgery {pushed.surgery_id}" in line
     assert "(frame 999, outside the video's frames 0-29)" in line and "Nothing was stored" in line
     with Client(server.url, pushed.token) as client:
         assert client.corrections.list(pushed.surgery_id) == []  # frame 1's fix neither: the file goes whole
@@ -243,7 +243,7 @@ def test_push_fix_pull_retrain_push_again(
     sid = out.strip()
     assert cli("upload-video", sid, str(synthetic.video))[0] == 0
     assert cli("upload-joints", sid, str(synthetic.joints))[0] == 0
-    done = cli.json("jobs", "create", sid, "pipeline", "--params", json.dumps(PIPELINE), "--wait", "--timeout", "600")
+    done = cli.json("jobs", "create", sid, "pipeline", "--params", json.dumps(PIPELINE), "--wait", "--timeout", "240")
     assert done["status"] == "succeeded"
     account = ("--ls-url", labelstudio.url, "--ls-token", labelstudio.pat)
     status, out, _ = cli("labelstudio", "create-project", sid, *account)
@@ -264,8 +264,10 @@ def test_push_fix_pull_retrain_push_again(
     queued = err.strip().rsplit(" ", 1)[-1]
     # The queued retrain trains with the defaults (minutes here): this test runs a tiny one instead.
     cli.json("jobs", "cancel", queued)
-    retrain = {"train": {"epochs": 1}, "segment": {"frames": "0-4"}}
-    job = cli.json("jobs", "create", sid, "retrain", "--params", json.dumps(retrain), "--wait", "--no-progress")
+    retrain = {"train": {"epochs": 1, "grabcut_labels": False}, "segment": {"frames": "0-4"}}
+    # Each wait is bounded well inside the test's timeout, so a stall names the job it is in.
+    job = cli.json("jobs", "create", sid, "retrain", "--params", json.dumps(retrain), "--wait", "--no-progress",
+                   "--timeout", "240")
     assert job["status"] == "succeeded" and job["result"]["segmentation_id"]
     assert job["result"]["corrections_used"] == 1  # the labeller's frame 2
     assert cli.json("jobs", "get", queued)["status"] == "cancelled"

@@ -15,9 +15,9 @@ def test_unknown_route_is_a_problem(client: TestClient, auth: dict[str, str]) ->
 
 
 def test_wrong_method_names_the_allowed_ones(client: TestClient, auth: dict[str, str], surgery_id: str) -> None:
-    response = client.patch(f"/v1/surgeries/{surgery_id}", headers=auth)
-    assert_problem(response, 405, "method-not-allowed", "PATCH is not allowed", "DELETE, GET")
-    assert response.headers["allow"] == "DELETE, GET"
+    response = client.put(f"/v1/surgeries/{surgery_id}", headers=auth)
+    assert_problem(response, 405, "method-not-allowed", "PUT is not allowed", "DELETE, GET, PATCH")
+    assert response.headers["allow"] == "DELETE, GET, PATCH"
 
 
 def test_bad_query_parameter_names_the_parameter(client: TestClient, auth: dict[str, str]) -> None:

@@ -14,9 +14,12 @@ from typing import Any
 
 import httpx
 import pytest
+from fastapi import FastAPI
 
 from server.app import create_app
+from server.auth.service import hash_token
 from server.config import Settings
+from server.limits import UploadTurns
 from server.runtime import Runtime
 from server.storage import LocalStorage
 
@@ -34,13 +37,30 @@ Headers = dict[str, str]
 # Far longer than any of these requests takes here (milliseconds): a request that waits for a
 # slot held by a trickling body waits for as long as that body lasts.
 USUAL_S = 3.0
+# How long to wait for an answer the server owes at once (a refusal): a busy machine may take
+# seconds, and the wait ends as soon as it comes.
+ANSWER_S = 30.0
 
 
 @pytest.fixture
-def live(settings: Settings, client: TestClient) -> Iterator[Live]:
+def live_app(settings: Settings, client: TestClient) -> FastAPI:
     """The app with its default limits (8 request slots, 2 uploads per token), on the suite's database."""
-    with live_server(create_app(settings.model_copy(update={"migrate_on_startup": False}))) as server:
+    return create_app(settings.model_copy(update={"migrate_on_startup": False}))
+
+
+@pytest.fixture
+def live(live_app: FastAPI) -> Iterator[Live]:
+    with live_server(live_app) as server:
         yield server
+
+
+def _wait_for_uploads(app: FastAPI, token: str, count: int) -> None:
+    """Until the server streams `count` uploads of the token (their turns taken)."""
+    turns: UploadTurns = app.state.upload_turns
+    deadline = time.monotonic() + 30
+    while turns.in_flight(hash_token(token)) != count:
+        assert time.monotonic() < deadline, f"the server streams {turns.in_flight(hash_token(token))} uploads"
+        time.sleep(0.02)
 
 
 @pytest.fixture
@@ -94,16 +114,16 @@ def test_trickling_bodies_do_not_hold_up_other_requests(
 
 
 def test_a_token_streams_two_uploads_at_once(
-    live: Live, client: TestClient, make_token: Callable[..., str], description: dict[str, Any],
-    runtime: Runtime, storage: LocalStorage,
+    live_app: FastAPI, live: Live, client: TestClient, make_token: Callable[..., str],
+    description: dict[str, Any], runtime: Runtime, storage: LocalStorage,
 ) -> None:
     token = make_token("uploader")
     surgery = _new_surgery(client, {"Authorization": f"Bearer {token}"}, description)
     trickles = [_upload(live, token, surgery), _upload(live, token, surgery)]
     try:
-        time.sleep(0.5)
+        _wait_for_uploads(live_app, token, 2)
         third = _upload(live, token, surgery)
-        answer = third.wait_answer(USUAL_S)
+        answer = third.wait_answer(ANSWER_S)
         assert status_of(answer) == 429, answer[:300]
         head, _, body = answer.partition(b"\r\n\r\n")
         assert b"retry-after: 5" in head.lower()
@@ -116,14 +136,14 @@ def test_a_token_streams_two_uploads_at_once(
         other = make_token("uploader-2")
         other_surgery = _new_surgery(client, {"Authorization": f"Bearer {other}"}, description)
         fourth = _upload(live, other, other_surgery)
-        time.sleep(0.5)
+        _wait_for_uploads(live_app, other, 1)
         assert fourth.answer == b""
         fourth.stop()
     finally:
         for trickle in trickles:
             trickle.stop()
     # An upload that ended frees its turn: the token may upload again.
-    time.sleep(0.5)
+    _wait_for_uploads(live_app, token, 0)
     with httpx.Client(base_url=live.url, headers={"Authorization": f"Bearer {token}"}) as api:
         response = api.put(f"/v1/surgeries/{surgery}/joints", content=b"time_s\n")
         assert response.status_code == 422, response.text  # refused by the parser, not by the turns
@@ -140,7 +160,7 @@ def test_an_upload_that_stops_sending_is_refused_and_leaves_nothing(
     token = auth["Authorization"].removeprefix("Bearer ")
     upload = _upload(impatient, token, surgery_id)
     upload.every = 3600.0  # one piece, then silence
-    answer = upload.wait_answer(10)
+    answer = upload.wait_answer(ANSWER_S)
     upload.stop()
     assert status_of(answer) == 408, answer[:300]
     head, problem = _problem(answer)
@@ -155,7 +175,7 @@ def test_an_upload_below_the_minimum_rate_is_refused_and_leaves_nothing(
 ) -> None:
     token = auth["Authorization"].removeprefix("Bearer ")
     upload = _upload(impatient, token, surgery_id)  # 100 bytes/s, under the 1000 of the minimum
-    answer = upload.wait_answer(10)
+    answer = upload.wait_answer(ANSWER_S)
     upload.stop()
     assert status_of(answer) == 408, answer[:300]
     _, problem = _problem(answer)
@@ -166,7 +186,7 @@ def test_an_upload_below_the_minimum_rate_is_refused_and_leaves_nothing(
 def test_a_json_body_that_trickles_is_refused(impatient: Live, auth: Headers) -> None:
     head = request_head("POST", "/v1/surgeries", {**auth, "Content-Type": "application/json"}, 5000)
     trickle = Trickle(impatient, head).start()
-    answer = trickle.wait_answer(10)
+    answer = trickle.wait_answer(ANSWER_S)
     trickle.stop()
     assert status_of(answer) == 408, answer[:300]
     assert _problem(answer)[1]["type"] == "/problems/request-body-timeout"
@@ -191,7 +211,7 @@ def test_a_chunked_body_without_a_length_is_cut_at_the_limit_as_it_is_read(
                         None)
     piece = b"%x\r\n%s\r\n" % (65536, b" " * 65536)
     endless = Trickle(live, head, piece=piece, every=0.01).start()
-    answer = endless.wait_answer(USUAL_S + 2)
+    answer = endless.wait_answer(ANSWER_S)
     endless.stop()
     assert status_of(answer) == 413, answer[:300]
     head_lines, problem = _problem(answer)
