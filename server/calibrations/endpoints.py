@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-import uuid
+from typing import Annotated
 
 from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
-from ..surgeries.deps import CurrentSurgery, surgery_problems
+from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import CalibrationNotFound, OverviewMissing
+from .models import Calibration
 from .repository import CalibrationRepository
 from .schemas import CalibrationList, CalibrationOut
 
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["results"])
+
+PathCalibration = Annotated[Calibration, path_result(CalibrationRepository, "calibration_id")]
 
 
 @router.get("/calibration", summary="The latest calibration (T*) and every version", responses=surgery_problems())
@@ -28,12 +31,9 @@ def get_calibrations(surgery: CurrentSurgery, session: SessionDep) -> Calibratio
     responses=surgery_problems(CalibrationNotFound),
     response_class=Response,
 )
-def get_trace(
-    calibration_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
-) -> Response:
-    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
+def get_trace(calibration: PathCalibration, storage: StorageDep) -> Response:
     if calibration.trace_key is None:
-        raise CalibrationNotFound(f"surgery {surgery.id} has no calibration {calibration_id}")
+        raise CalibrationNotFound(f"surgery {calibration.surgery_id} has no calibration {calibration.id}")
     return Response(storage.read_bytes(calibration.trace_key), media_type="application/json")
 
 
@@ -43,14 +43,11 @@ def get_trace(
     responses=surgery_problems(CalibrationNotFound, FrameNotFound),
     response_class=Response,
 )
-def get_label(
-    calibration_id: uuid.UUID, frame: int, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
-) -> Response:
-    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
+def get_label(calibration: PathCalibration, frame: int, storage: StorageDep) -> Response:
     label = next((label for label in calibration.labels if label.frame_index == frame), None)
     if label is None:
         raise FrameNotFound(
-            f"calibration {calibration_id} drew no label for frame {frame}; its frames are {calibration.frames}"
+            f"calibration {calibration.id} drew no label for frame {frame}; its frames are {calibration.frames}"
         )
     return Response(storage.read_bytes(label.storage_key), media_type="image/png")
 
@@ -61,13 +58,10 @@ def get_label(
     responses={200: {"content": {"image/png": {}}}, **surgery_problems(CalibrationNotFound, OverviewMissing)},
     response_class=Response,
 )
-def get_overview(
-    calibration_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
-) -> Response:
-    calibration = CalibrationRepository(session).require(surgery.id, calibration_id)
+def get_overview(calibration: PathCalibration, storage: StorageDep) -> Response:
     if calibration.overview_key is None:
         raise OverviewMissing(
-            f"calibration {calibration_id} was saved before contact sheets were kept: run a calibrate job "
-            f"(POST /v1/surgeries/{surgery.id}/jobs with kind 'calibrate') for one with its contact sheet"
+            f"calibration {calibration.id} was saved before contact sheets were kept: run a calibrate job "
+            f"(POST /v1/surgeries/{calibration.surgery_id}/jobs with kind 'calibrate') for one with its contact sheet"
         )
     return Response(storage.read_bytes(calibration.overview_key), media_type="image/png")

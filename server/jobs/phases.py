@@ -15,7 +15,7 @@ import uuid
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypedDict, TypeVar
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -84,15 +84,23 @@ def surgery_inputs(session: Session, surgery_id: uuid.UUID) -> tuple[Surgery, Up
 Repository = TypeVar("Repository", bound=VersionedResults[Any])
 
 
+class ResultOwner(TypedDict):
+    """The columns every saved result row carries: whose it is, which job made it, its version."""
+
+    surgery_id: uuid.UUID
+    job_id: uuid.UUID
+    version: int
+
+
 @contextlib.contextmanager
 def saving(
     ctx: PhaseContext, repository: Callable[[Session], Repository], created: set[str]
-) -> Iterator[tuple[Repository, int]]:
+) -> Iterator[tuple[Repository, ResultOwner]]:
     """Save a phase's result: a transaction that commits only while the job is this worker's,
     with the surgery's row held while the version is chosen. A re-run of the job replaces what
     an earlier run saved (its row deleted, its version kept); the files only the replaced row
     used are released once the new row is in, and the files this run `created` are deleted
-    should the transaction roll back. Yields the repository and the new row's version."""
+    should the transaction roll back. Yields the repository and the new row's owner columns."""
     with ctx.save() as session:
         on_rollback(session, lambda: delete_unreferenced(ctx.storage, created))
         lock_surgery(session, ctx.surgery_id)
@@ -102,7 +110,7 @@ def saving(
             version, old_keys = repo.next_version(ctx.surgery_id), set()
         else:
             version, old_keys = int(old.version), repo.delete(old)
-        yield repo, version
+        yield repo, ResultOwner(surgery_id=ctx.surgery_id, job_id=ctx.job_id, version=version)
         references.release(session, ctx.storage, old_keys)
 
 

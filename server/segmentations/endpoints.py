@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
-import uuid
+from typing import Annotated
 
 from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
-from ..surgeries.deps import CurrentSurgery, surgery_problems
+from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import SegmentationNotFound
+from .models import Segmentation
 from .repository import SegmentationRepository
 from .schemas import SegmentationList, SegmentationOut
 
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}/segmentations", tags=["results"])
+
+PathSegmentation = Annotated[Segmentation, path_result(SegmentationRepository, "segmentation_id")]
 
 
 @router.get("", summary="The surgery's segmentations, newest first", responses=surgery_problems())
@@ -27,11 +30,8 @@ def list_segmentations(surgery: CurrentSurgery, session: SessionDep) -> Segmenta
     responses=surgery_problems(SegmentationNotFound, FrameNotFound),
     response_class=Response,
 )
-def get_mask(
-    segmentation_id: uuid.UUID, frame: int, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
-) -> Response:
-    segmentation = SegmentationRepository(session).require(surgery.id, segmentation_id)
+def get_mask(segmentation: PathSegmentation, frame: int, storage: StorageDep) -> Response:
     mask = next((m for m in segmentation.masks if m.frame_index == frame), None)
     if mask is None:
-        raise FrameNotFound(f"segmentation {segmentation_id} has no mask for frame {frame}")
+        raise FrameNotFound(f"segmentation {segmentation.id} has no mask for frame {frame}")
     return Response(storage.read_bytes(mask.storage_key), media_type="image/png")

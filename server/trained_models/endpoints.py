@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
-import uuid
+from typing import Annotated
 
 from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
-from ..surgeries.deps import CurrentSurgery, surgery_problems
+from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import ModelNotFound
+from .models import TrainedModel
 from .repository import ModelRepository
 from .schemas import ModelList, ModelOut
 
 router = APIRouter(prefix="/v1/surgeries/{surgery_id}/models", tags=["results"])
+
+PathModel = Annotated[TrainedModel, path_result(ModelRepository, "model_id")]
 
 
 @router.get("", summary="The surgery's trained models, newest first", responses=surgery_problems())
@@ -21,8 +24,7 @@ def list_models(surgery: CurrentSurgery, session: SessionDep) -> ModelList:
 
 
 @router.get("/{model_id}", summary="One trained model", responses=surgery_problems(ModelNotFound))
-def get_model(model_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep) -> ModelOut:
-    model = ModelRepository(session).require(surgery.id, model_id)
+def get_model(model: PathModel) -> ModelOut:
     return ModelOut.of(model)
 
 
@@ -32,10 +34,7 @@ def get_model(model_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep)
     responses=surgery_problems(ModelNotFound),
     response_class=Response,
 )
-def download_checkpoint(
-    model_id: uuid.UUID, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
-) -> Response:
-    model = ModelRepository(session).require(surgery.id, model_id)
+def download_checkpoint(model: PathModel, storage: StorageDep) -> Response:
     return Response(
         storage.read_bytes(model.checkpoint_key),
         media_type="application/octet-stream",

@@ -116,12 +116,10 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
     labels = {index: put(ctx.storage, io.encode_mask_png(mask), created) for index, mask in result.labels.items()}
     overview = put(ctx.storage, io.encode_png(calibration_overview(parsed, frames, result)), created)
     quality = result.quality.to_dict() if result.quality is not None else None
-    with saving(ctx, CalibrationRepository, created) as (repo, version):
+    with saving(ctx, CalibrationRepository, created) as (repo, owner):
         calibration = repo.add_with_labels(
             Calibration(
-                surgery_id=ctx.surgery_id,
-                job_id=ctx.job_id,
-                version=version,
+                **owner,
                 T_cam_robot=result.T_cam_robot.tolist(),
                 score=float(result.score),
                 method=result.method,
@@ -140,7 +138,7 @@ def run_calibrate(ctx: PhaseContext, params: CalibrateParams) -> SavedCalibratio
             ),
             labels,
         )
-    return SavedCalibration(calibration.id, version, quality, len(result.corrections_used))
+    return SavedCalibration(calibration.id, owner["version"], quality, len(result.corrections_used))
 
 
 def check_calibration_for_training(surgery_id: uuid.UUID, saved: SavedCalibration) -> None:

@@ -154,13 +154,11 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
         )
     height, width = (int(v) for v in mask.shape) if encoded else (0, 0)
     encodings_key = put(ctx.storage, export_store.dump(encoded, width, height, arm_names), created)
-    with saving(ctx, SegmentationRepository, created) as (repo, version):
+    with saving(ctx, SegmentationRepository, created) as (repo, owner):
         segmentation = repo.add(
             Segmentation(
-                surgery_id=ctx.surgery_id,
+                **owner,
                 model_id=model_id,
-                job_id=ctx.job_id,
-                version=version,
                 encoding=ARM_LABELS,
                 params={**params.model_dump(mode="json"), "model_id": str(model_id)},
                 frame_count=len(masks),

@@ -121,13 +121,11 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
         "corrections_used": corrected,
         "corrected_frames": [i for i, c in zip(order, labels.corrected, strict=True) if c],
     }
-    with saving(ctx, ModelRepository, created) as (repo, version):
+    with saving(ctx, ModelRepository, created) as (repo, owner):
         model = repo.add(
             TrainedModel(
-                surgery_id=ctx.surgery_id,
+                **owner,
                 calibration_id=calibration_id,
-                job_id=ctx.job_id,
-                version=version,
                 checkpoint_key=checkpoint,
                 checkpoint_bytes=len(data),
                 config={"profile": params.profile, **trained.config.to_dict()},
