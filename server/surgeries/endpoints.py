@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import uuid
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
@@ -284,26 +285,21 @@ async def put_joints(
     return JointLogUpload.of(upload)
 
 
-@router.delete(
-    "/{surgery_id}/video",
-    status_code=status.HTTP_204_NO_CONTENT,
-    summary="Remove the surgery's video",
-    responses=_errors(SurgeryNotFound, UploadNotFound),
-)
-def delete_video(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
-    service.delete_upload(session, storage, org, surgery_id, "video")
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+def _upload_deleter(kind: str) -> Callable[..., Response]:
+    def delete(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
+        service.delete_upload(session, storage, org, surgery_id, kind)
+        return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+    delete.__name__ = f"delete_{kind}"  # the OpenAPI operation's id
+    return delete
 
 
-@router.delete(
-    "/{surgery_id}/joints",
-    status_code=status.HTTP_204_NO_CONTENT,
-    summary="Remove the surgery's joint log",
-    responses=_errors(SurgeryNotFound, UploadNotFound),
-)
-def delete_joints(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, storage: StorageDep) -> Response:
-    service.delete_upload(session, storage, org, surgery_id, "joints")
-    return Response(status_code=status.HTTP_204_NO_CONTENT)
+for _kind, _what in (("video", "video"), ("joints", "joint log")):
+    router.add_api_route(
+        f"/{{surgery_id}}/{_kind}", _upload_deleter(_kind), methods=["DELETE"],
+        status_code=status.HTTP_204_NO_CONTENT, summary=f"Remove the surgery's {_what}",
+        responses=_errors(SurgeryNotFound, UploadNotFound),
+    )
 
 
 async def _before_streaming(session: Session, org: Organisation, surgery_id: uuid.UUID) -> Camera:

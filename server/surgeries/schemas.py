@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import uuid
-from typing import Any, Literal
+from typing import Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
@@ -57,23 +57,20 @@ class _UploadBase(BaseModel):
     content_type: str | None
     created_at: dt.datetime
 
+    @classmethod
+    def of(cls, upload: Upload) -> Self:
+        """The upload's row; its `info` is read by the subclass's own model of it."""
+        return cls.model_validate({**_upload_fields(upload), "info": upload.info})
+
 
 class VideoUpload(_UploadBase):
     kind: Literal["video"] = "video"
     info: VideoInfo
 
-    @classmethod
-    def of(cls, upload: Upload) -> VideoUpload:
-        return cls.model_validate({**_upload_fields(upload), "info": VideoInfo.model_validate(upload.info)})
-
 
 class JointLogUpload(_UploadBase):
     kind: Literal["joints"] = "joints"
     info: JointLogInfo
-
-    @classmethod
-    def of(cls, upload: Upload) -> JointLogUpload:
-        return cls.model_validate({**_upload_fields(upload), "info": JointLogInfo.model_validate(upload.info)})
 
 
 class SurgeryCreated(BaseModel):

@@ -232,13 +232,8 @@ def attach_video(
             )
     stored = _commit(session, storage, video.staged)
     timestamps = references.store(session, storage, info.timestamps.astype(TIMESTAMP_DTYPE).tobytes())
-    upload = models.Upload(
-        kind="video",
-        storage_key=stored.key,
-        size_bytes=stored.size,
-        sha256=stored.sha256,
-        filename=meta.filename,
-        content_type=video.content_type,
+    upload = _upload_row(
+        "video", stored, meta.filename, video.content_type,
         timestamps_key=timestamps.key,
         info={
             "frame_count": info.frame_count,
@@ -284,13 +279,8 @@ def attach_joints(
         if gap:
             raise JointLogDoesNotCoverVideo(f"{gap}; upload a joint log that spans every frame of the video")
     stored = _commit(session, storage, staged)
-    upload = models.Upload(
-        kind="joints",
-        storage_key=stored.key,
-        size_bytes=stored.size,
-        sha256=stored.sha256,
-        filename=meta.filename,
-        content_type=meta.content_type,
+    upload = _upload_row(
+        "joints", stored, meta.filename, meta.content_type,
         info={
             "clock": log.clock,
             "rows": len(log),
@@ -413,6 +403,16 @@ def _commit(session: Session, storage: Storage, staged: StagedObject) -> StoredO
     if created:
         on_rollback(session, lambda: storage.delete(stored.key))
     return stored
+
+
+def _upload_row(
+    kind: str, stored: StoredObject, filename: str | None, content_type: str | None, **columns: Any
+) -> models.Upload:
+    """The row of an upload stored as `stored`."""
+    return models.Upload(
+        kind=kind, storage_key=stored.key, size_bytes=stored.size, sha256=stored.sha256,
+        filename=filename, content_type=content_type, **columns,
+    )
 
 
 def _replace(session: Session, storage: Storage, surgery: models.Surgery, upload: models.Upload) -> None:
