@@ -22,8 +22,8 @@ from starlette.requests import Request
 
 from .auth.deps import BearerToken
 from .auth.service import hash_token
-from .errors import BadRequest, PayloadTooLarge, UnprocessableContent
-from .limits import UploadTurns
+from .errors import BadRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, UnprocessableContent
+from .limits import TooManyUploads, UploadTurns
 from .storage import StagedObject, Storage
 
 if TYPE_CHECKING:
@@ -83,6 +83,12 @@ class MultipartInvalid(BadRequest):
 
     slug = "multipart-invalid"
     title = "Invalid multipart body"
+
+
+# What any streamed upload route may answer, besides its own problems (for its OpenAPI responses).
+STREAMED_UPLOAD_PROBLEMS: tuple[type[ProblemError], ...] = (
+    UploadTooLarge, UploadEmpty, MultipartInvalid, RequestBodyTimeout, TooManyUploads,
+)
 
 
 @dataclass

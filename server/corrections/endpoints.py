@@ -13,9 +13,7 @@ from ssts_engine.frames import MAX_FRAME_COUNT
 
 from ..auth.deps import CurrentOrg
 from ..deps import RuntimeDep, SessionDep, StorageDep
-from ..errors import RequestBodyTimeout
-from ..limits import TooManyUploads
-from ..streaming import MultipartInvalid, UploadBody, UploadEmpty, UploadTooLarge, UploadTurn, upload_body_schema
+from ..streaming import STREAMED_UPLOAD_PROBLEMS, UploadBody, UploadTurn, upload_body_schema
 from ..surgeries.deps import CurrentSurgery, surgery_problems
 from . import service
 from .errors import (
@@ -67,8 +65,7 @@ SourceQuery = Annotated[
         "refused whole, and nothing is stored."
     ),
     responses=surgery_problems(
-        CorrectionsNeedVideo, CorrectionsLabelsInvalid, CorrectionsEmpty, UploadTooLarge, UploadEmpty,
-        MultipartInvalid, RequestBodyTimeout, TooManyUploads,
+        CorrectionsNeedVideo, CorrectionsLabelsInvalid, CorrectionsEmpty, *STREAMED_UPLOAD_PROBLEMS,
         *FORMAT_PROBLEMS,
     ),
     openapi_extra=upload_body_schema("labelling tool's export"),

@@ -27,28 +27,9 @@ from ..errors import (
     body_error_detail,
     problem_responses,
 )
-from ..limits import TooManyUploads
-from ..streaming import (
-    MultipartInvalid,
-    UploadBody,
-    UploadEmpty,
-    UploadTooLarge,
-    UploadTurn,
-    stage,
-    upload_body_schema,
-)
+from ..streaming import STREAMED_UPLOAD_PROBLEMS, UploadBody, UploadTurn, stage, upload_body_schema
 from . import service
-from .errors import (
-    FrameArchiveInvalid,
-    JointLogDoesNotCoverVideo,
-    JointLogInvalid,
-    SurgeryDescriptionInvalid,
-    SurgeryNotFound,
-    UploadNotFound,
-    VideoDoesNotMatchCamera,
-    VideoNotCoveredByJointLog,
-    VideoUnreadable,
-)
+from .errors import JOINT_LOG_PROBLEMS, VIDEO_PROBLEMS, SurgeryDescriptionInvalid, SurgeryNotFound, UploadNotFound
 from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, SurgerySettings, VideoUpload
 
 router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
@@ -189,16 +170,7 @@ def delete_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep, 
         "upload leaves nothing stored."
     ),
     responses=_errors(
-        SurgeryNotFound,
-        UploadTooLarge,
-        UploadEmpty,
-        MultipartInvalid,
-        VideoUnreadable,
-        FrameArchiveInvalid,
-        VideoDoesNotMatchCamera,
-        VideoNotCoveredByJointLog,
-        RequestBodyTimeout,
-        TooManyUploads,
+        SurgeryNotFound, *VIDEO_PROBLEMS, *STREAMED_UPLOAD_PROBLEMS,
     ),
     openapi_extra=upload_body_schema("video (MP4, MKV, ...) or zip/tar of numbered PNG/JPEG frames"),
 )
@@ -261,8 +233,7 @@ async def put_video(
         "video, it must span every frame. A refused upload leaves nothing stored."
     ),
     responses=_errors(
-        SurgeryNotFound, UploadTooLarge, UploadEmpty, MultipartInvalid, JointLogInvalid, JointLogDoesNotCoverVideo,
-        RequestBodyTimeout, TooManyUploads,
+        SurgeryNotFound, *JOINT_LOG_PROBLEMS, *STREAMED_UPLOAD_PROBLEMS,
     ),
     openapi_extra=upload_body_schema("joint log CSV"),
 )

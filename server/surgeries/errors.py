@@ -64,3 +64,8 @@ class VideoNotCoveredByJointLog(Conflict):
 
     slug = "video-not-covered-by-joint-log"
     title = "Stored joint log does not cover the video"
+
+
+# What a video or a joint log upload is refused for, besides any streamed upload's problems.
+VIDEO_PROBLEMS = (VideoUnreadable, FrameArchiveInvalid, VideoDoesNotMatchCamera, VideoNotCoveredByJointLog)
+JOINT_LOG_PROBLEMS = (JointLogInvalid, JointLogDoesNotCoverVideo)
