@@ -43,6 +43,7 @@ from ssts_engine.calibration import (
     calibrate,
 )
 from ssts_engine.calibration._quality import assess_problem
+from ssts_engine.calibration._robust import Judge
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.geometry import camera_correction, correction_between
 from ssts_engine.surgery import Surgery
@@ -103,6 +104,18 @@ SEARCHES = {
 }
 
 
+def judged_score(guessed: Surgery, loaded: Loaded, config: CalibrationConfig) -> float:
+    """The robust judge's value at the true pose, in the problem of this guess (its correction
+    from the guess, about the problem's pivot)."""
+    problem = Problem(guessed, loaded.frames)
+    rotvec, translation = correction_between(guessed.T_cam_robot_guess, loaded.T_true, problem.pivot)
+    judge = Judge(problem, config)
+    try:
+        return judge(np.concatenate([rotvec, translation]))[0]
+    finally:
+        judge.close()
+
+
 def run_name(name: str, seed: int, run: int, search: str, reach: float) -> str:
     variant = "" if (search, reach) == ("default", 1.0) else f"-{search}-reach{reach:g}"
     return f"{name}-seed{seed}{variant}-run{run}"
@@ -112,13 +125,17 @@ def run_one(
     loaded: Loaded, name: str, seed: int, run: int, search: str = "default", reach: float = 1.0
 ) -> dict[str, Any]:
     guessed = guess_of(loaded, name, seed, run, reach)
-    result = calibrate(guessed, loaded.frames, replace(SEARCHES[search], seed=seed + run + 1))
+    config = replace(SEARCHES[search], seed=seed + run + 1)
+    result = calibrate(guessed, loaded.frames, config)
     iou = mean_iou(result.labels, loaded.truth)
+    judged_at_truth = judged_score(guessed, loaded, config)
     judged = [t for t in result.trace if t.stage.endswith("-judge")]
     return {
         "preset": name, "seed": seed, "run": run, "search": search, "reach": reach,
         "T_guess": guessed.T_cam_robot_guess.tolist(),
         "x": result.x.tolist(), "score": result.score, "f1_prime": result.f1_prime,
+        # Beside T*'s judged score: above it, a miss is the search's; below it, the judge's.
+        "score_at_truth": judged_at_truth,
         "judged": [{"stage": t.stage, "iteration": t.iteration, "x": list(t.x), "score": t.score} for t in judged],
         "iou_tstar": iou, "iou_true": loaded.iou_true, "success": bool(iou >= loaded.iou_true - 0.05),
         "frame_iou": per_frame_iou(result.labels, loaded.truth),
@@ -143,6 +160,7 @@ def command_run(args: argparse.Namespace) -> None:
                 q = doc["quality"] or {}
                 print(f"{name} seed {seed} guess {run:2d}: IoU {doc['iou_tstar']:.3f} (true {doc['iou_true']:.3f}) "
                       f"{'ok  ' if doc['success'] else 'MISS'} verdict {q.get('verdict')}  "
+              f"judged {doc['score']:.3f} (at the truth {doc['score_at_truth']:.3f})  "
                       f"{time.perf_counter() - started:.0f} s", flush=True)
 
 

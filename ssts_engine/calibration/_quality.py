@@ -241,7 +241,8 @@ def evidence(
 ) -> tuple[dict[str, float], dict[int, dict[str, float]], dict[str, float]]:
     """The label-free figures of the pose `x` (`labels`: its masks on the raw grid, `frame_f1`
     its per-frame F'1): whole-calibration checks, per-frame figures, and each arm's share of
-    outline with a change of colour on both sides (arms with no outline in view left out)."""
+    outline with a change of colour on both sides (arms with under MIN_OUTLINE_POINTS outline
+    points in view left out)."""
     T = problem.transform(x)
     visible = visible_pixels(problem.surgery.camera)
     unseen_raw = unseen_pixels([f.image for f in problem.frames])
@@ -269,11 +270,12 @@ def evidence(
     colour = np.sum([s.colour for s in sides], axis=0)
     edges = np.sum([s.edges for s in sides], axis=0)
     per_arm = colour / np.maximum(points, 1)
-    arms = {arm.name: float(c) for arm, c, n in zip(problem.surgery.arms, per_arm, points, strict=True) if n > 0}
+    judged_arms = points >= MIN_OUTLINE_POINTS  # a few outline points of an arm are no share to judge by
+    arms = {arm.name: float(c) for arm, c, ok in zip(problem.surgery.arms, per_arm, judged_arms, strict=True) if ok}
     f1 = np.asarray(frame_f1, dtype=np.float64)
     checks = {
         "colour_both_sides": float(colour.sum()) / max(1, int(points.sum())),
-        "colour_worst_arm": float(per_arm[points > 0].min()) if (points > 0).any() else 0.0,
+        "colour_worst_arm": float(per_arm[judged_arms].min()) if judged_arms.any() else 0.0,
         "edges_both_sides": float(edges.sum()) / max(1, int(points.sum())),
         "outline_points": float(points.sum()),
         "unseen_share": unseen / max(1, area),
@@ -309,6 +311,13 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
         doubtful.append(
             f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
             f"both sides{by_arm}: part of the drawn arms may lie beside the instruments"
+        )
+    elif len(arms) > 1 and min(arms.values()) < OK_COLOUR:
+        # One arm drawn beside its instrument hides behind the other's good outline in the whole share.
+        name, worst = min(arms.items(), key=lambda arm: arm[1])
+        doubtful.append(
+            f"along only {worst:.0%} of arm {name!r}'s drawn outline does the colour change from instrument to "
+            f"tissue on both sides (all arms: {colour:.0%}): that arm may be drawn beside its instrument"
         )
     if checks.get("rival_gap", _NO_RIVAL) < RIVAL_GAP:
         doubtful.append(

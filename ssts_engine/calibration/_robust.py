@@ -246,6 +246,46 @@ def _coarse_round(
     return _distinct_best(local_x, local_s, config.search.candidates, problem.lower, problem.upper), evaluations
 
 
+class Judge:
+    """The robust search's final word on a pose: F'1 of the GrabCut seeded by its projection,
+    plus the region contrast on the motion maps, plus the agreement with labellers' masks
+    when given; a pose that shows a hidden point is rejected. `close()` ends its workers."""
+
+    def __init__(
+        self, problem: Problem, config: CalibrationConfig, agreement: Callable[[Array], float] | None = None,
+        fine: _FineStage | None = None, fine_motion: list[NDArray[np.float32]] | None = None,
+    ) -> None:
+        fine = fine if fine is not None else _FineStage(problem, config)
+        fine_motion = fine_motion if fine_motion is not None else motion_maps(fine.images)
+        self.problem, self.config, self.agreement = problem, config, agreement
+        # The paper's F'1 is a poor guide over the whole box but separates near-ties among
+        # candidates that all lie on or beside the tool: it makes the final choice.
+        self.f1 = PaperCost(problem, config.judge.cost, config.workers)
+        # F'1 alone can prefer a static grey structure that the projection happens to follow;
+        # what the arms do that no structure does is move, so the judge adds the region
+        # contrast on the motion maps (near zero for every candidate when nothing moves).
+        self.motion = SampledMapScore(
+            [cv2.GaussianBlur(m, (0, 0), config.maps.coarse_blur_px * config.maps.fine_scale) for m in fine_motion],
+            fine.camera, problem.tubes, fine.ring_px, view=fine.view,
+        )
+        self.hidden = hidden_points(problem, config)
+
+    def __call__(self, x: Array) -> tuple[float, float]:
+        """The judged value of the pose `x` and its F'1."""
+        T = self.problem.transform(x)
+        f1 = self.f1(x)
+        value = f1 + self.config.maps.motion_weight * self.motion(T)
+        if self.agreement is not None:
+            # The labeller's masks outweigh any label-free near-tie.
+            value += self.config.corrections.judge_weight * self.agreement(T)
+        if self.hidden is not None and shows_any(T, self.hidden, self.problem.camera):
+            value -= 10.0  # rejected, but still ordered should every candidate be
+        return value, f1
+
+    def close(self) -> None:
+        self.f1.close()
+
+
 def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None,
     agreement: Callable[[Array], float] | None = None,
@@ -268,28 +308,7 @@ def calibrate_robust(
 
     coarse_maps = with_motion([greyness_map(im, coarse_view) for im in coarse_images], coarse_motion)
     fine_maps = with_motion([greyness_map(im, fine.view) for im in fine.images], fine_motion)
-    # The paper's F'1 is a poor guide over the whole box but separates near-ties among
-    # candidates that all lie on or beside the tool: it makes the final choice.
-    f1_judge = PaperCost(problem, config.judge.cost, config.workers)
-    # F'1 alone can prefer a static grey structure that the projection happens to follow;
-    # what the arms do that no structure does is move, so the judge adds the region
-    # contrast on the motion maps (near zero for every candidate when nothing moves).
-    motion = SampledMapScore(
-        [cv2.GaussianBlur(m, (0, 0), config.maps.coarse_blur_px * config.maps.fine_scale) for m in fine_motion],
-        fine.camera, problem.tubes, fine.ring_px, view=fine.view,
-    )
-
-    hidden = hidden_points(problem, config)
-
-    def judge(x: Array) -> tuple[float, float]:
-        f1 = f1_judge(x)
-        value = f1 + config.maps.motion_weight * motion(problem.transform(x))
-        if agreement is not None:
-            # The labeller's masks outweigh any label-free near-tie.
-            value += config.corrections.judge_weight * agreement(problem.transform(x))
-        if hidden is not None and shows_any(problem.transform(x), hidden, problem.camera):
-            value -= 10.0  # rejected, but still ordered should every candidate be
-        return value, f1
+    judge = Judge(problem, config, agreement, fine, fine_motion)
 
     trace: list[TraceEntry] = []
     evaluations = 0
@@ -327,6 +346,6 @@ def calibrate_robust(
             coarse_maps = with_motion([likelihood_from_model(b, llr) for b in coarse_bins], coarse_motion)
             fine_maps = with_motion([likelihood_from_model(b, llr) for b in fine.bins], fine_motion)
     finally:
-        f1_judge.close()
-    evaluations += sum(1 for t in trace if "-fine-" in t.stage) + f1_judge.evaluations
+        judge.close()
+    evaluations += sum(1 for t in trace if "-fine-" in t.stage) + judge.f1.evaluations
     return best_x, float(best_value), float(best_f1), trace, evaluations

@@ -12,12 +12,32 @@ from ssts_engine.calibration import (
     assess_calibration,
     calibrate,
 )
-from ssts_engine.calibration._quality import ambiguity, unseen_pixels
+from ssts_engine.calibration._quality import ambiguity, judge, unseen_pixels
 from ssts_engine.geometry import camera_correction, correction_between
 
 from .conftest import Case, make_case
 
-pytestmark = pytest.mark.slow  # calibrates generated surgeries
+# The cases calibrate generated surgeries: slow.
+slow = pytest.mark.slow
+
+
+def _checks(colour: float) -> dict[str, float]:
+    return {"colour_both_sides": colour, "outline_points": 1000.0, "unseen_share": 0.5}
+
+
+def test_one_arm_beside_its_instrument_is_doubtful_though_the_whole_share_is_good() -> None:
+    # As a miss on dark_tools: one arm's outline on its instrument, the other's beside it.
+    verdict, reasons = judge(_checks(0.53), {"left": 0.73, "right": 0.33})
+    assert verdict == "doubtful"
+    assert len(reasons) == 1 and "only 33% of arm 'right'" in reasons[0] and "all arms: 53%" in reasons[0]
+    assert judge(_checks(0.80), {"left": 0.82, "right": 0.78}) == ("ok", ())
+    assert judge(_checks(0.53), {"left": 0.53}) == ("ok", ())  # one arm: the whole share is its own
+
+
+def test_a_whole_share_too_low_is_one_reason_not_two() -> None:
+    verdict, reasons = judge(_checks(0.35), {"left": 0.40, "right": 0.30})
+    assert verdict == "doubtful" and len(reasons) == 1 and "by arm: left 40%, right 30%" in reasons[0]
+    assert judge(_checks(0.20), {"left": 0.25, "right": 0.15})[0] == "failed"
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +55,7 @@ def beside(case: Case, translation_mm: tuple[float, float, float]) -> np.ndarray
     return np.asarray(shift @ case.synth.T_cam_robot_true)
 
 
+@slow
 def test_ok_at_the_true_pose(dark_case: Case) -> None:
     q = assess_calibration(dark_case.synth.surgery, dark_case.frames, dark_case.synth.T_cam_robot_true)
     assert q.verdict == "ok", q
@@ -45,6 +66,7 @@ def test_ok_at_the_true_pose(dark_case: Case) -> None:
     assert q.checks["unseen_share"] > 0.4
 
 
+@slow
 @pytest.mark.parametrize("translation_mm", [(8.0, 8.0, 0.0), (-8.0, 8.0, 0.0)])
 def test_failed_beside_the_tool_over_the_dark_border(dark_case: Case, translation_mm: tuple[float, ...]) -> None:
     T = beside(dark_case, translation_mm)  # type: ignore[arg-type]
@@ -56,6 +78,7 @@ def test_failed_beside_the_tool_over_the_dark_border(dark_case: Case, translatio
     assert q.checks["colour_both_sides"] < truth.checks["colour_both_sides"] / 4
 
 
+@slow
 def test_the_unseen_pixels_are_the_black_border(dark_case: Case) -> None:
     unseen = unseen_pixels([f.image for f in dark_case.frames])
     border = dark_case.synth.field_of_view == 0  # the generator's own field of view
@@ -64,6 +87,7 @@ def test_the_unseen_pixels_are_the_black_border(dark_case: Case) -> None:
     assert agree > 0.95
 
 
+@slow
 def test_a_rival_pose_that_draws_something_else_is_found(dark_case: Case) -> None:
     problem = Problem(dark_case.synth.surgery, dark_case.frames)
     T_true = dark_case.synth.T_cam_robot_true
@@ -83,6 +107,7 @@ def test_a_rival_pose_that_draws_something_else_is_found(dark_case: Case) -> Non
     assert ambiguity(problem, T_true, []) is None
 
 
+@slow
 def test_calibrate_returns_its_verdict_and_the_same_every_time(dark_case: Case) -> None:
     quick = CalibrationConfig(
         workers=1,
