@@ -312,13 +312,6 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
             f"along only {colour:.0%} of the drawn outlines does the colour change from instrument to tissue on "
             f"both sides{by_arm}: part of the drawn arms may lie beside the instruments"
         )
-    elif len(arms) > 1 and min(arms.values()) < OK_COLOUR:
-        # One arm drawn beside its instrument hides behind the other's good outline in the whole share.
-        name, worst = min(arms.items(), key=lambda arm: arm[1])
-        doubtful.append(
-            f"along only {worst:.0%} of arm {name!r}'s drawn outline does the colour change from instrument to "
-            f"tissue on both sides (all arms: {colour:.0%}): that arm may be drawn beside its instrument"
-        )
     if checks.get("rival_gap", _NO_RIVAL) < RIVAL_GAP:
         doubtful.append(
             f"another pose that draws the arms elsewhere scored nearly as well ({checks['rival_gap']:.3f} less)"

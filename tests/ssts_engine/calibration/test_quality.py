@@ -25,19 +25,12 @@ def _checks(colour: float) -> dict[str, float]:
     return {"colour_both_sides": colour, "outline_points": 1000.0, "unseen_share": 0.5}
 
 
-def test_one_arm_beside_its_instrument_is_doubtful_though_the_whole_share_is_good() -> None:
-    # As a miss on dark_tools: one arm's outline on its instrument, the other's beside it.
-    verdict, reasons = judge(_checks(0.53), {"left": 0.73, "right": 0.33})
-    assert verdict == "doubtful"
-    assert len(reasons) == 1 and "only 33% of arm 'right'" in reasons[0] and "all arms: 53%" in reasons[0]
-    assert judge(_checks(0.80), {"left": 0.82, "right": 0.78}) == ("ok", ())
-    assert judge(_checks(0.53), {"left": 0.53}) == ("ok", ())  # one arm: the whole share is its own
-
-
-def test_a_whole_share_too_low_is_one_reason_not_two() -> None:
+def test_the_whole_share_of_colour_change_decides_with_each_arm_named() -> None:
     verdict, reasons = judge(_checks(0.35), {"left": 0.40, "right": 0.30})
     assert verdict == "doubtful" and len(reasons) == 1 and "by arm: left 40%, right 30%" in reasons[0]
     assert judge(_checks(0.20), {"left": 0.25, "right": 0.15})[0] == "failed"
+    # One arm's low share alone is no reason: it separates no success from a failure (docs/calibration.md).
+    assert judge(_checks(0.53), {"left": 0.36, "right": 0.70}) == ("ok", ())
 
 
 @pytest.fixture(scope="module")
