@@ -8,7 +8,6 @@ task, `run_job(job_id)`, by name.
 from __future__ import annotations
 
 import logging
-import os
 import uuid
 from collections.abc import Callable
 from typing import Any
@@ -23,22 +22,8 @@ log = logging.getLogger("ssts.jobs")
 
 TASK_NAME = "run_job"
 
-# What a delivered job id is handed to (set by `server.jobs.worker` in each worker process).
+# What a delivered job id is handed to (set by `server.jobs.worker` before its consumer starts).
 JobHandler = Callable[[uuid.UUID], None]
-_handler: JobHandler | None = None
-_handler_pid: int | None = None
-
-
-def set_handler(handler: JobHandler | None) -> None:
-    """Route delivered job ids of this process to `handler` (a worker's `execute`)."""
-    global _handler, _handler_pid
-    _handler, _handler_pid = handler, os.getpid()
-
-
-def _deliver(job_id: str) -> None:
-    if _handler is None:
-        raise RuntimeError("no job handler in this process: start workers with `ssts worker`")
-    _handler(uuid.UUID(job_id))
 
 
 def make_huey(settings: Settings) -> Huey:
@@ -51,12 +36,27 @@ def make_huey(settings: Settings) -> Huey:
 
 
 class JobQueue:
-    """Enqueue job ids; `huey` is what a consumer runs."""
+    """Enqueue job ids; `huey` is what a consumer runs.
+
+    The handler belongs to the queue, not to the process: two services in one process (two
+    apps, or a test's servers) each run their own jobs with their own runtime. Worker
+    processes forked by a consumer inherit it.
+    """
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         self.huey = make_huey(settings)
-        self._task: Any = self.huey.task(name=TASK_NAME)(_deliver)
+        self._handler: JobHandler | None = None
+        self._task: Any = self.huey.task(name=TASK_NAME)(self._deliver)
+
+    def set_handler(self, handler: JobHandler | None) -> None:
+        """Route this queue's delivered job ids to `handler` (a worker's `execute`)."""
+        self._handler = handler
+
+    def _deliver(self, job_id: str) -> None:
+        if self._handler is None:
+            raise RuntimeError("no job handler for this queue: start workers with `ssts worker`")
+        self._handler(uuid.UUID(job_id))
 
     @property
     def kind(self) -> str:

@@ -21,7 +21,7 @@ from huey.consumer import Consumer, ConsumerStopped
 
 from ..config import Settings
 from ..runtime import Runtime
-from . import queue, runner
+from . import runner
 
 log = logging.getLogger("ssts.jobs")
 
@@ -68,7 +68,7 @@ class InProcessWorker:
         self.reaper = _Reaper(runtime)
 
     def start(self) -> None:
-        queue.set_handler(lambda job_id: runner.execute(self.runtime, job_id))
+        self.runtime.queue.set_handler(lambda job_id: runner.execute(self.runtime, job_id))
         self.consumer.start()
         self.reaper.start()
         log.info("in-process worker started (%d thread(s), %s queue)", self.consumer.workers, self.runtime.queue.kind)
@@ -77,7 +77,7 @@ class InProcessWorker:
         """Stop taking jobs. A job still running is left to its lease: it runs again after a restart."""
         self.reaper.stop()
         self.consumer.stop_flag.set()
-        queue.set_handler(None)
+        self.runtime.queue.set_handler(None)
 
 
 class _ProcessRuntimes:
@@ -102,7 +102,7 @@ def run_workers(settings: Settings, workers: int) -> None:
     runtime = Runtime.from_settings(settings)
     runtime.migrate()
     try:
-        queue.set_handler(_ProcessRuntimes(settings, runtime))
+        runtime.queue.set_handler(_ProcessRuntimes(settings, runtime))
         consumer = runtime.queue.huey.create_consumer(
             workers=workers,
             worker_type="process" if workers > 1 else "thread",
