@@ -34,7 +34,10 @@ class ExportSource:
     video_info: dict[str, Any] | None
 
 
-def _source_query(by_id: bool) -> Select[Any]:
+_SourceRow = Select[str, dt.datetime | None, int, str, uuid.UUID, uuid.UUID, dict[str, Any]]
+
+
+def _source_query(by_id: bool) -> _SourceRow:
     """The export's row: by the segmentation's id, or the surgery's newest. Built once: building
     a statement costs the ORM more than SQLite takes to run it."""
     if by_id:
