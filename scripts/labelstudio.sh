@@ -3,6 +3,7 @@
 # packages that clash with ours).
 #
 #   scripts/labelstudio.sh install    # the venv, once: $SSTS_LS_HOME/venv (3-15 min on 2 cores)
+#   scripts/labelstudio.sh template   # the migrated database each start copies, once (about 40 s)
 #   scripts/labelstudio.sh start      # start in the background, return when /health answers
 #   scripts/labelstudio.sh tokens     # "legacy <token>" and "pat <personal access token>"
 #   scripts/labelstudio.sh stop       # stop the one that `start` started (by its PID)
@@ -100,6 +101,17 @@ tokens() {
   echo "pat $(cat "$LS_DATA/pat")"
 }
 
+# A start on a throwaway data folder: the migrations run once, and the database they leave
+# becomes the template every later start copies (seconds instead of a minute of migrations).
+template() {
+  [ -s "$template" ] && return 0
+  local scratch; scratch=$(mktemp -d)
+  SSTS_LS_DATA=$scratch SSTS_LS_PORT=0 bash "$0" start >/dev/null
+  SSTS_LS_DATA=$scratch bash "$0" stop
+  rm -rf "$scratch"
+  [ -s "$template" ] || { echo "labelstudio: the template database was not made" >&2; exit 1; }
+}
+
 stop() {
   [ -f "$pid_file" ] || return 0
   local pid; pid=$(cat "$pid_file")
@@ -112,9 +124,10 @@ stop() {
 
 case "${1:-}" in
   install) install ;;
+  template) template ;;
   start) start ;;
   tokens) tokens ;;
   stop) stop ;;
   env) export -p | grep -E ' (LABEL_STUDIO_|DJANGO_DB|SENTRY_DSN|FRONTEND_SENTRY_DSN|COLLECT_ANALYTICS|ML_BLOCK|SSRF|fflag_|XDG_)' ;;
-  *) echo "usage: $0 install|start|tokens|stop|env" >&2; exit 2 ;;
+  *) echo "usage: $0 install|template|start|tokens|stop|env" >&2; exit 2 ;;
 esac

@@ -59,4 +59,5 @@ if [ "$FOR_TESTS" = 1 ]; then
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends chromium
   fi
   bash scripts/labelstudio.sh install
+  bash scripts/labelstudio.sh template  # its migrations, once: each test session's start copies them
 fi

@@ -57,6 +57,12 @@ def synth_command(
     )
 
 
+# Calibration takes its frames from the first fifth; the contact episodes start after a quarter
+# to a third: the frames judged as "later" come after 30% of the video.
+_LATER_FRACTION = 0.3
+_DEMO_MIN_FRAMES = 50
+
+
 def _iou(mask: NDArray[np.uint8], truth: NDArray[np.uint8]) -> float:
     union = np.count_nonzero(mask | truth)
     return np.count_nonzero(mask & truth) / union if union else 1.0
@@ -68,10 +74,15 @@ def demo_command(
     preset: Annotated[str, typer.Option(help=f"One of {_PRESET_LIST}")] = "invivo",
     seed: Annotated[int, typer.Option()] = 0,
     epochs: Annotated[int | None, typer.Option(help="Override the fast profile's epoch count")] = None,
+    frame_count: Annotated[
+        int, typer.Option("--frames", help=f"Frames of the generated surgery (at least {_DEMO_MIN_FRAMES})")
+    ] = 300,
 ) -> None:
     """Generate a surgery, then calibrate, train and segment it; write overlays and a report."""
+    if frame_count < _DEMO_MIN_FRAMES:
+        raise SstsError(f"--frames must be at least {_DEMO_MIN_FRAMES}, got {frame_count}")
     surgery_dir = out / "surgery"
-    synth_command(surgery_dir, preset, seed, 300)
+    synth_command(surgery_dir, preset, seed, frame_count)
     video = surgery_dir / "video.mp4"
     desc = io.load_surgery(surgery_dir / "surgery.json")
     truth_doc = json.loads(io.read_text(surgery_dir / "truth.json"))
@@ -99,15 +110,16 @@ def demo_command(
     segmenter = Segmenter(checkpoint, batch_size=8)
     seg_dir = out / "segmentation"
     calibration_frames = set(result.frames)
+    count = io.probe_video(video).frame_count
+    later_from = int(_LATER_FRACTION * count)
     later: list[float] = []
     for r in segmenter.segment(io.iter_frames(video)):
         mask = keep(r.index, r.mask)
         io.write_mask_png(seg_dir / io.mask_filename(r.index), mask)
-        if r.index not in calibration_frames and r.index >= 90:
+        if r.index not in calibration_frames and r.index >= later_from:
             later.append(_iou(mask, truth(r.index)))
 
     # Overlays: two calibration frames and four later ones (contact happens there).
-    count = io.probe_video(video).frame_count
     shown = [result.frames[0], result.frames[len(result.frames) // 2],
              *np.linspace(0.35 * count, count - 1, 4).astype(int).tolist()]
     frames = load_calibration_frames(video, surgery_dir / "joints.csv", desc, ",".join(map(str, shown)))
@@ -134,12 +146,13 @@ def demo_command(
         ("label IoU vs truth (calibration frames)", f"{label_iou:.3f}"),
         ("training", f"fast profile, {h.elapsed_s:.0f} s on {trained.device}, kept epoch {h.best_epoch}"),
         ("segmentation", f"{segmenter.stats.frames_per_second:.1f} frames/s (network only)"),
-        ("SSTS IoU vs truth (frames 90+, not used for calibration)", f"{np.mean(later):.3f} over {len(later)} frames"),
+        (f"SSTS IoU vs truth (frames {later_from}+, not used for calibration)",
+         f"{np.mean(later):.3f} over {len(later)} frames"),
     ]
     io.write_text(out / "report.html", html_report(f"SSTS demo: {preset} surgery", facts, entries))
     console.print(
         f"demo: calibrated in {result.elapsed_s:.1f} s (label IoU {label_iou:.3f}), trained in {h.elapsed_s:.0f} s, "
-        f"segmented {count} frames (IoU {np.mean(later):.3f} on frames 90+).\n"
+        f"segmented {count} frames (IoU {np.mean(later):.3f} on frames {later_from}+).\n"
         f"  report: {out / 'report.html'} and {out / 'report.png'}\n  overlays: {out / 'overlays'}\n"
         f"  calibration: {calib_dir / 'calibration.json'}\n  model: {model_path}\n  masks: {seg_dir}"
     )

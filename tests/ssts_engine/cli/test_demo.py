@@ -10,14 +10,20 @@ from .conftest import run
 @pytest.mark.slow
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    done = run("demo", "--out", str(out), "--epochs", "2")
+    # A shorter surgery than the default 300 frames: the same steps, less video to segment.
+    done = run("demo", "--out", str(out), "--epochs", "2", "--frames", "100")
     assert done.returncode == 0, done.stderr
     assert (out / "calibration" / "calibration.json").is_file()
     assert len(list((out / "calibration" / "labels").glob("*.png"))) == 19
     assert (out / "model.ckpt").is_file()
-    assert len(list((out / "segmentation").glob("*.png"))) == 300
+    assert len(list((out / "segmentation").glob("*.png"))) == 100
     assert len(list((out / "overlays").glob("*.png"))) == 6
     report = (out / "report.html").read_text()
     assert "SSTS IoU vs truth" in report and 'src="overlays/' in report
     assert (out / "report.png").is_file()
-    assert "label IoU" in done.stderr
+    assert "label IoU" in done.stderr and "frames 30+" in done.stderr
+
+
+def test_demo_refuses_a_surgery_too_short_to_judge(tmp_path: Path) -> None:
+    done = run("demo", "--out", str(tmp_path / "demo"), "--frames", "10")
+    assert done.returncode == 2 and "--frames must be at least 50, got 10" in done.stderr
