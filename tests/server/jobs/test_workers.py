@@ -33,7 +33,7 @@ from ssts_engine.segmentation import checkpoint_from_bytes
 
 from ..helpers import Inputs, api_processes
 from ..testclient import TestClient
-from .workers import CALIBRATE, PIPELINE, settings_env, wait_for, worker_pid, worker_process
+from .workers import CALIBRATE, PIPELINE, TRAIN_WITH_GRABCUT_LABELS, settings_env, wait_for, worker_pid, worker_process
 
 pytestmark = pytest.mark.slow  # runs pipelines in worker processes
 
@@ -68,7 +68,8 @@ def test_pipeline_end_to_end(
         assert failed["attempts"] == 1  # a refusal is not retried
 
         assert client.put(f"/v1/surgeries/{uploaded}/video", content=inputs.video, headers=auth).status_code == 200
-        job_id = post_job(client, uploaded, auth, "pipeline", PIPELINE)
+        # The profile's default training: labels refined by GrabCut.
+        job_id = post_job(client, uploaded, auth, "pipeline", {**PIPELINE, "train": TRAIN_WITH_GRABCUT_LABELS})
         seen_phases: set[str] = set()
 
         def finished(job: dict[str, Any]) -> bool:
@@ -125,7 +126,7 @@ def test_cancel_stops_a_running_job(
         calibrated = wait_for(client, post_job(client, uploaded, auth, "calibrate", CALIBRATE), auth, log=log)
         assert calibrated["status"] == "succeeded", calibrated
         # Enough epochs that it is still running when the cancel arrives; it reports after each epoch.
-        job_id = post_job(client, uploaded, auth, "train", {"epochs": 10000})
+        job_id = post_job(client, uploaded, auth, "train", {"epochs": 10000, "grabcut_labels": False})
         wait_for(client, job_id, auth, lambda j: j["status"] == "running" and j["progress"] > 0, log=log)
         response = client.post(f"/v1/jobs/{job_id}/cancel", headers=auth)
         assert response.status_code == 200 and response.json()["cancel_requested"]
@@ -158,7 +159,8 @@ def test_a_worker_killed_mid_job_is_replaced_and_the_job_succeeds_once(
     log = tmp_path / "workers.log"
     client = redis_client
     with worker_process(redis_settings, log, workers=2):
-        pipeline = post_job(client, uploaded, auth, "pipeline", PIPELINE)
+        # GrabCut labels first: the training phase lasts long enough to be caught in.
+        pipeline = post_job(client, uploaded, auth, "pipeline", {**PIPELINE, "train": TRAIN_WITH_GRABCUT_LABELS})
         beside = post_job(client, uploaded, auth, "calibrate", {**CALIBRATE, "seed": 1})
         training = wait_for(client, pipeline, auth, lambda j: j["phase"] == "train", log=log)
         first_calibration = training["result"]["calibration_id"]

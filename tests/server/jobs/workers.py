@@ -18,7 +18,10 @@ from ..testclient import TestClient
 
 # Small, fast engine work: a few frames, one search iteration, one epoch.
 CALIBRATE: dict[str, Any] = {"frames": "0-4", "iterations": 1, "refine": False}
-TRAIN: dict[str, Any] = {"epochs": 1}
+# The fast profile refines each label with GrabCut first (seconds per job); the lifecycle
+# tests that need a training phase long enough to act on take it, the others skip it.
+TRAIN_WITH_GRABCUT_LABELS: dict[str, Any] = {"epochs": 1}
+TRAIN: dict[str, Any] = {**TRAIN_WITH_GRABCUT_LABELS, "grabcut_labels": False}
 SEGMENT: dict[str, Any] = {"frames": "0-4"}
 # One search iteration from the surgery's guess lands beside the tool and may be judged failed,
 # which would stop a pipeline before training: these tests are about the lifecycle, so it goes on.
