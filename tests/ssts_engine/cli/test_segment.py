@@ -141,7 +141,8 @@ def test_segment_drops_regions_no_arm_reaches_with_joints_and_surgery(
     (calibrated.parent / "calibration.json").write_text(json.dumps({"T_cam_robot": truth["T_cam_robot"]}))
     model = tmp_path / "model.ckpt"
     video = str(surgery_dir / "video.mp4")
-    done = run("train", "--video", video, "--labels", str(calibrated), "--out", str(model), "--epochs", "2", "--quiet")
+    done = run("train", "--video", video, "--labels", str(calibrated), "--out", str(model), "--epochs", "2",
+               "--no-grabcut-labels", "--quiet")  # the labels as they are: the regions are what is tested
     assert done.returncode == 0, done.stderr
     masks = {}
     for name, extra in (("all", []), ("arm", ["--joints", str(surgery_dir / "joints.csv"),
