@@ -75,6 +75,7 @@ def calibrate(
     views = corrected_views(problem, corrections)
     trace: list[TraceEntry] = []
     evaluations = 0
+    anchor: NDArray[np.float64] | None = None
     if views:
         anchor, evaluations = find_anchor(problem, views, config, hidden_points(problem, config), trace, progress)
         problem.centre_box_at(anchor)
@@ -84,12 +85,13 @@ def calibrate(
         f1 = score if agrees is None else score - config.corrections.judge_weight * agrees(problem.transform(x))
     else:
         # The robust judge's score is F'1 (with shortcuts that keep its answer) plus the motion contrast.
-        x, score, f1, search_trace, n = calibrate_robust(problem, config, progress, agrees)
+        x, score, f1, search_trace, n = calibrate_robust(problem, config, progress, agrees, anchor)
     trace += search_trace
     evaluations += n
     T = problem.transform(x)
     labels = problem.labels(T)
     agreed = agreement(problem, views, T) if views else None
+    anchored = agreement(problem, views, problem.transform(anchor)) if anchor is not None else None
     return CalibrationResult(
         T_cam_robot=T,
         score=score,
@@ -102,7 +104,7 @@ def calibrate(
         labels=labels,
         elapsed_s=time.perf_counter() - started,
         evaluations=evaluations,
-        quality=assess_problem(problem, labels, x, trace, config, agreed),
+        quality=assess_problem(problem, labels, x, trace, config, agreed, anchored),
         field_of_view=problem.surgery.camera.field_of_view,
         corrections_used=tuple(v.index for v in views),
         correction_agreement=agreed.mean if agreed is not None else None,

@@ -65,10 +65,13 @@ RIVAL_GAP = 0.02  # a pose that draws something else within this of T*'s judged 
 MIN_OUTLINE_POINTS = 30  # fewer outline points in view than this: too little to judge
 MAX_UNSEEN_SHARE = 0.9
 # With labellers' corrections: the mean per-arm IoU of T*'s projection with their masks. At
-# the true pose of generated surgeries it is 0.72-0.96 per arm (the kinematic model is
-# inexact, most where tissue pushes an arm); beside the tool, or on the other arm, below 0.3.
+# the true pose of the generated surgeries it is 0.67-0.93 per arm on frames where the arms
+# move freely (the kinematic model is inexact), as low as 0.2 where tissue pushes an arm
+# aside; with the masks moved away from the arms, below 0.2.
 OK_AGREEMENT = 0.6
 FAILED_AGREEMENT = 0.4
+# A pose that agrees this much better than T* (the anchor's): T* was drawn off the masks.
+AGREEMENT_DROP = 0.15
 
 
 @dataclass(frozen=True)
@@ -324,11 +327,12 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
 
 
 def judge_with_corrections(
-    verdict: Verdict, reasons: tuple[str, ...], agreed: Agreement
+    verdict: Verdict, reasons: tuple[str, ...], agreed: Agreement, best: Agreement | None = None
 ) -> tuple[Verdict, tuple[str, ...]]:
     """The verdict once labellers' corrections are known: their masks are stronger evidence
     than any label-free check, so T*'s agreement with them decides, and the label-free
-    reasons follow as what they are."""
+    reasons follow as what they are. `best`: the agreement of the pose that agrees best
+    (the anchor search's), where known."""
     by_frame = agreed.frame_means()
     mean = agreed.mean
     listed = ", ".join(f"{i} ({v:.2f})" for i, v in sorted(by_frame.items()))
@@ -347,6 +351,13 @@ def judge_with_corrections(
             f"(IoU by frame {listed}) while it agrees with the others: check those corrections",
             *label_free,
         )
+    if best is not None and best.mean - mean > AGREEMENT_DROP:
+        return "doubtful" if verdict != "failed" else "failed", (
+            f"T*'s projection agrees less with the labeller's masks (mean IoU by arm {mean:.2f}; by frame {listed}) "
+            f"than another pose's ({best.mean:.2f}): the label-free evidence drew T* off them, or the "
+            "kinematic model cannot follow the arms on the corrected frames",
+            *label_free,
+        )
     if mean < OK_AGREEMENT:
         return "doubtful" if verdict != "failed" else "failed", (
             f"T*'s projection agrees only in part with the labeller's masks (mean IoU by arm {mean:.2f}; "
@@ -362,10 +373,11 @@ def judge_with_corrections(
 
 def assess_problem(
     problem: Problem, labels: dict[int, Mask], x: Array, trace: Sequence[TraceEntry], config: CalibrationConfig,
-    agreed: Agreement | None = None,
+    agreed: Agreement | None = None, best: Agreement | None = None,
 ) -> CalibrationQuality:
     """The verdict on the pose `x` of the problem (`labels`: its masks on the raw grid);
-    `agreed`: its agreement with labellers' corrected masks, where there are any."""
+    `agreed`: its agreement with labellers' corrected masks, where there are any; `best`:
+    that of the pose that agrees best with them (the anchor), where it is known."""
     cost = PaperCost(problem, config.judge.cost, config.workers)
     try:
         frame_f1 = cost.frame_scores(problem.transform(x))
@@ -381,5 +393,7 @@ def assess_problem(
         for i, v in by_frame.items():
             if i in frames:
                 frames[i]["correction_iou"] = v
-        verdict, reasons = judge_with_corrections(verdict, reasons, agreed)
+        if best is not None:
+            checks["correction_agreement_anchor"] = best.mean
+        verdict, reasons = judge_with_corrections(verdict, reasons, agreed, best)
     return CalibrationQuality(verdict, reasons, checks, frames)

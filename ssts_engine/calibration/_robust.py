@@ -288,11 +288,12 @@ class Judge:
 
 def calibrate_robust(
     problem: Problem, config: CalibrationConfig, progress: ProgressCallback | None,
-    agreement: Callable[[Array], float] | None = None,
+    agreement: Callable[[Array], float] | None = None, anchor: Array | None = None,
 ) -> tuple[Array, float, float, list[TraceEntry], int]:
     """T* (x), its judged value and F'1, the trace and the number of evaluations.
     `agreement` (of a pose with labellers' corrected masks, 0 to 1) joins the judge's value
-    at `config.corrections.judge_weight`."""
+    at `config.corrections.judge_weight`; `anchor`, the pose that agrees best with them, is
+    refined and judged in the first round beside the search's own candidates."""
     coarse_cam = problem.camera.scaled(config.maps.coarse_scale)
     coarse_view = resized_view(problem.view, coarse_cam)
     coarse_images = [resize_image(im, coarse_cam) for im in problem.images]
@@ -313,7 +314,10 @@ def calibrate_robust(
     trace: list[TraceEntry] = []
     evaluations = 0
     best_x, best_value, best_f1 = problem.centre.copy(), -np.inf, 0.0
-    carried: list[Array] = []  # the previous round's best judged poses
+    # The previous round's best judged poses; in the first, the anchor: the label-free search
+    # can end on something else that looks like a tool (an undescribed instrument), and the
+    # judge can only prefer the pose the corrections point to if it is among its candidates.
+    carried: list[Array] = [] if anchor is None else [anchor]
     rounds = max(1, config.search.rounds)
     try:
         for round_ in range(rounds):

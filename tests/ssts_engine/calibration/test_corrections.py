@@ -16,7 +16,8 @@ from ssts_engine.calibration import (
     assess_calibration,
     calibrate,
 )
-from ssts_engine.calibration._corrections import AnchorScore, agreement, corrected_views
+from ssts_engine.calibration._corrections import Agreement, AnchorScore, agreement, corrected_views
+from ssts_engine.calibration._quality import judge_with_corrections
 from ssts_engine.camera import mask_to_raw, resized_view
 from ssts_engine.corrections import CorrectedFrame
 from ssts_engine.errors import SstsError
@@ -171,3 +172,19 @@ def test_the_agreement_is_per_arm_on_the_raw_grid(colon_case: Case) -> None:
     # The true pose's labels against the truth (the model is inexact: below 1, well above beside).
     assert min(found.frames[index]) > 0.7
     assert found.mean == pytest.approx(float(np.mean(found.frames[index])))
+
+
+def test_the_verdict_follows_the_agreement_with_the_labellers_masks() -> None:
+    colour = ("along only 20% of the drawn outlines does the colour change",)
+    verdict, reasons = judge_with_corrections("failed", colour, Agreement({7: (0.9, 0.86)}))
+    assert verdict == "ok" and "the corrections vouch for it" in reasons[0]
+    assert reasons[1] == f"label-free evidence: {colour[0]}"
+    verdict, reasons = judge_with_corrections("ok", (), Agreement({7: (0.1, 0.2), 9: (0.9, 0.9)}))
+    assert verdict == "doubtful" and "disagrees with the labeller's masks on frame(s) 7 " in reasons[0]
+    verdict, reasons = judge_with_corrections("ok", (), Agreement({7: (0.1, 0.2), 9: (0.3, 0.2)}))
+    assert verdict == "failed" and "on frame(s) 7, 9 " in reasons[0]
+    # Another pose agrees much better: the label-free evidence drew T* off the masks.
+    verdict, reasons = judge_with_corrections("ok", (), Agreement({7: (0.7, 0.68)}), Agreement({7: (0.95, 0.93)}))
+    assert verdict == "doubtful" and "than another pose's (0.94)" in reasons[0]
+    verdict, _ = judge_with_corrections("ok", (), Agreement({7: (0.9, 0.88)}), Agreement({7: (0.95, 0.93)}))
+    assert verdict == "ok"
