@@ -63,13 +63,25 @@ def _wait_for_uploads(app: FastAPI, token: str, count: int) -> None:
         time.sleep(0.02)
 
 
-@pytest.fixture
-def impatient(settings: Settings, client: TestClient) -> Iterator[Live]:
-    """The app with a 1 s idle timeout and a minimum of 1000 bytes/s over 1 s windows."""
-    update = {"migrate_on_startup": False, "body_idle_timeout_s": 1.0, "body_rate_window_s": 1.0,
+def _timeouts(settings: Settings, rate_window_s: float) -> Iterator[Live]:
+    update = {"migrate_on_startup": False, "body_idle_timeout_s": 1.0, "body_rate_window_s": rate_window_s,
               "body_min_rate_bytes_s": 1000}
     with live_server(create_app(settings.model_copy(update=update))) as server:
         yield server
+
+
+@pytest.fixture
+def impatient(settings: Settings, client: TestClient) -> Iterator[Live]:
+    """The app with a 1 s idle timeout and a minimum of 1000 bytes/s over 1 s windows."""
+    yield from _timeouts(settings, rate_window_s=1.0)
+
+
+@pytest.fixture
+def idle_only(settings: Settings, client: TestClient) -> Iterator[Live]:
+    """The 1 s idle timeout alone: a rate window too long to end within a test. (With 1 s
+    windows, a first piece that a loaded machine delivers a second late is refused by the
+    rate, not the silence after it.)"""
+    yield from _timeouts(settings, rate_window_s=3600.0)
 
 
 def _new_surgery(client: TestClient, headers: Headers, description: dict[str, Any]) -> str:
@@ -155,10 +167,10 @@ def _problem(answer: bytes) -> tuple[bytes, dict[str, Any]]:
 
 
 def test_an_upload_that_stops_sending_is_refused_and_leaves_nothing(
-    impatient: Live, surgery_id: str, auth: Headers, storage: LocalStorage,
+    idle_only: Live, surgery_id: str, auth: Headers, storage: LocalStorage,
 ) -> None:
     token = auth["Authorization"].removeprefix("Bearer ")
-    upload = _upload(impatient, token, surgery_id)
+    upload = _upload(idle_only, token, surgery_id)
     upload.every = 3600.0  # one piece, then silence
     answer = upload.wait_answer(ANSWER_S)
     upload.stop()
