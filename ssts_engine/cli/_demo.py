@@ -18,7 +18,6 @@ from ..field_of_view import recorded_view
 from ..geometry import pose_error
 from ..overlay import draw_overlay
 from ..report import html_report, picture_grid
-from ..segmentation import Segmenter, checkpoint_to_bytes
 from ..synth import PresetName
 from ._app import app, console
 from ._calibrate import run_calibration, write_calibration
@@ -77,10 +76,17 @@ def demo_command(
     frame_count: Annotated[
         int, typer.Option("--frames", help=f"Frames of the generated surgery (at least {_DEMO_MIN_FRAMES})")
     ] = 300,
+    iterations: Annotated[
+        int | None, typer.Option(help="Override the calibration's branch-and-bound iterations (a quicker look)")
+    ] = None,
 ) -> None:
     """Generate a surgery, then calibrate, train and segment it; write overlays and a report."""
+    from ..segmentation import Segmenter, checkpoint_to_bytes  # torch: see _segment.py
+
     if frame_count < _DEMO_MIN_FRAMES:
         raise SstsError(f"--frames must be at least {_DEMO_MIN_FRAMES}, got {frame_count}")
+    if iterations is not None and iterations < 1:
+        raise SstsError(f"--iterations must be at least 1, got {iterations}")
     surgery_dir = out / "surgery"
     synth_command(surgery_dir, preset, seed, frame_count)
     video = surgery_dir / "video.mp4"
@@ -91,7 +97,7 @@ def demo_command(
         return io.read_mask_png(surgery_dir / "ground_truth" / io.mask_filename(i))
 
     chosen = load_calibration_frames(video, surgery_dir / "joints.csv", desc, None)
-    result = run_calibration(desc, chosen, CalibrationConfig(seed=seed))
+    result = run_calibration(desc, chosen, CalibrationConfig(seed=seed, iterations=iterations))
     calib_dir = out / "calibration"
     write_calibration(calib_dir, result)
     label_iou = float(np.mean([_iou(result.labels[f.index], truth(f.index)) for f in chosen]))

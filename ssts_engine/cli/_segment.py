@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -18,24 +18,21 @@ from ..errors import SstsError
 from ..field_of_view import recorded_view
 from ..frames import parse_frame_selection
 from ..joints import joints_at_frames, require_coverage
-from ..segmentation import (
-    PROFILES,
-    Segmenter,
-    TrainedModel,
-    TrainingConfig,
-    TrainingProgress,
-    checkpoint_to_bytes,
-    segment_video,
-    train,
-    training_config,
-)
 from ._app import app, console
+
+if TYPE_CHECKING:
+    from ..segmentation import TrainedModel, TrainingConfig, TrainingProgress
+
+# `..segmentation` (torch, two seconds to import) is imported by the functions that run the
+# network, so that `ssts calibrate`, `ssts serve` and a refused option start without it.
 
 
 def cli_training_config(
     profile_name: str, epochs: int | None, seed: int, device: str, grabcut_labels: bool | None = None
 ) -> TrainingConfig:
     """The named profile with the command line's overrides, its refusals in the options' words."""
+    from ..segmentation import PROFILES, training_config
+
     if profile_name not in PROFILES:
         raise SstsError(f"--profile must be one of {', '.join(PROFILES)}, got '{profile_name}'")
     if epochs is not None and epochs < 1:
@@ -48,6 +45,8 @@ def run_training(
     pretrained: Path | None = None, quiet: bool = False, view: NDArray[np.bool_] | None = None,
 ) -> TrainedModel:
     """Train with a progress bar (epoch, loss); prints the training's notices."""
+    from ..segmentation import train
+
     weights = io.read_state_dict(pretrained) if pretrained is not None else None
     with Progress(
         TextColumn("training"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[loss]}"),
@@ -119,6 +118,8 @@ def train_command(
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Fine-tune the segmentation network on the calibration's labels; write a checkpoint."""
+    from ..segmentation import checkpoint_to_bytes
+
     config = cli_training_config(profile_name, epochs, seed, device, grabcut_labels)
     images, masks = load_training_data(video, labels)
     facts = calibration_facts(labels)
@@ -201,12 +202,14 @@ def segment_command(
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Segment the video with a trained network; write one 0/255 mask PNG per frame."""
+    from ..segmentation import Segmenter, segment_video
+
     checkpoint = io.read_checkpoint(model)
     keep = arm_regions(checkpoint.calibration, video, joints, surgery, frames)
+    stream, total = selected_frames(video, frames)  # a bad selection is refused before the network loads
     segmenter = Segmenter(
         checkpoint, device=device, batch_size=batch_size, threshold=threshold, mixed_precision=mixed_precision
     )
-    stream, total = selected_frames(video, frames)
     written = 0
     with Progress(
         TextColumn("segmenting"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

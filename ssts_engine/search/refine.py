@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize
 
 Vector = NDArray[np.float64]
 
@@ -42,6 +41,10 @@ def nelder_mead_refine(
         nonlocal count
         count += 1
         return -cost(np.clip(x, lower, upper))
+
+    # Imported on first use: scipy.optimize takes half a second to import, which every process
+    # that imports the engine (the API, a CLI that reports a bad option) would pay.
+    from scipy.optimize import minimize
 
     res = minimize(
         negative,

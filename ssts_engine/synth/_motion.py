@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import PchipInterpolator
 
 from ..camera import project_points, project_points_distorted
 from ..kinematics import ArmJoints, backbone
@@ -85,6 +84,10 @@ class ArmMotion:
         t_range: tuple[float, float],
         limits: tuple[Array, Array],
     ) -> None:
+        # Imported on first use: scipy.interpolate takes half a second to import, and the
+        # commands that only name the presets (the CLI's options, the server) need none of it.
+        from scipy.interpolate import PchipInterpolator
+
         self._low, self._high = limits
         self._command = PchipInterpolator(key_times, key_values, axis=0, extrapolate=True)
         self._grip = PchipInterpolator(grip_times, grip_values, extrapolate=True)

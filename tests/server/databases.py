@@ -20,6 +20,10 @@ from sqlalchemy.exc import OperationalError
 
 POSTGRES_ADMIN_URL = os.environ.get("SSTS_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 KINDS = ("sqlite", "postgresql")
+# For the tests whose cost is the engine's work (calibrations and trainings run as jobs): they
+# run on PostgreSQL only. The rows they store are those every API test writes and reads on both
+# back ends, and PostgreSQL is the stricter of the two (no NaN in JSON, no NUL in text).
+POSTGRESQL_ONLY = pytest.mark.parametrize("database_url", ["postgresql"], indirect=True, scope="session")
 
 
 @contextmanager

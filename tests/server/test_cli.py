@@ -192,6 +192,15 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
     assert any(re.fullmatch(stamp + r"ssts\.jobs: in-process worker started .*", line) for line in lines), lines
 
 
+def test_the_command_loads_without_torch() -> None:
+    """`ssts serve`, `ssts token` and `ssts migrate` start without torch (two seconds); a worker
+    imports it with the first job that trains or segments."""
+    probe = "import sys\nimport server.cli\nprint('torch' in sys.modules)\n"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"
+
+
 @pytest.mark.slow
 def test_an_api_process_without_the_worker_does_not_import_torch(tmp_path: Path) -> None:
     """The API processes of `ssts serve --workers N` start without the engine's torch, which

@@ -20,12 +20,13 @@ from server.db.engine import transaction
 from server.runtime import Runtime
 from server.segmentations.models import Segmentation
 
+from ..databases import POSTGRESQL_ONLY
 from ..helpers import Inputs
 from ..jobs.workers import PIPELINE, wait_for, worker_process
 from ..testclient import TestClient
 from .test_encodings import decode_cvat
 
-pytestmark = pytest.mark.slow  # runs a pipeline
+pytestmark = [pytest.mark.slow, POSTGRESQL_ONLY]  # runs a pipeline
 
 
 Headers = dict[str, str]

@@ -26,11 +26,12 @@ from server.db.engine import transaction
 from server.runtime import Runtime
 from server.trained_models.models import TrainedModel
 
+from ..databases import POSTGRESQL_ONLY
 from ..helpers import assert_problem
 from ..testclient import TestClient
 from .workers import CALIBRATE, SEGMENT, TRAIN, wait_for
 
-pytestmark = pytest.mark.slow  # calibrates and runs pipelines
+pytestmark = [pytest.mark.slow, POSTGRESQL_ONLY]  # calibrates and runs pipelines
 
 Headers = dict[str, str]
 TINY_PIPELINE: dict[str, Any] = {"calibrate": CALIBRATE, "train": TRAIN, "segment": SEGMENT}

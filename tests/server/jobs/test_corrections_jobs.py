@@ -14,12 +14,13 @@ import pytest
 from server.config import Settings
 from ssts_engine.io import encode_png
 
+from ..databases import POSTGRESQL_ONLY
 from ..helpers import Inputs
 from ..testclient import TestClient
 from .test_workers import post_job
 from .workers import CALIBRATE, TRAIN, wait_for, worker_process
 
-pytestmark = pytest.mark.slow  # runs jobs
+pytestmark = [pytest.mark.slow, POSTGRESQL_ONLY]  # runs jobs
 
 Headers = dict[str, str]
 CORRECTED = (1, 7)  # frame 1 is a calibration frame (0-4), frame 7 is not

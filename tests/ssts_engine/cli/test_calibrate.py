@@ -3,6 +3,7 @@
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -88,3 +89,18 @@ def test_bad_option_values_are_one_line(surgery_dir: Path, tmp_path: Path) -> No
 
 def test_a_missing_option_is_one_line(tmp_path: Path) -> None:
     assert "--video" in one_line_error(run("calibrate", "--out", str(tmp_path / "o")))
+
+
+def test_the_commands_load_without_torch_or_scipy() -> None:
+    """The engine's CLI with all its commands loaded imports neither torch nor scipy.optimize
+    nor scipy.interpolate (together two and a half seconds): `ssts calibrate`, a `--help` or a
+    refused option start without them; the commands that run the network import torch when
+    they do."""
+    probe = (
+        "import sys\n"
+        "import ssts_engine.cli\n"
+        "print(sorted(m for m in ('torch', 'scipy.optimize', 'scipy.interpolate') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

@@ -10,8 +10,8 @@ from .conftest import run
 @pytest.mark.slow
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    # A shorter surgery than the default 300 frames: the same steps, less video to segment.
-    done = run("demo", "--out", str(out), "--epochs", "2", "--frames", "100")
+    # A shorter surgery than the default 300 frames and a shorter search: the same steps, less work.
+    done = run("demo", "--out", str(out), "--epochs", "1", "--frames", "100", "--iterations", "300")
     assert done.returncode == 0, done.stderr
     assert (out / "calibration" / "calibration.json").is_file()
     assert len(list((out / "calibration" / "labels").glob("*.png"))) == 19
@@ -24,6 +24,9 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert "label IoU" in done.stderr and "frames 30+" in done.stderr
 
 
-def test_demo_refuses_a_surgery_too_short_to_judge(tmp_path: Path) -> None:
+def test_demo_refuses_a_surgery_too_short_to_judge_and_a_search_of_nothing(tmp_path: Path) -> None:
     done = run("demo", "--out", str(tmp_path / "demo"), "--frames", "10")
     assert done.returncode == 2 and "--frames must be at least 50, got 10" in done.stderr
+    done = run("demo", "--out", str(tmp_path / "demo"), "--iterations", "0")
+    assert done.returncode == 2 and "--iterations must be at least 1, got 0" in done.stderr
+    assert not (tmp_path / "demo").exists()

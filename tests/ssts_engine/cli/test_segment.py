@@ -19,11 +19,14 @@ pytestmark = pytest.mark.slow  # trains a network and runs `ssts` processes
 
 @pytest.fixture(scope="module")
 def labels(surgery_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A labels folder as `ssts calibrate` writes it (here: ground truth of six frames)."""
+    """A labels folder and its calibration.json as `ssts calibrate` writes them (here: ground
+    truth of six frames, T* = the true T)."""
     folder = tmp_path_factory.mktemp("calib") / "labels"
     folder.mkdir()
     for i in (0, 6, 12, 18, 24, 30):
         shutil.copy(surgery_dir / "ground_truth" / io.mask_filename(i), folder / io.mask_filename(i))
+    truth = json.loads((surgery_dir / "truth.json").read_text())
+    (folder.parent / "calibration.json").write_text(json.dumps({"T_cam_robot": truth["T_cam_robot"]}))
     return folder
 
 
@@ -37,20 +40,32 @@ def checkpoint(surgery_dir: Path, labels: Path) -> Path:
     return out
 
 
-def test_train_writes_a_checkpoint_that_records_its_training(checkpoint: Path) -> None:
+@pytest.fixture(scope="module")
+def plain_checkpoint(surgery_dir: Path, labels: Path) -> Path:
+    """Trained on the labels as they are, from a folder without its calibration.json."""
+    bare = labels.parent.parent / "bare" / "labels"
+    shutil.copytree(labels, bare)
+    out = bare.parent / "plain.ckpt"
+    done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(bare), "--out", str(out),
+               "--epochs", "1", "--no-grabcut-labels", "--quiet")
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_train_writes_a_checkpoint_that_records_its_training(checkpoint: Path, labels: Path) -> None:
     ckpt = io.read_checkpoint(checkpoint)
     assert ckpt.input_size == 240 and ckpt.training_config.epochs == 2
     assert ckpt.training_config.grabcut_labels, "the fast profile refines the labels by default"
     assert ckpt.metadata["train_frames"] and ckpt.metadata["heldout_frames"]
     assert ckpt.calibration["labels"].endswith("labels")
+    truth = json.loads((labels.parent / "calibration.json").read_text())["T_cam_robot"]
+    assert ckpt.calibration["T_cam_robot"] == truth  # from the calibration.json beside the labels
 
 
-def test_train_can_keep_the_projections_as_labels(surgery_dir: Path, labels: Path, tmp_path: Path) -> None:
-    out = tmp_path / "plain.ckpt"
-    done = run("train", "--video", str(surgery_dir / "video.mp4"), "--labels", str(labels), "--out", str(out),
-               "--epochs", "1", "--no-grabcut-labels", "--quiet")
-    assert done.returncode == 0, done.stderr
-    assert not io.read_checkpoint(out).training_config.grabcut_labels
+def test_train_can_keep_the_projections_as_labels(plain_checkpoint: Path) -> None:
+    ckpt = io.read_checkpoint(plain_checkpoint)
+    assert not ckpt.training_config.grabcut_labels
+    assert "T_cam_robot" not in ckpt.calibration  # no calibration.json beside its labels
 
 
 def test_segment_writes_raw_grid_masks_for_the_selected_frames(
@@ -132,18 +147,10 @@ def test_labels_off_the_video_grid_are_refused(surgery_dir: Path, tmp_path: Path
 
 
 def test_segment_drops_regions_no_arm_reaches_with_joints_and_surgery(
-    surgery_dir: Path, labels: Path, tmp_path: Path
+    surgery_dir: Path, checkpoint: Path, tmp_path: Path
 ) -> None:
-    # A labels folder with its calibration.json, as `ssts calibrate` writes them (T* = the truth here).
-    calibrated = tmp_path / "calib" / "labels"
-    shutil.copytree(labels, calibrated)
-    truth = json.loads((surgery_dir / "truth.json").read_text())
-    (calibrated.parent / "calibration.json").write_text(json.dumps({"T_cam_robot": truth["T_cam_robot"]}))
-    model = tmp_path / "model.ckpt"
+    model = checkpoint  # it records its labels' T* (the true T here)
     video = str(surgery_dir / "video.mp4")
-    done = run("train", "--video", video, "--labels", str(calibrated), "--out", str(model), "--epochs", "2",
-               "--no-grabcut-labels", "--quiet")  # the labels as they are: the regions are what is tested
-    assert done.returncode == 0, done.stderr
     masks = {}
     for name, extra in (("all", []), ("arm", ["--joints", str(surgery_dir / "joints.csv"),
                                                "--surgery", str(surgery_dir / "surgery.json")])):
@@ -160,13 +167,14 @@ def test_segment_drops_regions_no_arm_reaches_with_joints_and_surgery(
 
 
 def test_arm_regions_need_both_files_and_a_calibrated_model(
-    surgery_dir: Path, checkpoint: Path, tmp_path: Path
+    surgery_dir: Path, checkpoint: Path, plain_checkpoint: Path, tmp_path: Path
 ) -> None:
     video = str(surgery_dir / "video.mp4")
     done = run("segment", "--video", video, "--model", str(checkpoint), "--joints", str(surgery_dir / "joints.csv"),
                "--out", str(tmp_path / "o"))
     assert "--joints and --surgery go together" in one_line_error(done)
-    done = run("segment", "--video", video, "--model", str(checkpoint), "--joints", str(surgery_dir / "joints.csv"),
-               "--surgery", str(surgery_dir / "surgery.json"), "--out", str(tmp_path / "o"))
+    done = run("segment", "--video", video, "--model", str(plain_checkpoint),
+               "--joints", str(surgery_dir / "joints.csv"), "--surgery", str(surgery_dir / "surgery.json"),
+               "--out", str(tmp_path / "o"))
     assert "records no T_cam_robot" in one_line_error(done)
     assert not (tmp_path / "o").exists()
