@@ -1,4 +1,5 @@
-"""The server through HTTP on a real, migrated database: every test runs on SQLite and on PostgreSQL.
+"""The server through HTTP on a real, migrated database: every test runs on SQLite and on PostgreSQL
+(but the job flows marked POSTGRESQL_ONLY, see databases.py).
 
 One app per database for the session (its start-up applies the migrations); after each
 test the tables are emptied and the storage folder removed. The synthetic surgery
