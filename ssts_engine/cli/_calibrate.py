@@ -25,6 +25,12 @@ from ._inputs import load_calibration_frames
 OVERVIEW = "overview.png"
 
 
+def check_iterations(iterations: int | None) -> None:
+    """`--iterations` as the calibration takes it: unset (the method's default) or at least 1."""
+    if iterations is not None and iterations < 1:
+        raise SstsError(f"--iterations must be at least 1, got {iterations}")
+
+
 def run_calibration(
     surgery: Surgery, frames: list[CalibrationFrame], config: CalibrationConfig, quiet: bool = False
 ) -> CalibrationResult:
@@ -69,8 +75,7 @@ def calibrate_command(
     """Find T* (robot -> camera) without labels; write calibration.json, labels/NNNNN.png and overview.png."""
     if method not in ("robust", "paper"):
         raise SstsError(f"--method must be 'robust' or 'paper', got '{method}'")
-    if iterations is not None and iterations < 1:
-        raise SstsError(f"--iterations must be at least 1, got {iterations}")
+    check_iterations(iterations)
     desc = io.load_surgery(surgery)
     chosen = load_calibration_frames(video, joints, desc, frames)
     config = CalibrationConfig(method=method, iterations=iterations, seed=seed, refine=refine)  # type: ignore[arg-type]

@@ -20,7 +20,7 @@ from ..overlay import draw_overlay
 from ..report import html_report, picture_grid
 from ..synth import PresetName
 from ._app import app, console
-from ._calibrate import run_calibration, write_calibration
+from ._calibrate import check_iterations, run_calibration, write_calibration
 from ._inputs import load_calibration_frames
 from ._segment import (
     arm_regions,
@@ -85,8 +85,7 @@ def demo_command(
 
     if frame_count < _DEMO_MIN_FRAMES:
         raise SstsError(f"--frames must be at least {_DEMO_MIN_FRAMES}, got {frame_count}")
-    if iterations is not None and iterations < 1:
-        raise SstsError(f"--iterations must be at least 1, got {iterations}")
+    check_iterations(iterations)
     surgery_dir = out / "surgery"
     synth_command(surgery_dir, preset, seed, frame_count)
     video = surgery_dir / "video.mp4"
