@@ -194,6 +194,30 @@ def describe(rows: list[dict[str, Any]]) -> None:
     print(verdict_shares(verdicts))
 
 
+def per_surgery(rows: list[dict[str, Any]]) -> None:
+    """Per surgery and search: the success rate (target >= 95%), the runs missed with their
+    verdicts, the spread of IoU at T* and of the wall time, and the verdicts given."""
+    print("| surgery | search | success rate | runs missed (IoU at T*, verdict) | IoU at T* over the runs "
+          "(at true T) | wall per run | judged ok (successes) | doubtful (successes) | failed (successes) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for key in sorted({(d["preset"], d["seed"], d.get("search", "default")) for d in rows}):
+        group = sorted((d for d in rows if (d["preset"], d["seed"], d.get("search", "default")) == key),
+                       key=lambda d: d["run"])
+        successes = sum(d["success"] for d in group)
+        missed = ", ".join(f"guess {d['run']} ({d['iou_tstar']:.3f}, `{d['quality']['verdict']}`)"
+                           for d in group if not d["success"]) or "none"
+        iou = [d["iou_tstar"] for d in group]
+        wall = [d["wall_s"] for d in group]
+        verdicts = []
+        for verdict in ("ok", "doubtful", "failed"):
+            judged = [d for d in group if d["quality"]["verdict"] == verdict]
+            verdicts.append(f"{len(judged)} ({sum(d['success'] for d in judged)})")
+        name = key[0] if key[1] == 0 else f"{key[0]} (seed {key[1]})"
+        print(f"| {name} | {key[2]} | {successes / len(group):.0%} ({successes} of {len(group)}) | {missed} "
+              f"| {min(iou):.3f}-{max(iou):.3f} ({group[0]['iou_true']:.3f}) | {min(wall):.0f}-{max(wall):.0f} s "
+              f"| {' | '.join(verdicts)} |")
+
+
 def command_report(args: argparse.Namespace) -> None:
     docs = [json.loads(p.read_text()) for p in sorted(args.results.glob("*.json"))]
     if args.recompute:
@@ -210,6 +234,7 @@ def command_report(args: argparse.Namespace) -> None:
               f"{'ok  ' if d['success'] else 'MISS'} IoU {d['iou_tstar']:.3f}/{d['iou_true']:.3f} "
               f"{d['quality']['verdict']:8s} colour {c['colour_both_sides']:.3f} edges {c['edges_both_sides']:.3f} "
               f"unseen {c['unseen_share']:.2f} rival {c.get('rival_gap', float('nan')):.3f}")
+    per_surgery(rows)
     for search in sorted({d.get("search", "default") for d in rows}):
         print(f"\n{search} search:")
         describe([d for d in rows if d.get("search", "default") == search])

@@ -15,7 +15,7 @@ from ._corrections import Agreement, agreement, corrected_views, find_anchor
 from ._overview import contact_sheet
 from ._paper import PaperCost, calibrate_paper
 from ._problem import CalibrationFrame, Problem
-from ._quality import CalibrationQuality, assess_problem
+from ._quality import OK_COLOUR, CalibrationQuality, assess_problem, passed_over, second_opinion
 from ._robust import calibrate_robust, hidden_points
 from ._types import (
     CalibrationConfig,
@@ -92,6 +92,10 @@ def calibrate(
     labels = problem.labels(T)
     agreed = agreement(problem, views, T) if views else None
     anchored = agreement(problem, views, problem.transform(anchor)) if anchor is not None else None
+    quality = assess_problem(problem, labels, x, trace, config, agreed, anchored)
+    if config.method == "robust" and not views:  # with corrections, their agreement decides
+        x, score, f1, labels, quality = _second_opinion(problem, config, trace, x, score, f1, labels, quality)
+        T = problem.transform(x)
     return CalibrationResult(
         T_cam_robot=T,
         score=score,
@@ -104,11 +108,32 @@ def calibrate(
         labels=labels,
         elapsed_s=time.perf_counter() - started,
         evaluations=evaluations,
-        quality=assess_problem(problem, labels, x, trace, config, agreed, anchored),
+        quality=quality,
         field_of_view=problem.surgery.camera.field_of_view,
         corrections_used=tuple(v.index for v in views),
         correction_agreement=agreed.mean if agreed is not None else None,
     )
+
+
+def _second_opinion(
+    problem: Problem, config: CalibrationConfig, trace: Sequence[TraceEntry], x: NDArray[np.float64], score: float,
+    f1: float, labels: dict[int, NDArray[np.uint8]], quality: CalibrationQuality,
+) -> tuple[NDArray[np.float64], float, float, dict[int, NDArray[np.uint8]], CalibrationQuality]:
+    """T* as the robust search chose it, or, where its outlines find too little change of colour,
+    the best judged pose within `config.judge.second_opinion_margin` whose outlines do; its
+    score, F'1, labels and verdict."""
+    margin = config.judge.second_opinion_margin
+    own = quality.checks["colour_both_sides"]
+    if margin <= 0 or own >= OK_COLOUR:
+        return x, score, f1, labels, quality
+    found = second_opinion(problem, x, trace, margin)
+    if found is None:
+        return x, score, f1, labels, quality
+    chosen, chosen_score, share = found
+    chosen_labels = problem.labels(problem.transform(chosen))
+    assessed = assess_problem(problem, chosen_labels, chosen, trace, config)
+    return (chosen, chosen_score, assessed.checks["f1_mean"], chosen_labels,
+            passed_over(assessed, score, chosen_score, own, share))
 
 
 def assess_calibration(

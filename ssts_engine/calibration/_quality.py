@@ -183,6 +183,14 @@ class _Sides:
     colour: NDArray[np.int64]
 
 
+def _frame_images(problem: Problem) -> list[_FrameImage]:
+    """What the outline probes read of each (undistorted) calibration frame."""
+    usable = _usable(unseen_pixels(problem.images))  # the probes run on the undistorted grid
+    if problem.view is not None:
+        usable &= problem.view
+    return [_FrameImage.of(image, usable) for image in problem.images]
+
+
 def outline_sides(frame: _FrameImage, tubes: Sequence[Tube], camera: Camera, T_cam_robot: Array) -> _Sides:
     points, edges, colour = [], [], []
     r, g = frame.r, frame.g
@@ -251,14 +259,11 @@ def evidence(
     unseen_raw = unseen_pixels([f.image for f in problem.frames])
     if visible is not None:
         unseen_raw |= ~visible
-    usable = _usable(unseen_pixels(problem.images))  # the probes run on the undistorted grid
-    if problem.view is not None:
-        usable &= problem.view
     frames: dict[int, dict[str, float]] = {}
     sides: list[_Sides] = []
     area = unseen = 0
-    for k, f in enumerate(problem.frames):
-        s = outline_sides(_FrameImage.of(problem.images[k], usable), problem.tubes[k], problem.camera, T)
+    for k, (f, image) in enumerate(zip(problem.frames, _frame_images(problem), strict=True)):
+        s = outline_sides(image, problem.tubes[k], problem.camera, T)
         sides.append(s)
         # The drawn arms before they are kept to the field of view: how much lies beyond it.
         m = mask_to_raw(problem.render(k, T), problem.lens) != 0
@@ -324,6 +329,54 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
     if doubtful:
         return "doubtful", tuple(doubtful)
     return "ok", ()
+
+
+def second_opinion(
+    problem: Problem, x: Array, trace: Sequence[TraceEntry], margin: float
+) -> tuple[Array, float, float] | None:
+    """For a T* (`x`) drawn where the colour changes across too little of its outlines: the best
+    judged pose within `margin` of the best judged score whose outlines do change colour on both
+    sides (the evidence the verdict rests on), with its judged score and its share of colour
+    change; None when there is none.
+
+    The judge's F'1 can prefer by a few hundredths a pose that draws one arm beside its
+    instrument over poses on it (docs/calibration.md, "A second opinion")."""
+    judged = sorted((t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0),
+                    key=lambda t: -t.score)
+    if not judged:
+        return None
+    images = _frame_images(problem)
+
+    def colour_share(pose: Array) -> tuple[float, float]:
+        T = problem.transform(pose)
+        sides = [outline_sides(image, problem.tubes[k], problem.camera, T) for k, image in enumerate(images)]
+        points = float(np.sum([s.points.sum() for s in sides]))
+        return float(np.sum([s.colour.sum() for s in sides])) / max(1.0, points), points
+
+    for t in judged:
+        if judged[0].score - t.score > margin:
+            break
+        pose = np.array(t.x)
+        if np.allclose(pose, x):
+            continue
+        share, points = colour_share(pose)
+        if points >= MIN_OUTLINE_POINTS and share >= OK_COLOUR:
+            return pose, float(t.score), share
+    return None
+
+
+def passed_over(quality: CalibrationQuality, passed_score: float, score: float, passed_share: float,
+                share: float) -> CalibrationQuality:
+    """The verdict on a T* that the second opinion chose over the best judged pose: never `ok`,
+    for T* rests on the very check the verdict reads; the reason says what was passed over."""
+    reason = (
+        f"the best judged pose (score {passed_score:.3f}) draws the arms where the colour changes across only "
+        f"{passed_share:.0%} of their outlines; T* is the best judged pose whose outlines do change colour "
+        f"({share:.0%}; score {score:.3f}): look at the contact sheet"
+    )
+    checks = {**quality.checks, "passed_over_score": passed_score, "passed_over_colour": passed_share}
+    verdict: Verdict = "failed" if quality.verdict == "failed" else "doubtful"
+    return CalibrationQuality(verdict, (reason, *quality.reasons), checks, quality.frames)
 
 
 def judge_with_corrections(

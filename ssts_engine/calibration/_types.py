@@ -69,9 +69,12 @@ class JudgeConfig:
     """The robust method's final choice: the `judged` best refined poses of each round, scored
     by the paper's F'1 with GrabCut shortcuts (`cost`: half resolution, cropped, 3 iterations;
     measured against the paper's full cost in bench/grabcut_shortcuts.py --judge) plus the
-    motion contrast."""
+    motion contrast. `second_opinion_margin`: when T*'s outlines find too little change of colour
+    (the verdict's evidence), the best judged pose within this of its score whose outlines do
+    find it is chosen instead (and the verdict is at best `doubtful`); 0 switches it off."""
 
     judged: int = 3
+    second_opinion_margin: float = 0.05
     cost: PaperCostConfig = PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3)
 
 

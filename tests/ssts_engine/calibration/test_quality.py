@@ -6,16 +6,18 @@ import pytest
 from ssts_engine.calibration import (
     CalibrationConfig,
     CalibrationQuality,
+    JudgeConfig,
     Problem,
     SearchConfig,
     TraceEntry,
+    _second_opinion,
     assess_calibration,
     calibrate,
 )
-from ssts_engine.calibration._quality import ambiguity, judge, unseen_pixels
+from ssts_engine.calibration._quality import OK_COLOUR, ambiguity, assess_problem, judge, second_opinion, unseen_pixels
 from ssts_engine.geometry import camera_correction, correction_between
 
-from .conftest import Case, make_case
+from .conftest import Case, make_case, mean_iou
 
 # The cases calibrate generated surgeries: slow.
 slow = pytest.mark.slow
@@ -80,15 +82,23 @@ def test_the_unseen_pixels_are_the_black_border(dark_case: Case) -> None:
     assert agree > 0.95
 
 
+def correction_of(problem: Problem, T: np.ndarray) -> np.ndarray:
+    """The correction of the guess that gives T, about the problem's pivot, as the search keeps it."""
+    rotvec, translation = correction_between(problem.T_guess, T, problem.pivot)
+    return np.concatenate([rotvec, translation])
+
+
+def judged(problem: Problem, T: np.ndarray, score: float) -> TraceEntry:
+    return TraceEntry("round0-judge", 0, tuple(correction_of(problem, T)), score, score)
+
+
 @slow
 def test_a_rival_pose_that_draws_something_else_is_found(dark_case: Case) -> None:
     problem = Problem(dark_case.synth.surgery, dark_case.frames)
     T_true = dark_case.synth.T_cam_robot_true
 
     def entry(T: np.ndarray, score: float) -> TraceEntry:
-        # The correction of the guess that gives T, about the problem's pivot, as the search keeps it.
-        rotvec, translation = correction_between(problem.T_guess, T, problem.pivot)
-        return TraceEntry("round0-judge", 0, tuple(np.concatenate([rotvec, translation])), score, score)
+        return judged(problem, T, score)
 
     near = entry(beside(dark_case, (0.3, 0.0, 0.0)), 0.90)  # draws what T* draws
     far = entry(beside(dark_case, (0.0, 12.0, 0.0)), 0.88)  # draws something else
@@ -119,3 +129,32 @@ def test_calibrate_returns_its_verdict_and_the_same_every_time(dark_case: Case) 
     assert again.checks == pytest.approx(a.quality.checks)
     doc = a.quality.to_dict()
     assert doc["verdict"] == a.quality.verdict and set(doc["frames"]) == {str(f.index) for f in frames}
+
+
+@slow
+def test_a_second_opinion_passes_over_a_best_judged_pose_beside_the_tool(dark_case: Case) -> None:
+    problem = Problem(dark_case.synth.surgery, dark_case.frames)
+    T_true = dark_case.synth.T_cam_robot_true
+    wrong = beside(dark_case, (8.0, 8.0, 0.0))  # its outlines find little change of colour (above)
+    x_wrong, x_true = correction_of(problem, wrong), correction_of(problem, T_true)
+    trace = [judged(problem, wrong, 0.97), judged(problem, T_true, 0.95)]
+    found = second_opinion(problem, x_wrong, trace, 0.05)
+    assert found is not None
+    assert np.allclose(found[0], x_true) and found[1] == 0.95 and found[2] >= OK_COLOUR
+    # Beyond the margin the judge's preference stands.
+    assert second_opinion(problem, x_wrong, [trace[0], judged(problem, T_true, 0.90)], 0.05) is None
+
+    labels = problem.labels(wrong)
+    quality = assess_problem(problem, labels, x_wrong, trace, CalibrationConfig())
+    assert quality.verdict == "failed"
+    x, score, _, chosen_labels, chosen = _second_opinion(
+        problem, CalibrationConfig(), trace, x_wrong, 0.97, 0.9, labels, quality
+    )
+    assert np.allclose(x, x_true) and score == 0.95
+    assert chosen_labels.keys() == labels.keys()
+    assert mean_iou(chosen_labels, dark_case.truth) > mean_iou(labels, dark_case.truth) + 0.2
+    # T* now rests on the check the verdict reads: never ok, and the reason says what was passed over.
+    assert chosen.verdict == "doubtful" and "best judged pose (score 0.970)" in chosen.reasons[0]
+    assert chosen.checks["passed_over_score"] == 0.97
+    off = CalibrationConfig(judge=JudgeConfig(second_opinion_margin=0.0))
+    assert _second_opinion(problem, off, trace, x_wrong, 0.97, 0.9, labels, quality)[0] is x_wrong
