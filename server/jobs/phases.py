@@ -81,6 +81,16 @@ def surgery_inputs(session: Session, surgery_id: uuid.UUID) -> tuple[Surgery, Up
     return surgery, surgery.upload("video"), surgery.upload("joints")
 
 
+Present = TypeVar("Present")
+
+
+def still_there(value: Present | None, gone: str) -> Present:
+    """`value`, an input the job was created with; InputGone(`gone`) if it was removed meanwhile."""
+    if value is None:
+        raise InputGone(gone)
+    return value
+
+
 Repository = TypeVar("Repository", bound=VersionedResults[Any])
 
 

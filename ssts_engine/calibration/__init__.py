@@ -15,7 +15,7 @@ from ._corrections import Agreement, agreement, corrected_views, find_anchor
 from ._overview import contact_sheet
 from ._paper import PaperCost, calibrate_paper
 from ._problem import CalibrationFrame, Problem
-from ._quality import OK_COLOUR, CalibrationQuality, assess_problem, passed_over, second_opinion
+from ._quality import CalibrationQuality, assess_problem, passed_over, second_opinion
 from ._robust import calibrate_robust, hidden_points
 from ._types import (
     CalibrationConfig,
@@ -119,17 +119,14 @@ def _second_opinion(
     problem: Problem, config: CalibrationConfig, trace: Sequence[TraceEntry], x: NDArray[np.float64], score: float,
     f1: float, labels: dict[int, NDArray[np.uint8]], quality: CalibrationQuality,
 ) -> tuple[NDArray[np.float64], float, float, dict[int, NDArray[np.uint8]], CalibrationQuality]:
-    """T* as the robust search chose it, or, where its outlines find too little change of colour,
-    the best judged pose within `config.judge.second_opinion_margin` whose outlines do; its
-    score, F'1, labels and verdict."""
+    """T* as the robust search chose it, or the judged pose within
+    `config.judge.second_opinion_margin` of its score whose outlines change colour clearly more
+    (`second_opinion_colour_step`); its score, F'1, labels and verdict."""
     margin = config.judge.second_opinion_margin
-    own = quality.checks["colour_both_sides"]
-    if margin <= 0 or own >= OK_COLOUR:
-        return x, score, f1, labels, quality
-    found = second_opinion(problem, x, trace, margin)
+    found = second_opinion(problem, x, trace, margin, config.judge.second_opinion_colour_step) if margin > 0 else None
     if found is None:
         return x, score, f1, labels, quality
-    chosen, chosen_score, share = found
+    chosen, chosen_score, share, own = found
     chosen_labels = problem.labels(problem.transform(chosen))
     assessed = assess_problem(problem, chosen_labels, chosen, trace, config)
     return (chosen, chosen_score, assessed.checks["f1_mean"], chosen_labels,

@@ -332,19 +332,19 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
 
 
 def second_opinion(
-    problem: Problem, x: Array, trace: Sequence[TraceEntry], margin: float
-) -> tuple[Array, float, float] | None:
-    """For a T* (`x`) drawn where the colour changes across too little of its outlines: the best
-    judged pose within `margin` of the best judged score whose outlines do change colour on both
-    sides (the evidence the verdict rests on), with its judged score and its share of colour
-    change; None when there is none.
+    problem: Problem, x: Array, trace: Sequence[TraceEntry], margin: float, step: float
+) -> tuple[Array, float, float, float] | None:
+    """Among the judged poses within `margin` of the best judged score, the one whose outlines
+    change colour on both sides most (the evidence the verdict rests on), when that share is at
+    least `step` above T*'s (`x`) and at least the verdict's `ok` level: the pose, its judged
+    score, its share and T*'s; None otherwise.
 
-    The judge's F'1 can prefer by a few hundredths a pose that draws one arm beside its
-    instrument over poses on it (docs/calibration.md, "A second opinion")."""
-    judged = sorted((t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0),
-                    key=lambda t: -t.score)
+    The judge's F'1 can prefer by a hundredth or two a pose that draws an arm beside its
+    instrument over one on it (docs/calibration.md, "A second opinion")."""
+    judged = [t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0]
     if not judged:
         return None
+    best = max(t.score for t in judged)
     images = _frame_images(problem)
 
     def colour_share(pose: Array) -> tuple[float, float]:
@@ -353,16 +353,18 @@ def second_opinion(
         points = float(np.sum([s.points.sum() for s in sides]))
         return float(np.sum([s.colour.sum() for s in sides])) / max(1.0, points), points
 
-    for t in judged:
-        if judged[0].score - t.score > margin:
-            break
+    own, _ = colour_share(x)
+    chosen: tuple[Array, float, float] | None = None
+    for t in sorted(judged, key=lambda t: -t.score):
         pose = np.array(t.x)
-        if np.allclose(pose, x):
+        if best - t.score > margin or np.allclose(pose, x):
             continue
         share, points = colour_share(pose)
-        if points >= MIN_OUTLINE_POINTS and share >= OK_COLOUR:
-            return pose, float(t.score), share
-    return None
+        if points >= MIN_OUTLINE_POINTS and share >= max(OK_COLOUR, own + step) and (
+            chosen is None or share > chosen[2]
+        ):
+            chosen = (pose, float(t.score), share)
+    return None if chosen is None else (*chosen, own)
 
 
 def passed_over(quality: CalibrationQuality, passed_score: float, score: float, passed_share: float,
@@ -370,9 +372,9 @@ def passed_over(quality: CalibrationQuality, passed_score: float, score: float, 
     """The verdict on a T* that the second opinion chose over the best judged pose: never `ok`,
     for T* rests on the very check the verdict reads; the reason says what was passed over."""
     reason = (
-        f"the best judged pose (score {passed_score:.3f}) draws the arms where the colour changes across only "
-        f"{passed_share:.0%} of their outlines; T* is the best judged pose whose outlines do change colour "
-        f"({share:.0%}; score {score:.3f}): look at the contact sheet"
+        f"the best judged pose (score {passed_score:.3f}) draws the arms where the colour changes across "
+        f"{passed_share:.0%} of their outlines; T*, judged nearly as well ({score:.3f}), draws them where it "
+        f"changes across {share:.0%}: look at the contact sheet"
     )
     checks = {**quality.checks, "passed_over_score": passed_score, "passed_over_colour": passed_share}
     verdict: Verdict = "failed" if quality.verdict == "failed" else "doubtful"

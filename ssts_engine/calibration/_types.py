@@ -69,12 +69,15 @@ class JudgeConfig:
     """The robust method's final choice: the `judged` best refined poses of each round, scored
     by the paper's F'1 with GrabCut shortcuts (`cost`: half resolution, cropped, 3 iterations;
     measured against the paper's full cost in bench/grabcut_shortcuts.py --judge) plus the
-    motion contrast. `second_opinion_margin`: when T*'s outlines find too little change of colour
-    (the verdict's evidence), the best judged pose within this of its score whose outlines do
-    find it is chosen instead (and the verdict is at best `doubtful`); 0 switches it off."""
+    motion contrast. A second opinion: of the judged poses within `second_opinion_margin` of the
+    best judged score, the one whose outlines change colour on both sides most (the verdict's
+    evidence) is T* when its share is `second_opinion_colour_step` or more above the best judged
+    pose's and at least the verdict's `ok` level; the verdict is then at best `doubtful`. A
+    margin of 0 switches it off."""
 
     judged: int = 3
     second_opinion_margin: float = 0.05
+    second_opinion_colour_step: float = 0.10
     cost: PaperCostConfig = PaperCostConfig(scale=0.5, crop_margin_px=24, grabcut_iterations=3)
 
 

@@ -26,7 +26,7 @@ from ...surgeries.models import Surgery
 from ...surgeries.service import frame_timestamps
 from ...trained_models.repository import ModelRepository
 from ..params import Frames, JobParams, check_frames_form, check_job_frames, frame_indices
-from ..phases import InputGone, PhaseContext, put, saving, stored_video, surgery_inputs
+from ..phases import InputGone, PhaseContext, put, saving, still_there, stored_video, surgery_inputs
 from .base import JobKind, Phase, named_or_latest, require_uploads
 
 
@@ -80,12 +80,10 @@ def run_segment(ctx: PhaseContext, params: SegmentParams, model_id: uuid.UUID) -
     from ssts_engine.segmentation import Segmenter, checkpoint_from_bytes, segment_video
 
     with ctx.read() as session:
-        surgery, video, joints = surgery_inputs(session, ctx.surgery_id)
-        model = ModelRepository(session).get(ctx.surgery_id, model_id)
-        if video is None:
-            raise InputGone("the surgery's video was removed: upload it, then segment again")
-        if model is None:
-            raise InputGone(f"model {model_id} is gone: train a model, then segment again")
+        surgery, uploaded_video, joints = surgery_inputs(session, ctx.surgery_id)
+        video = still_there(uploaded_video, "the surgery's video was removed: upload it, then segment again")
+        model = still_there(ModelRepository(session).get(ctx.surgery_id, model_id),
+                            f"model {model_id} is gone: train a model, then segment again")
         calibration = (
             CalibrationRepository(session).get(ctx.surgery_id, model.calibration_id)
             if model.calibration_id is not None else None

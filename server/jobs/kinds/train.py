@@ -18,7 +18,7 @@ from ...surgeries.models import Surgery
 from ...trained_models.models import TrainedModel
 from ...trained_models.repository import ModelRepository
 from ..params import SEED_LIMIT, JobParams
-from ..phases import InputGone, PhaseContext, put, saving, stored_video, surgery_inputs
+from ..phases import PhaseContext, put, saving, still_there, stored_video, surgery_inputs
 from .base import JobKind, Phase, named_or_latest, require_uploads
 
 
@@ -57,12 +57,10 @@ def run_train(ctx: PhaseContext, params: TrainParams, calibration_id: uuid.UUID)
     from ssts_engine.segmentation import checkpoint_to_bytes, train, training_config
 
     with ctx.read() as session:
-        _, video, _ = surgery_inputs(session, ctx.surgery_id)
-        calibration = CalibrationRepository(session).get(ctx.surgery_id, calibration_id)
-        if video is None:
-            raise InputGone("the surgery's video was removed: upload it, then train again")
-        if calibration is None:
-            raise InputGone(f"calibration {calibration_id} is gone: run a calibrate job, then train again")
+        _, uploaded_video, _ = surgery_inputs(session, ctx.surgery_id)
+        video = still_there(uploaded_video, "the surgery's video was removed: upload it, then train again")
+        calibration = still_there(CalibrationRepository(session).get(ctx.surgery_id, calibration_id),
+                                  f"calibration {calibration_id} is gone: run a calibrate job, then train again")
         label_keys = {label.frame_index: label.storage_key for label in calibration.labels}
         correction_keys = (
             {row.frame_index: row.labels_key for row in CorrectionRepository(session).current(ctx.surgery_id)}
