@@ -28,13 +28,13 @@ from .._parallel import run_jobs
 from ..camera import keep_in_view, mask_to_raw, mask_to_undistorted, resized_view, visible_pixels
 from ..corrections import CorrectedFrame
 from ..errors import SstsError
-from ..geometry import camera_correction
 from ..render.raster import Tube, rasterize_tubes
-from ..search import nelder_mead_refine, stochastic_branch_and_bound
+from ..search import nelder_mead_refine
 from ..surgery import Camera
+from ._box_search import BoxResult, BoxSearch
 from ._maps import SampledMapScore, _resample, shows_any
 from ._problem import Array, Problem
-from ._robust import _distinct_best, label_free_region_score
+from ._robust import label_free_region_score
 from ._types import CalibrationConfig, CalibrationProgress, ProgressCallback, TraceEntry
 
 BoolMask = NDArray[np.bool_]
@@ -209,46 +209,17 @@ class _AnchorJob:
     view: BoolMask | None
     chamfer_weight: float
     hidden: Array | None
-    T_guess: Array
-    pivot: Array
-    lower: Array
-    upper: Array
-    iterations: int
-    seed: int
-    local_starts: int
-    local_evaluations: int
     label_free: SampledMapScore | None
     label_free_weight: float
+    box: BoxSearch
 
 
-@dataclass(frozen=True)
-class _AnchorResult:
-    x: Array  # (n, 6) every pose the global search evaluated
-    score: Array
-    iteration: NDArray[np.int64]
-    local_x: list[Array]  # after the local search, best first
-    local_score: list[float]
-
-
-def _run_anchor(job: _AnchorJob) -> _AnchorResult:
+def _run_anchor(job: _AnchorJob) -> BoxResult:
     """One global search of the anchor box and local searches from its best distinct poses.
     Runs in a worker process."""
     score = AnchorScore(job.views, job.camera, job.view, job.chamfer_weight, job.hidden)
-    cost = _anchor_cost(score, job.label_free, job.label_free_weight,
-                        lambda x: camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess)
-
-    found = stochastic_branch_and_bound(cost, job.lower, job.upper, job.iterations,
-                                        np.random.default_rng(job.seed), start=np.zeros(6))
-    xs = np.array([e.x for e in found.trace])
-    scores = np.array([e.value for e in found.trace])
-    step = 0.05 * (job.upper - job.lower)
-    local = []
-    for start in _distinct_best(xs, scores, job.local_starts, job.lower, job.upper):
-        refined = nelder_mead_refine(cost, start, step, job.lower, job.upper, max_evaluations=job.local_evaluations)
-        local.append((refined.value, refined.x))
-    local.sort(key=lambda t: -t[0])
-    return _AnchorResult(xs, scores, np.array([e.iteration for e in found.trace]),
-                         [x for _, x in local], [v for v, _ in local])
+    cost = _anchor_cost(score, job.label_free, job.label_free_weight, job.box.pose)
+    return job.box.run(cost, cost)
 
 
 def _anchor_cost(score: AnchorScore, label_free: SampledMapScore | None, weight: float,
@@ -281,20 +252,16 @@ def find_anchor(problem: Problem, views: Sequence[CorrectedView], config: Calibr
     if progress is not None:
         progress(CalibrationProgress("anchor search", 0, 1, 0.0))
     jobs = [
-        _AnchorJob(list(views), camera, view, c.chamfer_weight, hidden, problem.T_guess, problem.pivot,
-                   lower, upper, c.anchor_iterations, (config.seed * 100 + 99) * 100 + k,
-                   c.anchor_local_starts, c.anchor_local_evaluations, label_free, c.label_free_weight)
+        _AnchorJob(list(views), camera, view, c.chamfer_weight, hidden, label_free, c.label_free_weight,
+                   BoxSearch(problem.T_guess, problem.pivot, lower, upper, c.anchor_iterations,
+                             (config.seed * 100 + 99) * 100 + k, c.anchor_local_starts, c.anchor_local_evaluations,
+                             start=np.zeros(6)))
         for k in range(max(1, c.anchor_restarts))
     ]
     found = run_jobs(_run_anchor, jobs, config.workers)
     evaluations = 0
     for k, a in enumerate(found):
-        best = -np.inf
-        for x, s, it in zip(a.x, a.score, a.iteration, strict=True):
-            best = max(best, float(s))
-            trace.append(TraceEntry(f"anchor-global-{k}", int(it), tuple(x), float(s), best))
-        for j, (x, s) in enumerate(zip(a.local_x, a.local_score, strict=True)):
-            trace.append(TraceEntry(f"anchor-local-{k}", j, tuple(x), s, max(a.local_score)))
+        a.record(trace, "anchor", k)
         evaluations += len(a.score) + c.anchor_local_starts * c.anchor_local_evaluations
     # The best local poses, polished at twice the scale, where one pixel is half the error.
     candidates = sorted(((s, x) for a in found for x, s in zip(a.local_x, a.local_score, strict=True)),

@@ -30,10 +30,10 @@ from numpy.typing import NDArray
 
 from .._parallel import run_jobs
 from ..camera import resized_view
-from ..geometry import camera_correction
 from ..render.raster import Tube
-from ..search import nelder_mead_refine, stochastic_branch_and_bound
+from ..search import nelder_mead_refine
 from ..surgery import Camera
+from ._box_search import BoxResult, BoxSearch, distinct_best
 from ._maps import (
     SampledMapScore,
     colour_bins,
@@ -57,73 +57,24 @@ class _CoarseJob:
     tubes: list[list[Tube]]
     ring_px: float
     edge_px: float
-    T_guess: Array
-    pivot: Array
-    lower: Array
-    upper: Array
-    iterations: int
-    seed: int
-    local_starts: int
-    local_evaluations: int
     global_on_edges: bool
     blur_px: float
     hidden: Array | None
     view: NDArray[np.bool_] | None
-    start: Array  # the box's centre, evaluated first
+    box: BoxSearch
 
 
-@dataclass(frozen=True)
-class _CoarseResult:
-    x: NDArray[np.float64]  # (n, 6) every pose the global search evaluated
-    score: NDArray[np.float64]  # (n,)
-    iteration: NDArray[np.int64]
-    local_x: list[Array]  # poses after the local edge search, best first
-    local_score: list[float]
-
-
-def _run_coarse(job: _CoarseJob) -> _CoarseResult:
-    """Global search on the broad region score, then local searches on the sharper edge score
-    from its best distinct poses. Runs in a worker process."""
+def _run_coarse(job: _CoarseJob) -> BoxResult:
+    """Global search on the broad region score (or the edge score), then local searches on the
+    sharper edge score from its best distinct poses. Runs in a worker process."""
     blurred = [cv2.GaussianBlur(m, (0, 0), job.blur_px) for m in job.maps] if job.blur_px > 0 else job.maps
     region = SampledMapScore(blurred, job.camera, job.tubes, job.ring_px, hidden_points_robot=job.hidden,
                              view=job.view)
     edge = SampledMapScore(job.maps, job.camera, job.tubes, job.ring_px, edge_px=job.edge_px,
                            hidden_points_robot=job.hidden, view=job.view)
-
-    def pose(x: Array) -> Array:
-        return camera_correction(x[:3], x[3:], job.pivot) @ job.T_guess
-
     global_score = edge if job.global_on_edges else region
-    found = stochastic_branch_and_bound(
-        lambda x: global_score(pose(x)), job.lower, job.upper, job.iterations,
-        np.random.default_rng(job.seed), start=job.start,
-    )
-    xs = np.array([e.x for e in found.trace])
-    scores = np.array([e.value for e in found.trace])
-    step = 0.05 * (job.upper - job.lower)
-    local = []
-    for start in _distinct_best(xs, scores, job.local_starts, job.lower, job.upper):
-        refined = nelder_mead_refine(lambda x: edge(pose(x)), start, step, job.lower, job.upper,
-                                     max_evaluations=job.local_evaluations)
-        local.append((refined.value, refined.x))
-    local.sort(key=lambda t: -t[0])
-    return _CoarseResult(
-        x=xs, score=scores, iteration=np.array([e.iteration for e in found.trace]),
-        local_x=[x for _, x in local], local_score=[v for v, _ in local],
-    )
-
-
-def _distinct_best(x: Array, score: Array, count: int, lower: Array, upper: Array) -> list[Array]:
-    """The best poses that are at least 10% of the box apart from each other."""
-    order = np.argsort(-score)
-    width = upper - lower
-    chosen: list[Array] = []
-    for i in order:
-        if all(np.max(np.abs(x[i] - c) / width) > 0.1 for c in chosen):
-            chosen.append(x[i])
-        if len(chosen) == count:
-            break
-    return chosen
+    pose = job.box.pose
+    return job.box.run(lambda x: global_score(pose(x)), lambda x: edge(pose(x)))
 
 
 def hidden_points(problem: Problem, config: CalibrationConfig) -> Array | None:
@@ -214,36 +165,27 @@ def _coarse_round(
             tubes=problem.tubes,
             ring_px=_RING_FULL_RES_PX * config.maps.coarse_scale,
             edge_px=config.maps.edge_px * config.maps.coarse_scale,
-            T_guess=problem.T_guess,
-            pivot=problem.pivot,
-            lower=problem.lower,
-            upper=problem.upper,
-            iterations=iterations,
-            seed=(config.seed * 100 + round_) * 100 + r,
-            local_starts=config.search.local_starts,
-            local_evaluations=config.search.local_evaluations,
             global_on_edges=r % 2 == 1,
             blur_px=config.maps.coarse_blur_px * config.maps.coarse_scale,
             hidden=hidden_points(problem, config),
             view=view,
-            start=problem.centre,
+            box=BoxSearch(
+                T_guess=problem.T_guess, pivot=problem.pivot, lower=problem.lower, upper=problem.upper,
+                iterations=iterations, seed=(config.seed * 100 + round_) * 100 + r,
+                local_starts=config.search.local_starts, local_evaluations=config.search.local_evaluations,
+                start=problem.centre,  # the box's centre, evaluated first
+            ),
         )
         for r in range(max(1, config.search.restarts))
     ]
     coarse = run_jobs(_run_coarse, jobs, config.workers)
     for r, c in enumerate(coarse):
-        stage = f"round{round_}-global-{r}"
-        best = -np.inf
-        for x, s, it in zip(c.x, c.score, c.iteration, strict=True):
-            best = max(best, float(s))
-            trace.append(TraceEntry(stage, int(it), tuple(x), float(s), best))
-        for k, (x, s) in enumerate(zip(c.local_x, c.local_score, strict=True)):
-            trace.append(TraceEntry(f"round{round_}-local-{r}", k, tuple(x), s, max(c.local_score)))
+        c.record(trace, f"round{round_}", r)
     local_x = np.array([x for c in coarse for x in c.local_x])
     local_s = np.array([s for c in coarse for s in c.local_score])
     local = len(jobs) * config.search.local_starts * config.search.local_evaluations
     evaluations = sum(len(c.score) for c in coarse) + local
-    return _distinct_best(local_x, local_s, config.search.candidates, problem.lower, problem.upper), evaluations
+    return distinct_best(local_x, local_s, config.search.candidates, problem.lower, problem.upper), evaluations
 
 
 class Judge:
