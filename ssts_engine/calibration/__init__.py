@@ -122,11 +122,12 @@ def _second_opinion(
     """T* as the robust search chose it, or the judged pose within
     `config.judge.second_opinion_margin` of its score whose outlines change colour clearly more
     (`second_opinion_colour_step`); its score, F'1, labels and verdict."""
-    margin = config.judge.second_opinion_margin
-    found = second_opinion(problem, x, trace, margin, config.judge.second_opinion_colour_step) if margin > 0 else None
+    margin, own = config.judge.second_opinion_margin, quality.checks["colour_both_sides"]
+    found = (second_opinion(problem, x, own, trace, margin, config.judge.second_opinion_colour_step)
+             if margin > 0 else None)
     if found is None:
         return x, score, f1, labels, quality
-    chosen, chosen_score, share, own = found
+    chosen, chosen_score, share = found
     chosen_labels = problem.labels(problem.transform(chosen))
     assessed = assess_problem(problem, chosen_labels, chosen, trace, config)
     return (chosen, chosen_score, assessed.checks["f1_mean"], chosen_labels,

@@ -222,13 +222,18 @@ def _mean_iou(a: Sequence[NDArray[np.bool_]], b: Sequence[NDArray[np.bool_]]) ->
     return float(np.mean(values))
 
 
+def _judged(trace: Sequence[TraceEntry]) -> list[TraceEntry]:
+    """The robust search's judged poses, those that show a hidden point (scored -10) left out."""
+    return [t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0]
+
+
 def ambiguity(problem: Problem, T_cam_robot: Array, trace: Sequence[TraceEntry]) -> tuple[float, float] | None:
     """The judged score of T* minus that of the best judged pose that draws something else
     (mean silhouette IoU with T*'s below one half), and that IoU; None without judged poses.
 
     The robust search's judge scores (F'1 plus the motion contrast) compare across rounds;
     the paper's trace holds one cost throughout."""
-    judged = [t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0]
+    judged = _judged(trace)
     if not judged:  # the paper's search: every entry is scored by the one cost
         judged = sorted((t for t in trace if np.isfinite(t.score) and t.score > -1.0), key=lambda t: -t.score)[:20]
     if not judged:
@@ -332,16 +337,16 @@ def judge(checks: dict[str, float], arms: dict[str, float]) -> tuple[Verdict, tu
 
 
 def second_opinion(
-    problem: Problem, x: Array, trace: Sequence[TraceEntry], margin: float, step: float
-) -> tuple[Array, float, float, float] | None:
+    problem: Problem, x: Array, own: float, trace: Sequence[TraceEntry], margin: float, step: float
+) -> tuple[Array, float, float] | None:
     """Among the judged poses within `margin` of the best judged score, the one whose outlines
     change colour on both sides most (the evidence the verdict rests on), when that share is at
-    least `step` above T*'s (`x`) and at least the verdict's `ok` level: the pose, its judged
-    score, its share and T*'s; None otherwise.
+    least `step` above `own`, T*'s (`x`), and at least the verdict's `ok` level: the pose, its
+    judged score and its share; None otherwise.
 
     The judge's F'1 can prefer by a hundredth or two a pose that draws an arm beside its
     instrument over one on it (docs/calibration.md, "A second opinion")."""
-    judged = [t for t in trace if t.stage.endswith("-judge") and np.isfinite(t.score) and t.score > -5.0]
+    judged = _judged(trace)
     if not judged:
         return None
     best = max(t.score for t in judged)
@@ -353,7 +358,6 @@ def second_opinion(
         points = float(np.sum([s.points.sum() for s in sides]))
         return float(np.sum([s.colour.sum() for s in sides])) / max(1.0, points), points
 
-    own, _ = colour_share(x)
     chosen: tuple[Array, float, float] | None = None
     for t in sorted(judged, key=lambda t: -t.score):
         pose = np.array(t.x)
@@ -364,7 +368,7 @@ def second_opinion(
             chosen is None or share > chosen[2]
         ):
             chosen = (pose, float(t.score), share)
-    return None if chosen is None else (*chosen, own)
+    return chosen
 
 
 def passed_over(quality: CalibrationQuality, passed_score: float, score: float, passed_share: float,

@@ -138,19 +138,22 @@ def test_a_second_opinion_passes_over_a_best_judged_pose_beside_the_tool(dark_ca
     wrong = beside(dark_case, (8.0, 8.0, 0.0))  # its outlines find little change of colour (above)
     x_wrong, x_true = correction_of(problem, wrong), correction_of(problem, T_true)
     trace = [judged(problem, wrong, 0.97), judged(problem, T_true, 0.95)]
-    found = second_opinion(problem, x_wrong, trace, 0.05, 0.10)
-    assert found is not None
-    pose, score, share, own = found
-    assert np.allclose(pose, x_true) and score == 0.95 and share >= max(OK_COLOUR, own + 0.10)
-    # Beyond the margin the judge's preference stands.
-    assert second_opinion(problem, x_wrong, [trace[0], judged(problem, T_true, 0.90)], 0.05, 0.10) is None
-    # So it does where the other pose's outlines change colour less than T*'s, or not clearly more.
-    assert second_opinion(problem, x_true, [judged(problem, T_true, 0.97), trace[0]], 0.05, 0.10) is None
-    assert second_opinion(problem, x_wrong, trace, 0.05, share - own + 0.01) is None
-
     labels = problem.labels(wrong)
     quality = assess_problem(problem, labels, x_wrong, trace, CalibrationConfig())
     assert quality.verdict == "failed"
+    own = quality.checks["colour_both_sides"]
+    found = second_opinion(problem, x_wrong, own, trace, 0.05, 0.10)
+    assert found is not None
+    pose, score, share = found
+    assert np.allclose(pose, x_true) and score == 0.95 and share >= max(OK_COLOUR, own + 0.10)
+    # Beyond the margin the judge's preference stands.
+    assert second_opinion(problem, x_wrong, own, [trace[0], judged(problem, T_true, 0.90)], 0.05, 0.10) is None
+    # So it does where the other pose's outlines change colour less than T*'s, or not clearly more.
+    truth = assess_problem(problem, problem.labels(T_true), x_true, trace, CalibrationConfig())
+    assert second_opinion(problem, x_true, truth.checks["colour_both_sides"],
+                          [judged(problem, T_true, 0.97), trace[0]], 0.05, 0.10) is None
+    assert second_opinion(problem, x_wrong, own, trace, 0.05, share - own + 0.01) is None
+
     x, score, _, chosen_labels, chosen = _second_opinion(
         problem, CalibrationConfig(), trace, x_wrong, 0.97, 0.9, labels, quality
     )
