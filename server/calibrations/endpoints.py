@@ -8,6 +8,7 @@ from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
+from ..stored_files import frame_png, stored_file
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import CalibrationNotFound, OverviewMissing
 from .models import Calibration
@@ -34,7 +35,7 @@ def get_calibrations(surgery: CurrentSurgery, session: SessionDep) -> Calibratio
 def get_trace(calibration: PathCalibration, storage: StorageDep) -> Response:
     if calibration.trace_key is None:
         raise CalibrationNotFound(f"surgery {calibration.surgery_id} has no calibration {calibration.id}")
-    return Response(storage.read_bytes(calibration.trace_key), media_type="application/json")
+    return stored_file(storage, calibration.trace_key, "application/json")
 
 
 @router.get(
@@ -44,12 +45,10 @@ def get_trace(calibration: PathCalibration, storage: StorageDep) -> Response:
     response_class=Response,
 )
 def get_label(calibration: PathCalibration, frame: int, storage: StorageDep) -> Response:
-    label = next((label for label in calibration.labels if label.frame_index == frame), None)
-    if label is None:
-        raise FrameNotFound(
-            f"calibration {calibration.id} drew no label for frame {frame}; its frames are {calibration.frames}"
-        )
-    return Response(storage.read_bytes(label.storage_key), media_type="image/png")
+    return frame_png(
+        storage, calibration.labels, frame,
+        missing=f"calibration {calibration.id} drew no label for frame {frame}; its frames are {calibration.frames}",
+    )
 
 
 @router.get(
@@ -64,4 +63,4 @@ def get_overview(calibration: PathCalibration, storage: StorageDep) -> Response:
             f"calibration {calibration.id} was saved before contact sheets were kept: run a calibrate job "
             f"(POST /v1/surgeries/{calibration.surgery_id}/jobs with kind 'calibrate') for one with its contact sheet"
         )
-    return Response(storage.read_bytes(calibration.overview_key), media_type="image/png")
+    return stored_file(storage, calibration.overview_key, "image/png")

@@ -13,6 +13,7 @@ from ssts_engine.frames import MAX_FRAME_COUNT
 
 from ..auth.deps import CurrentOrg
 from ..deps import RuntimeDep, SessionDep, StorageDep
+from ..stored_files import stored_file
 from ..streaming import STREAMED_UPLOAD_PROBLEMS, UploadBody, UploadTurn, upload_body_schema
 from ..surgeries.deps import CurrentSurgery, surgery_problems
 from . import service
@@ -123,7 +124,7 @@ def get_correction_mask(
     frame: FramePath, surgery: CurrentSurgery, session: SessionDep, storage: StorageDep
 ) -> Response:
     row = service.newest_of_frame(session, surgery.id, frame)
-    return Response(storage.read_bytes(row.labels_key), media_type="image/png")
+    return stored_file(storage, row.labels_key, "image/png")
 
 
 @router.delete(

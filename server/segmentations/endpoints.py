@@ -8,6 +8,7 @@ from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
+from ..stored_files import frame_png
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import SegmentationNotFound
 from .models import Segmentation
@@ -31,7 +32,6 @@ def list_segmentations(surgery: CurrentSurgery, session: SessionDep) -> Segmenta
     response_class=Response,
 )
 def get_mask(segmentation: PathSegmentation, frame: int, storage: StorageDep) -> Response:
-    mask = next((m for m in segmentation.masks if m.frame_index == frame), None)
-    if mask is None:
-        raise FrameNotFound(f"segmentation {segmentation.id} has no mask for frame {frame}")
-    return Response(storage.read_bytes(mask.storage_key), media_type="image/png")
+    return frame_png(
+        storage, segmentation.masks, frame, missing=f"segmentation {segmentation.id} has no mask for frame {frame}"
+    )

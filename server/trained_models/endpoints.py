@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
+from ..stored_files import stored_file
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import ModelNotFound
 from .models import TrainedModel
@@ -35,8 +36,6 @@ def get_model(model: PathModel) -> ModelOut:
     response_class=Response,
 )
 def download_checkpoint(model: PathModel, storage: StorageDep) -> Response:
-    return Response(
-        storage.read_bytes(model.checkpoint_key),
-        media_type="application/octet-stream",
-        headers={"Content-Disposition": f'attachment; filename="model-v{model.version}.ckpt"'},
+    return stored_file(
+        storage, model.checkpoint_key, "application/octet-stream", download_name=f"model-v{model.version}.ckpt"
     )

@@ -100,6 +100,7 @@ def test_pipeline_end_to_end(
         assert models[0]["calibration_id"] == latest["id"] and models[0]["metrics"]["epochs_run"] == 1
         download = client.get(f"/v1/surgeries/{uploaded}/models/{result['model_id']}/checkpoint", headers=auth)
         assert download.status_code == 200 and len(download.content) == models[0]["checkpoint_bytes"]
+        assert download.headers["content-disposition"] == f'attachment; filename="model-v{models[0]["version"]}.ckpt"'
         assert checkpoint_from_bytes(download.content).calibration["calibration_id"] == latest["id"]
 
         segmentations = client.get(f"/v1/surgeries/{uploaded}/segmentations", headers=auth).json()["items"]
