@@ -10,18 +10,20 @@ from .conftest import run
 @pytest.mark.slow
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    # A shorter surgery than the default 300 frames and a shorter search: the same steps, less work.
-    done = run("demo", "--out", str(out), "--epochs", "1", "--frames", "100", "--iterations", "300")
+    # The shortest surgery the demo takes (the default is 300 frames) and a shorter search: the same
+    # steps, less work.
+    done = run("demo", "--out", str(out), "--epochs", "1", "--frames", "50", "--iterations", "300")
     assert done.returncode == 0, done.stderr
     assert (out / "calibration" / "calibration.json").is_file()
-    assert len(list((out / "calibration" / "labels").glob("*.png"))) == 19
+    # A label per calibration frame: the default 19, but the first 20% of 50 frames holds only 10.
+    assert len(list((out / "calibration" / "labels").glob("*.png"))) == 10
     assert (out / "model.ckpt").is_file()
-    assert len(list((out / "segmentation").glob("*.png"))) == 100
+    assert len(list((out / "segmentation").glob("*.png"))) == 50
     assert len(list((out / "overlays").glob("*.png"))) == 6
     report = (out / "report.html").read_text()
     assert "SSTS IoU vs truth" in report and 'src="overlays/' in report
     assert (out / "report.png").is_file()
-    assert "label IoU" in done.stderr and "frames 30+" in done.stderr
+    assert "label IoU" in done.stderr and "frames 15+" in done.stderr
 
 
 def test_demo_refuses_a_surgery_too_short_to_judge_and_a_search_of_nothing(tmp_path: Path) -> None:
