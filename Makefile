@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SRC := ssts_engine server clients
 
-.PHONY: setup setup-test demo engine-demo test lint typecheck contracts pytest bench
+.PHONY: setup setup-test demo engine-demo test lint typecheck contracts pytest coverage bench
 
 setup:
 	bash scripts/setup.sh
@@ -33,6 +33,13 @@ pytest: setup-test
 	$(VENV)/bin/pytest -q -n 2 --dist loadfile
 
 test: lint typecheck contracts pytest
+
+# The fast part of the suite under coverage, the processes it starts included: a line per module.
+coverage: setup-test
+	rm -f .coverage .coverage.*
+	$(VENV)/bin/coverage run -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(VENV)/bin/coverage combine -q
+	$(VENV)/bin/coverage report --sort=cover
 
 bench: setup
 	$(PY) bench/calibration.py

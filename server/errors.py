@@ -147,6 +147,54 @@ class InternalError(ProblemError):
     pass
 
 
+# The service's own limits and checks, which any route may answer.
+
+# How long a client refused for too many uploads at once is told to wait before it tries again.
+UPLOAD_RETRY_AFTER_S = 5
+
+
+class HostNotAllowed(BadRequest):
+    """The Host header names a host that is not in SSTS_ALLOWED_HOSTS."""
+
+    slug = "host-not-allowed"
+    title = "Host not allowed"
+
+
+class UploadTooLarge(PayloadTooLarge):
+    """The body is larger than the server's limit for this kind of upload."""
+
+    slug = "upload-too-large"
+    title = "Upload too large"
+
+
+class UploadEmpty(UnprocessableContent):
+    """The body (or its multipart `file` field) holds no bytes."""
+
+    slug = "upload-empty"
+    title = "Empty upload"
+
+
+class MultipartInvalid(BadRequest):
+    """A multipart/form-data body that cannot be parsed, or without exactly one `file` field."""
+
+    slug = "multipart-invalid"
+    title = "Invalid multipart body"
+
+
+class TooManyUploads(TooManyRequests):
+    """The token already has SSTS_MAX_UPLOADS_PER_TOKEN uploads streaming; `Retry-After` says when to retry."""
+
+    slug = "too-many-uploads"
+    title = "Too many uploads at once"
+    headers: ClassVar[dict[str, str]] = {"Retry-After": str(UPLOAD_RETRY_AFTER_S)}
+
+
+# What any streamed upload route may answer, besides its own problems (for its OpenAPI responses).
+STREAMED_UPLOAD_PROBLEMS: tuple[type[ProblemError], ...] = (
+    UploadTooLarge, UploadEmpty, MultipartInvalid, RequestBodyTimeout, TooManyUploads,
+)
+
+
 def problem_body(status: int, slug: str, title: str, detail: str, **extensions: Any) -> dict[str, Any]:
     return {"type": TYPE_PREFIX + slug, "title": title, "status": status, "detail": detail, **extensions}
 

@@ -13,16 +13,9 @@ from collections.abc import Collection, Sequence
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .errors import BadRequest, problem_response
+from .errors import HostNotAllowed, problem_response
 
 _TRUSTED = "ssts.trusted_host"
-
-
-class HostNotAllowed(BadRequest):
-    """The Host header names a host that is not in SSTS_ALLOWED_HOSTS."""
-
-    slug = "host-not-allowed"
-    title = "Host not allowed"
 
 
 class AllowedHosts:

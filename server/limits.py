@@ -36,17 +36,14 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import ClassVar
 
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from .errors import TooManyRequests, problem_response, too_large
+from .errors import UPLOAD_RETRY_AFTER_S, TooManyUploads, problem_response, too_large
 
 UNQUEUED_PATHS = frozenset({"/healthz", "/readyz"})
-# How long a client refused for too many uploads at once is told to wait before it tries again.
-UPLOAD_RETRY_AFTER_S = 5
 
 
 def may_have_body(scope: Scope) -> bool:
@@ -204,14 +201,6 @@ def _too_slow(what: str) -> HTTPException:
     return HTTPException(
         408, f"{what}; send the body without pauses (SSTS_BODY_IDLE_TIMEOUT_S, SSTS_BODY_MIN_RATE_BYTES_S)"
     )
-
-
-class TooManyUploads(TooManyRequests):
-    """The token already has SSTS_MAX_UPLOADS_PER_TOKEN uploads streaming; `Retry-After` says when to retry."""
-
-    slug = "too-many-uploads"
-    title = "Too many uploads at once"
-    headers: ClassVar[dict[str, str]] = {"Retry-After": str(UPLOAD_RETRY_AFTER_S)}
 
 
 class UploadTurns:

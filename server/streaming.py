@@ -22,8 +22,8 @@ from starlette.requests import Request
 
 from .auth.deps import BearerToken
 from .auth.service import hash_token
-from .errors import BadRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, UnprocessableContent
-from .limits import TooManyUploads, UploadTurns
+from .errors import MultipartInvalid, UploadEmpty, UploadTooLarge
+from .limits import UploadTurns
 from .storage import StagedObject, Storage
 
 if TYPE_CHECKING:
@@ -62,33 +62,6 @@ def upload_body_schema(what: str) -> dict[str, Any]:
             },
         }
     }
-
-
-class UploadTooLarge(PayloadTooLarge):
-    """The body is larger than the server's limit for this kind of upload."""
-
-    slug = "upload-too-large"
-    title = "Upload too large"
-
-
-class UploadEmpty(UnprocessableContent):
-    """The body (or its multipart `file` field) holds no bytes."""
-
-    slug = "upload-empty"
-    title = "Empty upload"
-
-
-class MultipartInvalid(BadRequest):
-    """A multipart/form-data body that cannot be parsed, or without exactly one `file` field."""
-
-    slug = "multipart-invalid"
-    title = "Invalid multipart body"
-
-
-# What any streamed upload route may answer, besides its own problems (for its OpenAPI responses).
-STREAMED_UPLOAD_PROBLEMS: tuple[type[ProblemError], ...] = (
-    UploadTooLarge, UploadEmpty, MultipartInvalid, RequestBodyTimeout, TooManyUploads,
-)
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 from typing import ClassVar
 
-from ..errors import Forbidden, NotFound, Unauthorized
+from ..errors import Forbidden, NotFound, TooManyRequests, Unauthorized
 
 # The challenge of the Label Studio ML backend routes: Label Studio sends HTTP Basic credentials.
 BASIC_CHALLENGE = 'Basic realm="ssts-labelstudio", charset="UTF-8"'
@@ -56,3 +56,10 @@ class TokenNotFound(NotFound):
 class OrganisationNotFound(NotFound):
     slug = "organisation-not-found"
     title = "No such organisation"
+
+
+class TooManyAuthFailures(TooManyRequests):
+    """Too many requests from this address failed their token check; `Retry-After` says when to retry."""
+
+    slug = "too-many-auth-failures"
+    title = "Too many failed authentications"

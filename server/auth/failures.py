@@ -23,7 +23,8 @@ from collections.abc import Callable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from ..errors import TooManyRequests, problem_response
+from ..errors import problem_response
+from .errors import TooManyAuthFailures
 
 # Addresses remembered at most; the least recently failing are forgotten first.
 MAX_ADDRESSES = 100_000
@@ -31,13 +32,6 @@ MAX_ADDRESSES = 100_000
 
 def _has_credentials(scope: Scope) -> bool:
     return any(name == b"authorization" for name, _ in scope["headers"])
-
-
-class TooManyAuthFailures(TooManyRequests):
-    """Too many requests from this address failed their token check; `Retry-After` says when to retry."""
-
-    slug = "too-many-auth-failures"
-    title = "Too many failed authentications"
 
 
 class AuthFailures:

@@ -13,8 +13,9 @@ from ssts_engine.frames import MAX_FRAME_COUNT
 
 from ..auth.deps import CurrentOrg
 from ..deps import RuntimeDep, SessionDep, StorageDep
+from ..errors import STREAMED_UPLOAD_PROBLEMS
 from ..stored_files import stored_file
-from ..streaming import STREAMED_UPLOAD_PROBLEMS, UploadBody, UploadTurn, upload_body_schema
+from ..streaming import UploadBody, UploadTurn, upload_body_schema
 from ..surgeries.deps import CurrentSurgery, surgery_problems
 from . import service
 from .errors import (

@@ -8,8 +8,9 @@ from sqlalchemy import text
 from starlette.concurrency import run_in_threadpool
 
 from ..deps import RuntimeDep
-from ..errors import ServiceUnavailable, problem_responses
+from ..errors import problem_responses
 from ..runtime import Runtime
+from .errors import NotReady
 
 router = APIRouter(tags=["health"])
 
@@ -21,13 +22,6 @@ class Health(BaseModel):
 class Readiness(BaseModel):
     status: str
     checks: dict[str, str]
-
-
-class NotReady(ServiceUnavailable):
-    """A dependency of the server (database, storage, queue) does not answer; `checks` says which."""
-
-    slug = "not-ready"
-    title = "Not ready"
 
 
 @router.get("/healthz", summary="Liveness: the process answers")

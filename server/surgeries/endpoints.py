@@ -20,6 +20,7 @@ from ..auth.models import Organisation
 from ..client_text import json_path, unstorable_text
 from ..deps import MAX_OFFSET, RuntimeDep, SessionDep, StorageDep
 from ..errors import (
+    STREAMED_UPLOAD_PROBLEMS,
     InvalidRequest,
     PayloadTooLarge,
     ProblemError,
@@ -27,7 +28,7 @@ from ..errors import (
     body_error_detail,
     problem_responses,
 )
-from ..streaming import STREAMED_UPLOAD_PROBLEMS, UploadBody, UploadTurn, stage, upload_body_schema
+from ..streaming import UploadBody, UploadTurn, stage, upload_body_schema
 from . import service
 from .errors import JOINT_LOG_PROBLEMS, VIDEO_PROBLEMS, SurgeryDescriptionInvalid, SurgeryNotFound, UploadNotFound
 from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, SurgerySettings, VideoUpload

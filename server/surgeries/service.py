@@ -32,9 +32,9 @@ from ssts_engine.surgery import parse_surgery, surgery_from_dict
 from ..auth.models import Organisation
 from ..db import references
 from ..db.engine import on_rollback
-from ..errors import InvalidRequest
+from ..errors import InvalidRequest, UploadTooLarge
 from ..storage import StagedObject, Storage, StoredObject
-from ..streaming import UploadMeta, UploadTooLarge
+from ..streaming import UploadMeta
 from . import models
 from .errors import (
     FrameArchiveInvalid,
