@@ -5,10 +5,15 @@ its module fixtures are built once. Session fixtures are built once per worker t
 them; the folders below share costly ones across their files (a live server with a pipeline
 run and a real Label Studio; a calibrated surgery for the CLI; generated calibration cases),
 so each goes whole to one worker too, and those fixtures are built once per run.
+
+Under xdist every worker, and every process a test starts, gets its share of the cores for
+torch's, OpenCV's and the BLAS's thread pools: two workers each spinning up a pool as wide as
+the machine would fight over the same cores (OpenMP's threads busy-wait between regions).
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import pytest
@@ -34,6 +39,20 @@ class _FolderOrFileScheduling(LoadFileScheduling):
 
     def _split_scope(self, nodeid: str) -> str:
         return work_unit(nodeid)
+
+
+THREAD_POOL_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """An xdist worker's thread pools: the cores shared out between the workers (before torch,
+    OpenCV or numpy is imported, which read these once)."""
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput is None:
+        return
+    share = max(1, (os.cpu_count() or 1) // int(workerinput["workercount"]))
+    for name in THREAD_POOL_VARIABLES:
+        os.environ.setdefault(name, str(share))
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's own, which would pick the plain loadfile
