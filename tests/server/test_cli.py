@@ -192,6 +192,12 @@ def test_serve_runs_the_api(tmp_path: Path) -> None:
     assert any(re.fullmatch(stamp + r"ssts\.jobs: in-process worker started .*", line) for line in lines), lines
 
 
+def test_python_m_server_is_the_ssts_command() -> None:
+    done = subprocess.run([sys.executable, "-m", "server", "--help"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert all(command in done.stdout for command in ("serve", "worker", "token", "calibrate", "segment")), done.stdout
+
+
 def test_the_command_loads_without_torch() -> None:
     """`ssts serve`, `ssts token` and `ssts migrate` start without torch (two seconds); a worker
     imports it with the first job that trains or segments."""
