@@ -9,6 +9,10 @@
   bodies are smaller than the defaults'), timed from the first
   upload byte to the pre-annotations; meanwhile `/healthz` is polled every 50 ms and its
   latency reported per phase (idle first).
+- burst: `--burst` requests (200) sent at once, each on a connection of its own, every one
+  token-checked and reading or writing the path's surgery (its list, itself, its calibration, a
+  change of its settings): far more than the database pool has connections and the thread pool
+  has threads. Prints their statuses (and timeouts) and the time until the last was answered.
 - export: the pipeline's 300-frame segmentation downloaded in each format by 50 concurrent
   clients (a bare HTTP/1.1 client, kept-alive connections); latency p50 and p99 per format
   (after one untimed request on every connection, the first one's time printed as the cold
@@ -27,6 +31,7 @@
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
     .venv/bin/python bench/service.py --parts export --quick        # about 3 minutes on 2 cores
+    .venv/bin/python bench/service.py --parts burst                 # seconds
     .venv/bin/python bench/service.py --parts pipeline,export --workers 2   # `ssts serve --workers 2`
 """
 
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import collections
 import contextlib
 import itertools
 import json
@@ -75,6 +81,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int,
                    help="runs of each export load and of its floor, alternating, and their median "
                    "(default 3, --quick 1)")
+    p.add_argument("--burst", type=int, default=200, help="requests sent at once by --parts burst")
     p.add_argument("--workers", type=int, default=1, help="API processes: `ssts serve --workers N` (the floor's too)")
     p.add_argument("--quick", action="store_true",
                    help="the pipeline with its smallest params (one search iteration, one epoch; still 300 frames "
@@ -98,6 +105,8 @@ def main() -> None:
                 repeat_video(files.video, long, int(args.video_gb * 1e9))
                 bench_upload(http, pid, description, long)
                 long.unlink()
+            if "burst" in parts:
+                bench_burst(http, base, token, description, args.burst)
             surgery_id = None
             if "pipeline" in parts or "export" in parts:
                 surgery_id = bench_pipeline(http, base, description, files.video, files.joints, args.quick)
@@ -240,6 +249,37 @@ def bench_upload(http: httpx.Client, pid: int, description: dict[str, Any], vide
           f"({size / MB / (answered - started):.0f} MB/s, the server's check of the video included)")
     print(f"upload: server memory {before / 1024:.0f} MiB before, peak {peak / 1024:.0f} MiB: "
           f"grew {(peak - before) / 1024:.0f} MiB")
+    http.delete(f"/v1/surgeries/{surgery_id}").raise_for_status()
+
+
+def bench_burst(http: httpx.Client, base: str, token: str, description: dict[str, Any], count: int) -> None:
+    surgery_id = http.post("/v1/surgeries", json=description).raise_for_status().json()["id"]
+    mix: list[tuple[str, str, dict[str, Any] | None]] = [
+        ("GET", "/v1/surgeries", None),
+        ("GET", f"/v1/surgeries/{surgery_id}", None),
+        ("GET", f"/v1/surgeries/{surgery_id}/calibration", None),
+        ("PATCH", f"/v1/surgeries/{surgery_id}", {"auto_retrain_after": 5}),
+    ]
+
+    async def burst() -> tuple[list[str], float]:
+        limits = httpx.Limits(max_connections=count, max_keepalive_connections=0)
+        headers = {"Authorization": f"Bearer {token}"}
+        async with httpx.AsyncClient(base_url=base, headers=headers, timeout=120, limits=limits) as client:
+
+            async def one(i: int) -> str:
+                method, path, body = mix[i % len(mix)]
+                try:
+                    return str((await client.request(method, path, json=body)).status_code)
+                except httpx.TimeoutException:
+                    return "timed out after 120 s"
+
+            started = time.perf_counter()
+            outcomes = await asyncio.gather(*(one(i) for i in range(count)))
+            return list(outcomes), time.perf_counter() - started
+
+    outcomes, took = asyncio.run(burst())
+    counted = ", ".join(f"{n} x {outcome}" for outcome, n in collections.Counter(outcomes).most_common())
+    print(f"burst: {count} token-checked requests at once: {counted}; the last answered after {took:.2f} s")
     http.delete(f"/v1/surgeries/{surgery_id}").raise_for_status()
 
 

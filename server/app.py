@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-import anyio.to_thread
 from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from starlette.concurrency import run_in_threadpool
@@ -19,11 +18,12 @@ from .corrections.endpoints import router as corrections_router
 from .corrections.endpoints import uploads_router as corrections_uploads_router
 from .errors import Problem, install_handlers
 from .exports.endpoints import router as exports_router
+from .health.endpoints import HEALTH_PATHS
 from .health.endpoints import router as health_router
 from .hosts import AllowedHosts
 from .jobs.endpoints import router as jobs_router
 from .labelstudio.endpoints import router as labelstudio_router
-from .limits import UNQUEUED_PATHS, ConcurrencyLimit, RequestBodyLimits, UploadTurns
+from .limits import RequestBodyLimits, UploadTurns
 from .runtime import Runtime
 from .security import SecurityHeaders
 from .segmentations.endpoints import router as segmentations_router
@@ -51,9 +51,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        # Every request in flight can get a thread at each of its hops (server/limits.py).
-        limiter = anyio.to_thread.current_default_thread_limiter()
-        limiter.total_tokens = max(limiter.total_tokens, settings.max_concurrent_requests + 8)
         if settings.migrate_on_startup:
             await run_in_threadpool(runtime.migrate)
         worker = None
@@ -83,13 +80,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.upload_turns = UploadTurns(settings.max_uploads_per_token)
     install_handlers(app)
     install_docs(app)
-    app.add_middleware(ConcurrencyLimit, max_requests=settings.max_concurrent_requests)
     app.add_middleware(AuthFailureLimit, failures=AuthFailures(settings.auth_failures_max,
                                                                  settings.auth_failures_window_s))
     app.add_middleware(RequestBodyLimits, idle_s=settings.body_idle_timeout_s,
                        min_rate=settings.body_min_rate_bytes_s, window_s=settings.body_rate_window_s)
     # Orchestrators probe the health checks by the pod's address: those answer any Host.
-    app.add_middleware(AllowedHosts, allowed_hosts=settings.trusted_hosts, exempt_paths=UNQUEUED_PATHS)
+    app.add_middleware(AllowedHosts, allowed_hosts=settings.trusted_hosts, exempt_paths=HEALTH_PATHS)
     app.add_middleware(SecurityHeaders)
     if settings.cors_origins:
         # Outermost, so that every answer carries it, errors included:

@@ -100,12 +100,16 @@ class Settings(BaseSettings):
     upload_chunk_bytes: int = Field(
         default=1 * MiB, gt=0, description="Uploads are written to storage in pieces of this size."
     )
-    max_concurrent_requests: int = Field(
-        default=8, ge=1, le=1024,
+    db_pool_size: int = Field(
+        default=10, ge=1, le=1024,
         description=(
-            "Requests handled at once by one API process (the rest queue); also its database pool's size. "
-            "Health checks skip the queue."
+            "Database connections one process keeps open, and as many more again under load. A request holds "
+            "one only while a thread runs its work (server/routing.py); beyond them a request waits for one."
         ),
+    )
+    db_pool_timeout_s: float = Field(
+        default=30, gt=0, le=600,
+        description="How long a request waits for a database connection before it is answered 503, database-busy.",
     )
     max_body_bytes: int = Field(
         default=4 * MiB, gt=0,

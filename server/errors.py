@@ -14,6 +14,7 @@ import logging
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
+import sqlalchemy.exc
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -147,6 +148,18 @@ class InternalError(ProblemError):
     pass
 
 
+# How long a client answered database-busy is told to wait before it tries again.
+DATABASE_BUSY_RETRY_AFTER_S = 2
+
+
+class DatabaseBusy(ServiceUnavailable):
+    """Every database connection of this process stayed taken for SSTS_DB_POOL_TIMEOUT_S."""
+
+    slug = "database-busy"
+    title = "Database busy"
+    headers: ClassVar[dict[str, str]] = {"Retry-After": str(DATABASE_BUSY_RETRY_AFTER_S)}
+
+
 # The service's own limits and checks, which any route may answer.
 
 # How long a client refused for too many uploads at once is told to wait before it tries again.
@@ -278,6 +291,13 @@ def install_handlers(app: FastAPI) -> None:
         response.headers.update(headers)
         return response
 
+    async def on_pool_timeout(request: Request, exc: Exception) -> JSONResponse:
+        log.warning("no database connection for %s %s: %s", request.method, request.url.path, exc)
+        return problem_response(DatabaseBusy(
+            f"every database connection of this server stayed in use while this request waited; retry after "
+            f"{DATABASE_BUSY_RETRY_AFTER_S} s, or raise SSTS_DB_POOL_SIZE (or add API processes) for this load"
+        ))
+
     async def on_unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         response = problem_response(
@@ -293,6 +313,7 @@ def install_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ProblemError, on_problem)
     app.add_exception_handler(RequestValidationError, on_validation)
     app.add_exception_handler(StarletteHTTPException, on_http)
+    app.add_exception_handler(sqlalchemy.exc.TimeoutError, on_pool_timeout)
     app.add_exception_handler(Exception, on_unexpected)
 
 

@@ -1,25 +1,4 @@
-"""Limits that keep one client from starving the others: request slots, body pace, uploads per token.
-
-Request slots. At most `max_requests` requests are handled at once; the rest wait their turn,
-holding nothing. Why: a request holds its database connection from its first query (the token
-check) to its commit, across several hops through the thread pool. With more requests in
-flight than the pool has connections, requests holding connections can wait for threads while
-the threads wait for connections, until the pool's timeout fails them. Queueing requests
-before they start keeps every in-flight request within the pool (`pool_size` = `max_requests`)
-and the thread pool (larger), so none waits on the other; under load the queue is where time
-goes. The health checks skip the queue: they touch no database (`/healthz`) or their own
-connection (`/readyz`), and must answer while the service is saturated.
-
-A slot is held while a request's answer is built, not while the client reads it: a request
-gives its slot back when it waits for its body from the client, takes one again when the body
-is in, and gives it back for good when its answer's last piece is handed to the server (an
-answer in one piece, such as a mask export, as soon as it is built). So a slow client's body
-holds no slot, nor do a few large downloads draining to busy clients; a streamed answer
-(frames.zip) holds its slot while its pieces are made. This relies on two rules every route
-keeps: no database connection is held while the body is read (FastAPI reads a route's JSON body
-before its dependencies run; a route that streams its body reads it after its transaction has
-ended, server/surgeries/endpoints.py), nor once the answer's last piece is handed over (a
-session commits before the response is sent: `SessionDep`'s scope).
+"""Limits that keep one client from starving the others: body pace, uploads per token.
 
 Body pace. A body that sends nothing for `idle_s`, or less than `min_rate` bytes a second over
 a window, is refused with 408 (`RequestBodyLimits`): the ASGI server itself never times out a
@@ -43,8 +22,6 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .errors import UPLOAD_RETRY_AFTER_S, TooManyUploads, problem_response, too_large
 
-UNQUEUED_PATHS = frozenset({"/healthz", "/readyz"})
-
 
 def may_have_body(scope: Scope) -> bool:
     """Whether the request announces a body (a non-zero Content-Length, or a chunked one)."""
@@ -54,68 +31,6 @@ def may_have_body(scope: Scope) -> bool:
         if name == b"transfer-encoding":
             return True
     return False
-
-
-class ConcurrencyLimit:
-    """At most `max_requests` requests building their answers at once; the others wait in the event loop."""
-
-    def __init__(self, app: ASGIApp, max_requests: int) -> None:
-        self.app = app
-        self.max_requests = max_requests
-        self._semaphore: asyncio.Semaphore | None = None  # made in the server's event loop
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["path"] in UNQUEUED_PATHS:
-            await self.app(scope, receive, send)
-            return
-        if self._semaphore is None:
-            self._semaphore = asyncio.Semaphore(self.max_requests)
-        turn = _Turn(self._semaphore, receive, send, body_done=not may_have_body(scope))
-        await turn.take()
-        try:
-            await self.app(scope, turn.receive, turn.send)
-        finally:
-            turn.give_back()
-
-
-class _Turn:
-    """A request's slot, given back while the request waits for its body and taken again when it
-    is in; given back for good when the answer's last piece is sent."""
-
-    def __init__(self, slots: asyncio.Semaphore, receive: Receive, send: Send, *, body_done: bool) -> None:
-        self.slots = slots
-        self._receive = receive
-        self._send = send
-        self.held = False
-        self.body_done = body_done
-        self.answered = False
-
-    async def take(self) -> None:
-        if not self.held and not self.answered:
-            await self.slots.acquire()
-            self.held = True
-
-    def give_back(self) -> None:
-        if self.held:
-            self.held = False
-            self.slots.release()
-
-    async def receive(self) -> Message:
-        if self.body_done or self.answered:
-            return await self._receive()
-        self.give_back()
-        message = await self._receive()
-        if message["type"] != "http.request" or not message.get("more_body", False):
-            self.body_done = True
-            if message["type"] == "http.request":
-                await self.take()
-        return message
-
-    async def send(self, message: Message) -> None:
-        if message["type"] == "http.response.body" and not message.get("more_body", False):
-            self.answered = True
-            self.give_back()  # before the server writes it: a slow reader holds no slot
-        await self._send(message)
 
 
 class RequestBodyLimits:

@@ -41,8 +41,10 @@ class Runtime:
     def from_settings(cls, settings: Settings) -> Runtime:
         if settings.database_url.startswith("sqlite:///"):
             private_folder(settings.data_dir)
-        # One connection per request in flight (server/limits.py), and some for the workers' threads.
-        engine = make_engine(settings.database_url, pool_size=settings.max_concurrent_requests, max_overflow=8)
+        engine = make_engine(
+            settings.database_url, pool_size=settings.db_pool_size, max_overflow=settings.db_pool_size,
+            pool_timeout=settings.db_pool_timeout_s,
+        )
         queue = JobQueue(settings)
         storage = LocalStorage(settings.storage_dir)
         storage.sweep_staging()

@@ -10,7 +10,9 @@ from typing import Annotated
 
 from fastapi import Depends, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBasic, HTTPBearer
+from sqlalchemy.orm import Session
 
+from ..db.engine import commit
 from ..deps import RuntimeDep, SessionDep
 from .errors import BasicTokenInvalid, BasicTokenMissing, TokenInvalid, TokenMissing
 from .links import canonical_resource, invalid_link
@@ -26,7 +28,7 @@ def current_organisation(
 ) -> Organisation:
     if credentials is None or not credentials.credentials:
         raise TokenMissing("send the header `Authorization: Bearer <token>`; create a token with `ssts token create`")
-    return authenticate(session, credentials.credentials)
+    return _read(session, authenticate(session, credentials.credentials))
 
 
 CurrentOrg = Annotated[Organisation, Depends(current_organisation)]
@@ -57,7 +59,7 @@ def frame_reader(
 ) -> Organisation:
     """The organisation of the bearer token or, without one, of a valid signed link to this very URL."""
     if credentials is not None and credentials.credentials:
-        return authenticate(session, credentials.credentials)
+        return _read(session, authenticate(session, credentials.credentials))
     if expires is None and signature is None:
         raise TokenMissing(
             "send the header `Authorization: Bearer <token>` (create a token with `ssts token create`), "
@@ -73,11 +75,17 @@ def frame_reader(
     # The route's own path, not the URL's: the same under a proxy's root path.
     path = request.scope["route"].path_format.format(**request.path_params)
     resource = canonical_resource(path, request.query_params.multi_items())
-    return authenticate_link(session, runtime.link_signer(), surgery_id, resource, expires, signature)
+    return _read(session, authenticate_link(session, runtime.link_signer(), surgery_id, resource, expires, signature))
 
 
 # A frame or mask route: a bearer token, or a signed link (`?expires=...&signature=...`).
 FrameReader = Annotated[Organisation, Depends(frame_reader)]
+
+
+def _read(session: Session, organisation: Organisation) -> Organisation:
+    """The organisation, its read transaction ended: no connection is held into the next hop (server/routing.py)."""
+    commit(session)
+    return organisation
 
 
 class _LabelStudioAuth(HTTPBasic):
@@ -119,7 +127,7 @@ def labelstudio_organisation(
             "connection's Basic Authentication (any user name, the token from `ssts token create` as password)"
         )
     try:
-        return authenticate(session, token)
+        return _read(session, authenticate(session, token))
     except TokenInvalid as exc:
         raise BasicTokenInvalid(exc.detail) from exc
 

@@ -8,6 +8,7 @@ from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
+from ..routing import CommittingRoute
 from ..stored_files import frame_png, stored_file
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import CalibrationNotFound, OverviewMissing
@@ -15,7 +16,7 @@ from .models import Calibration
 from .repository import CalibrationRepository
 from .schemas import CalibrationList, CalibrationOut
 
-router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["results"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}", tags=["results"])
 
 PathCalibration = Annotated[Calibration, path_result(CalibrationRepository, "calibration_id")]
 

@@ -14,6 +14,7 @@ from ssts_engine.frames import MAX_FRAME_COUNT
 from ..auth.deps import CurrentOrg
 from ..deps import RuntimeDep, SessionDep, StorageDep
 from ..errors import STREAMED_UPLOAD_PROBLEMS
+from ..routing import CommittingRoute, read_in_one_hop
 from ..stored_files import stored_file
 from ..streaming import UploadBody, UploadTurn, upload_body_schema
 from ..surgeries.deps import CurrentSurgery, surgery_problems
@@ -29,9 +30,9 @@ from .errors import (
 from .formats import FORMATS
 from .schemas import CorrectionList, CorrectionOut, CorrectionsStored, SuggestedFrames, suggestion_out
 
-router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["corrections"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}", tags=["corrections"])
 # The PUT reads its own body with its own limit (SSTS_MAX_CORRECTIONS_BYTES), as uploads do.
-uploads_router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["corrections"])
+uploads_router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}", tags=["corrections"])
 
 FormatQuery = Annotated[
     str,
@@ -84,8 +85,7 @@ async def put_corrections_route(
     source: SourceQuery = None,
 ) -> CorrectionsStored:
     mapping = service.labels_mapping(labels)
-    await run_in_threadpool(service.current, session, org, surgery_id)  # an unknown surgery before the body
-    await run_in_threadpool(session.rollback)
+    await read_in_one_hop(session, service.current, org, surgery_id)  # an unknown surgery before the body
     settings = runtime.settings
     body = UploadBody(
         request, limit=settings.max_corrections_bytes, chunk_bytes=settings.upload_chunk_bytes, what="corrections"

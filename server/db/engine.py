@@ -65,20 +65,28 @@ def on_rollback(session: Session, action: Callable[[], None]) -> None:
 def transaction(factory: SessionFactory) -> Iterator[Session]:
     """A session whose work is committed at the end of the block, or rolled back on an error.
 
-    Services only flush; this is where requests (through `SessionDep`), commands and tasks
-    commit. Actions registered with `on_commit` / `on_rollback` run afterwards.
+    Services only flush; this is where commands and tasks commit, and requests through
+    `SessionDep` (whose routes may `commit` earlier, server/routing.py). Actions registered with
+    `on_commit` / `on_rollback` run afterwards.
     """
     with factory() as session:
         try:
             yield session
-            session.commit()
+            commit(session)
         except BaseException:
             session.rollback()
             session.info.pop("on_commit", None)
             _run(session.info.pop("on_rollback", []))
             raise
-        session.info.pop("on_rollback", None)
-        _run(session.info.pop("on_commit", []))
+
+
+def commit(session: Session) -> None:
+    """Commit the session's transaction, then run its `on_commit` actions. Its connection goes back
+    to the pool; the session stays usable: its objects stay loaded, and a later query begins a new
+    transaction. With nothing begun it does nothing."""
+    session.commit()
+    session.info.pop("on_rollback", None)
+    _run(session.info.pop("on_commit", []))
 
 
 def _run(actions: list[Callable[[], None]]) -> None:

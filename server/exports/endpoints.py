@@ -19,6 +19,7 @@ from ..auth.links import SignedLinks
 from ..deps import RuntimeDep, SessionDep, StorageDep, public_base_url
 from ..errors import InvalidRequest, ProblemError, problem_responses
 from ..jobs.errors import FrameNotFound
+from ..routing import CommittingRoute
 from ..runtime import Runtime
 from ..segmentations.errors import SegmentationNotFound
 from ..surgeries.errors import SurgeryNotFound
@@ -38,7 +39,7 @@ from .labels import index_width
 from .links import frame_links, video_frame
 from .schemas import FrameLinks
 
-router = APIRouter(prefix="/v1/surgeries/{surgery_id}", tags=["exports"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}", tags=["exports"])
 
 SegmentationQuery = Annotated[
     uuid.UUID | None, Query(description="A segmentation of the surgery; the newest when absent.")

@@ -9,10 +9,14 @@ from starlette.concurrency import run_in_threadpool
 
 from ..deps import RuntimeDep
 from ..errors import problem_responses
+from ..routing import CommittingRoute
 from ..runtime import Runtime
 from .errors import NotReady
 
-router = APIRouter(tags=["health"])
+router = APIRouter(route_class=CommittingRoute, tags=["health"])
+
+# Orchestrators probe these by the pod's address, without a token (server/app.py).
+HEALTH_PATHS = frozenset({"/healthz", "/readyz"})
 
 
 class Health(BaseModel):

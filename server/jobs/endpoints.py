@@ -12,13 +12,14 @@ from ..auth.errors import TokenInvalid, TokenMissing
 from ..calibrations.errors import CalibrationNotFound
 from ..deps import MAX_OFFSET, RuntimeDep, SessionDep
 from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
+from ..routing import CommittingRoute
 from ..surgeries.errors import SurgeryNotFound
 from ..trained_models.errors import ModelNotFound
 from . import service
 from .errors import JobAlreadyFinished, JobInputMissing, JobNotFound, JobParamsInvalid
 from .schemas import JobCreate, JobOut, JobPage
 
-router = APIRouter(tags=["jobs"])
+router = APIRouter(route_class=CommittingRoute, tags=["jobs"])
 
 
 def _errors(*errors: type[ProblemError]) -> dict[int | str, dict[str, Any]]:

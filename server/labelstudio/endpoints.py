@@ -21,13 +21,14 @@ from ..auth.errors import BasicTokenInvalid, BasicTokenMissing
 from ..corrections.errors import FORMAT_PROBLEMS
 from ..deps import RuntimeDep, SessionDep, SettingsDep, StorageDep
 from ..errors import InvalidRequest, PayloadTooLarge, ProblemError, RequestBodyTimeout, problem_responses
+from ..routing import CommittingRoute
 from ..surgeries.errors import SurgeryNotFound
 from . import service
 from . import webhook as labelstudio_webhook
 from .errors import ExtraParamsInvalid, TooManyTasks, WebhookPayloadMissing
 from .schemas import HealthResponse, PredictRequest, PredictResponse, SetupRequest, SetupResponse
 
-router = APIRouter(prefix="/labelstudio", tags=["labelstudio"])
+router = APIRouter(route_class=CommittingRoute, prefix="/labelstudio", tags=["labelstudio"])
 log = logging.getLogger("ssts.server.labelstudio")
 
 _ERRORS = problem_responses(BasicTokenMissing, BasicTokenInvalid, InvalidRequest)

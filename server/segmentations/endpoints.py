@@ -8,6 +8,7 @@ from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
 from ..jobs.errors import FrameNotFound
+from ..routing import CommittingRoute
 from ..stored_files import frame_png
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import SegmentationNotFound
@@ -15,7 +16,7 @@ from .models import Segmentation
 from .repository import SegmentationRepository
 from .schemas import SegmentationList, SegmentationOut
 
-router = APIRouter(prefix="/v1/surgeries/{surgery_id}/segmentations", tags=["results"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}/segmentations", tags=["results"])
 
 PathSegmentation = Annotated[Segmentation, path_result(SegmentationRepository, "segmentation_id")]
 

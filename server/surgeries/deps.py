@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from ..auth.deps import CurrentOrg
 from ..auth.errors import TokenInvalid, TokenMissing
+from ..db.engine import commit
 from ..db.versioned import VersionedResults
 from ..deps import SessionDep
 from ..errors import InvalidRequest, ProblemError, problem_responses
@@ -22,7 +23,9 @@ from .service import get_surgery
 
 def current_surgery(surgery_id: uuid.UUID, org: CurrentOrg, session: SessionDep) -> Surgery:
     """The path's surgery, if it is the token's organisation's (`SurgeryNotFound` otherwise)."""
-    return get_surgery(session, org, surgery_id)
+    surgery = get_surgery(session, org, surgery_id)
+    commit(session)  # no connection held into the next hop (server/routing.py)
+    return surgery
 
 
 CurrentSurgery = Annotated[Surgery, Depends(current_surgery)]
@@ -32,7 +35,9 @@ def path_result(repository: Callable[[Session], VersionedResults[Any]], paramete
     surgery, its id in the path as `parameter`; the repository's not-found problem otherwise."""
 
     def result(surgery: CurrentSurgery, session: SessionDep, result_id: uuid.UUID) -> Any:
-        return repository(session).require(surgery.id, result_id)
+        found = repository(session).require(surgery.id, result_id)
+        commit(session)  # no connection held into the next hop (server/routing.py)
+        return found
 
     # The path parameter's name is this call's: an annotation object, not the postponed string,
     # which FastAPI would evaluate without this scope.

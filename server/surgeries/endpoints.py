@@ -28,15 +28,16 @@ from ..errors import (
     body_error_detail,
     problem_responses,
 )
+from ..routing import CommittingRoute, read_in_one_hop
 from ..streaming import UploadBody, UploadTurn, stage, upload_body_schema
 from . import service
 from .errors import JOINT_LOG_PROBLEMS, VIDEO_PROBLEMS, SurgeryDescriptionInvalid, SurgeryNotFound, UploadNotFound
 from .schemas import JointLogUpload, SurgeryCreated, SurgeryOut, SurgeryPage, SurgerySettings, VideoUpload
 
-router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries", tags=["surgeries"])
 # The routes that stream a body into storage, which check their own limits as it streams
 # (server/streaming.py); the others have the framework's.
-uploads_router = APIRouter(prefix="/v1/surgeries", tags=["surgeries"])
+uploads_router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries", tags=["surgeries"])
 
 # A description is a few kB; its limit keeps a runaway body out of memory.
 DESCRIPTION_MAX_BYTES = 1024 * 1024
@@ -278,6 +279,4 @@ async def _before_streaming(session: Session, org: Organisation, surgery_id: uui
     """Refuse an unknown surgery before reading a byte of the body, then end the read transaction:
     no connection should sit idle in a transaction while a large body streams in. The camera
     is what a frame archive is checked against before it is decoded."""
-    camera = await run_in_threadpool(service.surgery_camera, session, org, surgery_id)
-    await run_in_threadpool(session.rollback)  # nothing was written
-    return camera
+    return await read_in_one_hop(session, service.surgery_camera, org, surgery_id)

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Response
 
 from ..deps import SessionDep, StorageDep
+from ..routing import CommittingRoute
 from ..stored_files import stored_file
 from ..surgeries.deps import CurrentSurgery, path_result, surgery_problems
 from .errors import ModelNotFound
@@ -14,7 +15,7 @@ from .models import TrainedModel
 from .repository import ModelRepository
 from .schemas import ModelList, ModelOut
 
-router = APIRouter(prefix="/v1/surgeries/{surgery_id}/models", tags=["results"])
+router = APIRouter(route_class=CommittingRoute, prefix="/v1/surgeries/{surgery_id}/models", tags=["results"])
 
 PathModel = Annotated[TrainedModel, path_result(ModelRepository, "model_id")]
 

@@ -1,4 +1,4 @@
-"""Slow clients against a real uvicorn server: bodies that trickle hold no request slot, are cut
+"""Slow clients against a real uvicorn server: bodies that trickle hold no database connection, are cut
 with 408 when too slow, and one token streams only a few uploads at once.
 
 The clients are raw sockets that send a few bytes at a time, as a slow link or a slowloris
@@ -35,7 +35,7 @@ segmented = export_fixtures.segmented
 
 Headers = dict[str, str]
 # Far longer than any of these requests takes here (milliseconds): a request that waits for a
-# slot held by a trickling body waits for as long as that body lasts.
+# connection held by a trickling body waits for as long as that body lasts.
 USUAL_S = 3.0
 # How long to wait for an answer the server owes at once (a refusal): a busy machine may take
 # seconds, and the wait ends as soon as it comes.
@@ -44,8 +44,9 @@ ANSWER_S = 30.0
 
 @pytest.fixture
 def live_app(settings: Settings, client: TestClient) -> FastAPI:
-    """The app with its default limits (8 request slots, 2 uploads per token), on the suite's database."""
-    return create_app(settings.model_copy(update={"migrate_on_startup": False}))
+    """The app with two database connections (SSTS_DB_POOL_SIZE=1) and its default limits (2 uploads per
+    token), on the suite's database."""
+    return create_app(settings.model_copy(update={"db_pool_size": 1, "migrate_on_startup": False}))
 
 
 @pytest.fixture
@@ -102,7 +103,7 @@ def test_trickling_bodies_do_not_hold_up_other_requests(
 ) -> None:
     trickles: list[Trickle] = []
     try:
-        for org in range(4):  # 8 uploads, two per token: as many as the request slots
+        for org in range(4):  # 8 uploads, two per token: four times the database connections
             token = make_token(f"slow-{org}")
             surgery = _new_surgery(client, {"Authorization": f"Bearer {token}"}, description)
             trickles += [_upload(live, token, surgery), _upload(live, token, surgery)]

@@ -120,9 +120,9 @@ def test_a_revoked_or_unknown_token_is_401(client: TestClient, runtime: Runtime,
 def test_a_download_not_read_yet_holds_up_no_other_request(
     settings: Settings, client: TestClient, auth: Headers, segmented: Segmented
 ) -> None:
-    """With one request slot (SSTS_MAX_CONCURRENT_REQUESTS=1): while a client has not read an
-    export's body, another request is answered."""
-    app = create_app(settings.model_copy(update={"max_concurrent_requests": 1, "migrate_on_startup": False}))
+    """With one database connection (SSTS_DB_POOL_SIZE=1): while a client has not read an export's
+    body, another request is answered."""
+    app = create_app(settings.model_copy(update={"db_pool_size": 1, "migrate_on_startup": False}))
     authorization = auth["Authorization"].encode()
 
     def request(path: str, query: str = "") -> dict[str, Any]:
