@@ -35,7 +35,8 @@ async def get_storage(runtime: RuntimeDep) -> Storage:
 
 
 def get_session(runtime: RuntimeDep) -> Iterator[Session]:
-    """A session committed when the route returns, rolled back when it raises."""
+    """A session committed when the route returns, rolled back when it raises. A sync route commits
+    it in its own thread first (server/routing.py); what is left, if anything, commits here."""
     with transaction(runtime.sessions) as session:
         yield session
 
