@@ -23,11 +23,12 @@
   access log on, as many processes), answering every request with a fixed body of that
   export's size from a bare ASGI app, none of our code. Each export's line gives its p50 and
   p99 beside the floor's and their ratio (target: p50 within 1.3 times the floor with one
-  process). With the latencies, the CPU time of a request: the server's (its process tree,
-  from /proc) and the load generator's own, which shares the cores (it runs on uvloop and
-  reads every answer into one reused buffer, the least a client can spend). Each load runs
-  `--repeats` times, alternating with its floor, and the median of its p50s and p99s is
-  printed.
+  process), and beside FastAPI's floor: the same body from a FastAPI app with one `async def`
+  route and nothing else, the least any FastAPI app pays. With the latencies, the CPU time of
+  a request: the server's (its process tree, from /proc) and the load generator's own, which
+  shares the cores (it runs on uvloop and reads every answer into one reused buffer, the
+  least a client can spend). Each load runs `--repeats` times, alternating with its floors,
+  and the median of its p50s and p99s is printed.
 
     .venv/bin/python bench/service.py [--parts upload,pipeline,export] [--video-gb 1.0]
     .venv/bin/python bench/service.py --parts export --quick        # about 3 minutes on 2 cores
@@ -495,38 +496,45 @@ def bench_export(
     """Each format both ways, each load followed by its floor (`floor_app`, a body of the same size)."""
     host, port = base.removeprefix("http://").split(":")
     table = []
-    with floor_server(workers) as (floor_port, floor_pid):
+    with floor_server(workers, "floor_app") as floor, floor_server(workers, "fastapi_floor_app") as framework:
         for fmt, accept in itertools.product(FORMATS, ("gzip, deflate", "identity")):
             request = (f"GET /v1/surgeries/{surgery_id}/masks?format={fmt} HTTP/1.1\r\nHost: {host}:{port}\r\n"
                        f"Authorization: Bearer {token}\r\nAccept-Encoding: {accept}\r\n\r\n").encode()
             ours: list[Load] = []
-            floor: list[Load] = []
+            floors: list[Load] = []
+            frameworks: list[Load] = []
             for _ in range(repeats):
                 ours.append(load(host, int(port), server_pid, request, clients, requests))
-                floor_request = f"GET /{ours[0].size} HTTP/1.1\r\nHost: 127.0.0.1:{floor_port}\r\n\r\n".encode()
-                floor.append(load("127.0.0.1", floor_port, floor_pid, floor_request, clients, requests))
+                for (floor_port, floor_pid), runs in ((floor, floors), (framework, frameworks)):
+                    fixed = f"GET /{ours[0].size} HTTP/1.1\r\nHost: 127.0.0.1:{floor_port}\r\n\r\n".encode()
+                    runs.append(load("127.0.0.1", floor_port, floor_pid, fixed, clients, requests))
             name = f"export {fmt} ({accept.split(',')[0]})"
             report(name, ours, clients, requests)
-            report(f"{name}, floor", floor, clients, requests)
-            (p50, p99), (floor_p50, floor_p99) = median_percentiles(ours), median_percentiles(floor)
+            report(f"{name}, floor", floors, clients, requests)
+            report(f"{name}, FastAPI's floor", frameworks, clients, requests)
+            (p50, p99), (floor_p50, floor_p99) = median_percentiles(ours), median_percentiles(floors)
+            framework_p50, _ = median_percentiles(frameworks)
             table.append(
                 f"| {fmt} | {accept.split(',')[0]} | {ours[0].size / 1e3:.0f} kB | {p50:.1f} | {floor_p50:.1f} | "
-                f"**{p50 / floor_p50:.2f}x** | {p99:.1f} | {floor_p99:.1f} | {p99 / floor_p99:.2f}x |")
+                f"**{p50 / floor_p50:.2f}x** | {p99:.1f} | {floor_p99:.1f} | {p99 / floor_p99:.2f}x | "
+                f"{framework_p50:.1f} | {framework_p50 / floor_p50:.2f}x |")
     print(f"\nexports beside the floor: {clients} clients x {requests} requests, {workers} API process(es), "
           f"median of {repeats} run(s); target: p50 within 1.3x the floor with one process")
-    print("| format | encoding | body | p50 ms | floor p50 ms | p50 ratio | p99 ms | floor p99 ms | p99 ratio |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| format | encoding | body | p50 ms | floor p50 ms | p50 ratio | p99 ms | floor p99 ms | p99 ratio "
+          "| FastAPI's floor p50 ms | its ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for line in table:
         print(line, flush=True)
 
 
 @contextlib.contextmanager
-def floor_server(workers: int) -> Iterator[tuple[int, int]]:
+def floor_server(workers: int, factory: str) -> Iterator[tuple[int, int]]:
     """uvicorn as `ssts serve` runs it (`workers` processes under its supervisor, its log format
-    with the access log, proxy headers) serving `floor_app`: (port, pid)."""
+    with the access log, proxy headers) serving the app of `factory`, a function of this
+    module: (port, pid)."""
     port = free_port()
     code = ("import uvicorn; from server.logs import LOG_CONFIG; "
-            f"uvicorn.run('service:floor_app', factory=True, app_dir={str(Path(__file__).parent)!r}, "
+            f"uvicorn.run('service:{factory}', factory=True, app_dir={str(Path(__file__).parent)!r}, "
             f"host='127.0.0.1', port={port}, workers={workers}, log_config=LOG_CONFIG, proxy_headers=True)")
     server = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -554,6 +562,23 @@ def floor_app() -> Any:
         head, body = bodies[path]
         await send({"type": "http.response.start", "status": 200, "headers": head})
         await send({"type": "http.response.body", "body": body})
+
+    return app
+
+
+def fastapi_floor_app() -> Any:
+    """The least a FastAPI app pays: one `async def` route, no middleware, no dependency, `GET
+    /N` answering N bytes (made once per N) as a plain `Response`."""
+    from fastapi import FastAPI, Response
+
+    app = FastAPI(openapi_url=None, docs_url=None, redoc_url=None)
+    bodies: dict[int, bytes] = {}
+
+    @app.get("/{size}")
+    async def fixed(size: int) -> Response:
+        if size not in bodies:
+            bodies[size] = b"x" * size
+        return Response(bodies[size], media_type="application/json")
 
     return app
 
