@@ -9,7 +9,11 @@ another. By default the corrected frames are spread evenly over the calibration 
 centres of `count` equal parts of it). FSL is the same network trained on the ground truth
 of the 19 calibration frames (as Table II's FSL). Every network is scored on Table II's 30
 test frames of the last 70% at the product's defaults (the profile's threshold 0.75, arm
-regions, no CRF), IoU pooled over the frames' pixels.
+regions, no CRF), IoU pooled over the frames' pixels. With `--anchored`, each count but 0 is
+also trained as a `calibrate` or `pipeline` job on the corrected surgery would have it: the
+calibration anchored by the corrected frames, then its labels at the new T* (and its field of
+view and arm regions) with the corrections; it prints the labels' mean IoU against the ground
+truth beside the label-free T*'s.
 
 At 3 corrections it also corrects the frames `suggest_frames` picks from the 0-correction
 network's segmentation of the whole video (each frame's `frame_doubt` against the
@@ -45,10 +49,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.calibration import corrected_frames
 from bench.table2 import test_frames
 from ssts_engine import io
 from ssts_engine.arms import ArmLabeller
-from ssts_engine.calibration import CalibrationConfig, Problem, calibrate
+from ssts_engine.calibration import CalibrationConfig, CalibrationResult, Problem, calibrate
 from ssts_engine.cli import load_calibration_frames
 from ssts_engine.corrections import merge_training_labels
 from ssts_engine.segmentation import (
@@ -118,9 +123,6 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
         T_star = calibration.T_cam_robot
         fov = calibration.field_of_view
         height, width = calib_frames[0].image.shape[:2]
-        # As the product trains and segments: within the calibration's field of view.
-        view = fov.mask(width, height) if fov is not None else None
-        facts = {"field_of_view": fov.to_dict()} if fov is not None else {}
         labeller = ArmLabeller(surgery, T_star)
         # The projection at T* of any frame, with the calibration's field of view (not found again).
         described = dataclasses.replace(surgery, camera=dataclasses.replace(surgery.camera, field_of_view=fov))
@@ -146,8 +148,8 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             "ranking": None,
         })
 
-        def score(segmenter: Segmenter, config: TrainingConfig) -> tuple[float, list[float]]:
-            """Pooled IoU over the test frames, and each frame's."""
+        def score(segmenter: Segmenter, config: TrainingConfig, labeller: ArmLabeller) -> tuple[float, list[float]]:
+            """Pooled IoU over the test frames, and each frame's (arm regions of `labeller`'s T*)."""
             accumulator = MetricsAccumulator(config.threshold)
             per_frame = []
             for result, frame in zip(segmenter.segment((f.index, f.image) for f in tests), tests, strict=True):
@@ -159,8 +161,9 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
         first_bytes = [b""]  # the checkpoint of the latest run's first seed
 
         def run(label: str, frames: Sequence[int], masks: Sequence[np.ndarray], corrected: Sequence[bool] | None,
-                config: TrainingConfig) -> Segmenter:
-            """Train from each training seed and score; the first seed's segmenter."""
+                config: TrainingConfig, at: CalibrationResult = calibration) -> Segmenter:
+            """Train from each training seed and score, with the field of view and the arm regions
+            of the calibration `at`; the first seed's segmenter."""
             missing = [i for i in frames if i not in images]
             if missing:
                 images.update(io.read_frames(video, missing))
@@ -170,14 +173,17 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             first: Segmenter | None = None
             for seed in args.train_seeds:
                 t0 = time.perf_counter()
+                # As the product trains and segments: within the calibration's field of view.
+                at_view = at.field_of_view.mask(width, height) if at.field_of_view is not None else None
                 trained = train([images[i] for i in frames], list(masks), dataclasses.replace(config, seed=seed),
-                                view=view, corrected=corrected)
+                                view=at_view, corrected=corrected)
                 train_s = time.perf_counter() - t0
-                data = checkpoint_to_bytes(trained, facts)
+                data = checkpoint_to_bytes(
+                    trained, {"field_of_view": at.field_of_view.to_dict()} if at.field_of_view is not None else {})
                 segmenter = Segmenter(checkpoint_from_bytes(data), batch_size=8)
                 if first is None:
                     first, first_bytes[0] = segmenter, data
-                iou, per_frame = score(segmenter, config)
+                iou, per_frame = score(segmenter, config, ArmLabeller(surgery, at.T_cam_robot))
                 h = trained.history
                 results[label]["seeds"].append({
                     "seed": seed, "iou": iou, "frame_iou": per_frame, "corrected_trained": h.corrected_trained,
@@ -195,12 +201,32 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             merged = merge_training_labels(projected, {i: truth(i) for i in chosen})
             return run(label, merged.frames, merged.masks, merged.corrected, fast)
 
+        def with_anchored_calibration(label: str, chosen: Sequence[int]) -> None:
+            """As a pipeline job on corrected frames: calibrate anchored by them, then train on the
+            new T*'s labels with the corrections."""
+            sources = load_calibration_frames(video, joints, surgery, ",".join(map(str, chosen)))
+            corrections = corrected_frames(synth, Problem(surgery, calib_frames), sources,
+                                           {i: truth(i) for i in chosen})
+            t0 = time.perf_counter()
+            anchored = calibrate(surgery, calib_frames, CalibrationConfig(seed=args.seed), corrections=corrections)
+            label_iou = [frame_iou(truth(i) != 0, anchored.labels[i] != 0) for i in projected]
+            label_free_iou = [frame_iou(truth(i) != 0, projected[i] != 0) for i in projected]
+            verdict = anchored.quality.verdict if anchored.quality is not None else None
+            print(f"  {name}: {label}: calibrated in {time.perf_counter() - t0:.0f} s, verdict {verdict}, labels' "
+                  f"mean IoU {np.mean(label_iou):.3f} (label-free {np.mean(label_free_iou):.3f})", flush=True)
+            merged = merge_training_labels({i: anchored.labels[i] for i in projected}, {i: truth(i) for i in chosen})
+            run(label, merged.frames, merged.masks, merged.corrected, fast, at=anchored)
+            results[label]["labels_mean_iou"] = float(np.mean(label_iou))
+            save()
+
         base: Segmenter | None = None
         base_bytes = [b""]
         for count in args.counts:
             segmenter = with_corrections(str(count), evenly_spaced(*span, count) if count else [])
             if count == 0:
                 base, base_bytes[0] = segmenter, first_bytes[0]
+            elif args.anchored:
+                with_anchored_calibration(f"{count}, anchored calibration", evenly_spaced(*span, count))
         if not args.no_fsl:
             order = sorted(projected)
             run("FSL (19 GT)", order, [truth(i) for i in order], None, dataclasses.replace(fast, grabcut_labels=False))
@@ -259,7 +285,10 @@ def video_doubts(
 
 
 def print_table(report: dict[str, Any], counts: Sequence[int]) -> None:
-    columns = [str(c) for c in counts] + ["FSL (19 GT)", SUGGESTED, SUGGESTED_BEFORE]
+    anchored = [f"{c}, anchored calibration" for c in counts if c]
+    run = {label for entry in report["surgeries"].values() for label in entry.get("methods", {})}
+    columns = ([str(c) for c in counts] + [label for label in anchored if label in run]
+               + ["FSL (19 GT)", SUGGESTED, SUGGESTED_BEFORE])
     print("\n| surgery | " + " | ".join(columns) + " | gain at 3 |")
     print("|---" * (len(columns) + 2) + "|")
     for name, entry in report["surgeries"].items():
@@ -279,6 +308,9 @@ def main() -> None:
     p.add_argument("--epochs", type=int, help="override the fast profile's epochs (for a quick look only)")
     p.add_argument("--corrected-weight", type=float, help="override the profile's corrected_weight")
     p.add_argument("--validation-min", type=int, help="override the profile's corrected_validation_min")
+    p.add_argument("--anchored", action="store_true",
+                   help="also, for each count but 0, calibrate anchored by the corrections (as a pipeline job "
+                   "does) and train on that calibration's labels")
     p.add_argument("--no-fsl", action="store_true")
     p.add_argument("--no-suggested", action="store_true", help="neither suggestions nor their doubts")
     p.add_argument("--no-suggested-training", action="store_true", help="the suggestions and doubts, no training")
