@@ -20,8 +20,8 @@
   gzip ask (`Accept-Encoding: gzip, deflate`, what httpx, requests, browsers and Label Studio
   send) and once as clients that do not (curl without `--compressed`). Each load is followed
   by the same load against the floor: uvicorn, run as `ssts serve` runs it (its log format,
-  access log on, as many processes), answering every request with a fixed body of that
-  export's size from a bare ASGI app, none of our code. Each export's line gives its p50 and
+  access log on and written to a file, as many processes), answering every request with a
+  fixed body of that export's size from a bare ASGI app, none of our code. Each export's line gives its p50 and
   p99 beside the floor's and their ratio (target: p50 within 1.3 times the floor with one
   process), and beside FastAPI's floor: the same body from a FastAPI app with one `async def`
   route and nothing else, the least any FastAPI app pays. With the latencies, the CPU time of
@@ -536,14 +536,16 @@ def floor_server(workers: int, factory: str) -> Iterator[tuple[int, int]]:
     code = ("import uvicorn; from server.logs import LOG_CONFIG; "
             f"uvicorn.run('service:{factory}', factory=True, app_dir={str(Path(__file__).parent)!r}, "
             f"host='127.0.0.1', port={port}, workers={workers}, log_config=LOG_CONFIG, proxy_headers=True)")
-    server = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        wait_until_up(f"http://127.0.0.1:{port}/1", server, "the floor server did not start")
-        yield port, server.pid
-    finally:
-        server.terminate()
-        server.wait(30)
+    # Its access log goes to a file, as `serve`'s does: a line written to /dev/null costs less.
+    with tempfile.TemporaryFile("w") as log:
+        server = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1],
+                                  stdout=log, stderr=subprocess.STDOUT)
+        try:
+            wait_until_up(f"http://127.0.0.1:{port}/1", server, "the floor server did not start")
+            yield port, server.pid
+        finally:
+            server.terminate()
+            server.wait(30)
 
 
 def floor_app() -> Any:
