@@ -21,9 +21,9 @@
   send) and once as clients that do not (curl without `--compressed`). Each load is followed
   by the same load against the floor: uvicorn, run as `ssts serve` runs it (its log format,
   access log on and written to a file, as many processes), answering every request with a
-  fixed body of that export's size from a bare ASGI app, none of our code. Each export's line gives its p50 and
-  p99 beside the floor's and their ratio (target: p50 within 1.3 times the floor with one
-  process), and beside FastAPI's floor: the same body from a FastAPI app with one `async def`
+  fixed body of that export's size from a bare ASGI app, none of our code. Each export's line
+  gives its p50 and p99 beside the floor's and their ratio (target: p50 within 1.3 times the
+  floor with one process), and beside FastAPI's floor: the same body from a FastAPI app with one `async def`
   route and nothing else, the least any FastAPI app pays. With the latencies, the CPU time of
   a request: the server's (its process tree, from /proc) and the load generator's own, which
   shares the cores (it runs on uvloop and reads every answer into one reused buffer, the
@@ -493,7 +493,8 @@ def load(host: str, port: int, server_pid: int, request: bytes, clients: int, re
 def bench_export(
     base: str, server_pid: int, token: str, surgery_id: str, clients: int, requests: int, repeats: int, workers: int
 ) -> None:
-    """Each format both ways, each load followed by its floor (`floor_app`, a body of the same size)."""
+    """Each format both ways, each load followed by its floors (`floor_app` and `fastapi_floor_app`,
+    a body of the same size)."""
     host, port = base.removeprefix("http://").split(":")
     table = []
     with floor_server(workers, "floor_app") as floor, floor_server(workers, "fastapi_floor_app") as framework:
