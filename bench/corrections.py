@@ -6,10 +6,14 @@ the surgery's own guess) as bench/table2.py does, then trains the fast profile o
 labels at T* with 0, 1, 3 and 10 corrected frames (`--counts`). A correction is the ground
 truth of a frame: it replaces the projected label on a calibration frame and is added on
 another. By default the corrected frames are spread evenly over the calibration span (the
-centres of `count` equal parts of it). FSL is the same network trained on the ground truth
-of the 19 calibration frames (as Table II's FSL). Every network is scored on Table II's 30
-test frames of the last 70% at the product's defaults (the profile's threshold 0.75, arm
-regions, no CRF), IoU pooled over the frames' pixels. With `--anchored`, each count but 0 is
+centres of `count` equal parts of it); with `--spread video`, over the whole video as a
+labeller working through it would pick them. A corrected frame spread over the video or
+suggested lies at least `--test-gap` frames from every test frame (default 3: 0.12 s at
+25 fps); it still teaches its neighbours, as it does in the product. FSL is
+the same network trained on the ground truth of the 19 calibration frames (as Table II's
+FSL). Every network is scored on Table II's 30 test frames of the last 70% at the product's
+defaults (the profile's threshold 0.75, arm regions, no CRF), IoU pooled over the frames'
+pixels. With `--anchored`, each count but 0 is
 also trained as a `calibrate` or `pipeline` job on the corrected surgery would have it: the
 calibration anchored by the corrected frames, then its labels at the new T* (and its field of
 view and arm regions) with the corrections; it prints the labels' mean IoU against the ground
@@ -17,8 +21,8 @@ truth beside the label-free T*'s.
 
 At 3 corrections it also corrects the frames `suggest_frames` picks from the 0-correction
 network's segmentation of the whole video (each frame's `frame_doubt` against the
-projection at T*), twice: from every frame but the test frames ("suggested", what the
-product would offer; a suggestion can lie a few frames from a test frame), and from the
+projection at T*), twice: from every frame at least `--test-gap` from the test frames
+("suggested", what the product would offer), and from the
 frames before the test span only ("suggested before the test span": no test frame's
 neighbour is trained on). It prints how well `usefulness` ranks the frames: Spearman's
 correlation with the 0-correction network's error (1 - IoU against the ground truth) over
@@ -82,6 +86,23 @@ def evenly_spaced(first: int, last: int, count: int) -> list[int]:
     return sorted({round(first + (last - first) * (j + 0.5) / count) for j in range(count)})
 
 
+def near(tests: Sequence[int], gap: int) -> set[int]:
+    """The frames less than `gap` frames from a test frame (gap 1: the test frames)."""
+    return {t + d for t in tests for d in range(1 - gap, gap)}
+
+
+def spread_over_video(frame_count: int, count: int, tests: Sequence[int], gap: int) -> list[int]:
+    """`count` frames spread evenly over the whole video, each at least `gap` frames from every
+    test frame: the centres of `count` equal parts of it, each moved to the nearest frame so."""
+    taken = near(tests, gap)
+    chosen = []
+    for centre in evenly_spaced(0, frame_count - 1, count):
+        frame = min((f for f in range(frame_count) if f not in taken), key=lambda f: (abs(f - centre), f))
+        taken.add(frame)
+        chosen.append(frame)
+    return sorted(chosen)
+
+
 def spearman(a: Sequence[float], b: Sequence[float]) -> float:
     """Spearman's rank correlation (average ranks for ties)."""
     def ranks(values: Sequence[float]) -> np.ndarray:
@@ -143,7 +164,8 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             "calibration": {"elapsed_s": calibration_s, "frames": list(calibration.frames)},
             "test_frames": test_indices,
             "config": {"epochs": fast.epochs, "corrected_weight": fast.corrected_weight,
-                       "corrected_validation_min": fast.corrected_validation_min, "train_seeds": args.train_seeds},
+                       "corrected_validation_min": fast.corrected_validation_min, "train_seeds": args.train_seeds,
+                       "spread": args.spread, "test_gap": args.test_gap},
             "methods": results,
             "ranking": None,
         })
@@ -219,14 +241,19 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             results[label]["labels_mean_iou"] = float(np.mean(label_iou))
             save()
 
+        def spread(count: int) -> list[int]:
+            if args.spread == "video":
+                return spread_over_video(args.frame_count, count, test_indices, args.test_gap)
+            return evenly_spaced(*span, count)
+
         base: Segmenter | None = None
         base_bytes = [b""]
         for count in args.counts:
-            segmenter = with_corrections(str(count), evenly_spaced(*span, count) if count else [])
+            segmenter = with_corrections(str(count), spread(count) if count else [])
             if count == 0:
                 base, base_bytes[0] = segmenter, first_bytes[0]
             elif args.anchored:
-                with_anchored_calibration(f"{count}, anchored calibration", evenly_spaced(*span, count))
+                with_anchored_calibration(f"{count}, anchored calibration", spread(count))
         if not args.no_fsl:
             order = sorted(projected)
             run("FSL (19 GT)", order, [truth(i) for i in order], None, dataclasses.replace(fast, grabcut_labels=False))
@@ -253,7 +280,7 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
                   f"usefulness {ranking['spearman_usefulness_error']:.3f}, uncertainty "
                   f"{ranking['spearman_uncertainty_error']:.3f}, disagreement "
                   f"{ranking['spearman_disagreement_error']:.3f}", flush=True)
-            candidates = {i: d for i, d in doubts.items() if i not in set(test_indices)}
+            candidates = {i: d for i, d in doubts.items() if i not in near(test_indices, args.test_gap)}
             before = {i: d for i, d in candidates.items() if i < min(test_indices)}
             for label, pool in ((SUGGESTED, candidates), (SUGGESTED_BEFORE, before)):
                 picks = suggest_frames(pool, 3)
@@ -305,6 +332,13 @@ def main() -> None:
     p.add_argument("--train-seeds", type=int, nargs="+", default=[0], help="IoU is the mean over these")
     p.add_argument("--frame-count", type=int, default=300)
     p.add_argument("--counts", type=int, nargs="+", default=[0, 1, 3, 10], help="numbers of corrected frames")
+    p.add_argument("--spread", choices=("calibration", "video"), default="calibration",
+                   help="where the evenly spaced corrected frames lie: over the calibration span (replacing "
+                   "projected labels there), or over the whole video but the test frames (added to the "
+                   "calibration frames where they lie outside them)")
+    p.add_argument("--test-gap", type=int, default=3,
+                   help="frames at least between a corrected frame outside the calibration frames and any test "
+                   "frame (1: anything but a test frame)")
     p.add_argument("--epochs", type=int, help="override the fast profile's epochs (for a quick look only)")
     p.add_argument("--corrected-weight", type=float, help="override the profile's corrected_weight")
     p.add_argument("--validation-min", type=int, help="override the profile's corrected_validation_min")
