@@ -9,24 +9,22 @@ another. By default the corrected frames are spread evenly over the calibration 
 centres of `count` equal parts of it); with `--spread video`, over the whole video as a
 labeller working through it would pick them. A corrected frame spread over the video or
 suggested lies at least `--test-gap` frames from every test frame (default 3: 0.12 s at
-25 fps); it still teaches its neighbours, as it does in the product. FSL is
-the same network trained on the ground truth of the 19 calibration frames (as Table II's
-FSL). Every network is scored on Table II's 30 test frames of the last 70% at the product's
-defaults (the profile's threshold 0.75, arm regions, no CRF), IoU pooled over the frames'
-pixels. With `--anchored`, each count but 0 is
-also trained as a `calibrate` or `pipeline` job on the corrected surgery would have it: the
-calibration anchored by the corrected frames, then its labels at the new T* (and its field of
-view and arm regions) with the corrections; it prints the labels' mean IoU against the ground
-truth beside the label-free T*'s.
+25 fps); it still teaches its neighbours, as it does in the product. FSL is the same network
+trained on the ground truth of the 19 calibration frames (as Table II's FSL). Every network
+is scored on Table II's 30 test frames of the last 70% at the product's defaults (the
+profile's threshold 0.75, arm regions, no CRF), IoU pooled over the frames' pixels. With
+`--anchored`, each count but 0 is also trained as a `calibrate` or `pipeline` job on the
+corrected surgery would have it: the calibration anchored by the corrected frames, then its
+labels at the new T* (and its field of view and arm regions) with the corrections; it prints
+the labels' mean IoU against the ground truth beside the label-free T*'s.
 
 At 3 corrections it also corrects the frames `suggest_frames` picks from the 0-correction
 network's segmentation of the whole video (each frame's `frame_doubt` against the
 projection at T*), twice: from every frame at least `--test-gap` from the test frames
-("suggested", what the product would offer), and from the
-frames before the test span only ("suggested before the test span": no test frame's
-neighbour is trained on). It prints how well `usefulness` ranks the frames: Spearman's
-correlation with the 0-correction network's error (1 - IoU against the ground truth) over
-the video's frames.
+("suggested", what the product would offer), and from the frames before the test span only
+("suggested before the test span": no test frame's neighbour is trained on). It prints how
+well `usefulness` ranks the frames: Spearman's correlation with the 0-correction network's
+error (1 - IoU against the ground truth) over the video's frames.
 
     .venv/bin/python bench/corrections.py --surgeries invivo          # ~25 min a surgery on 2 cores
     .venv/bin/python bench/corrections.py --surgeries invivo --epochs 10 --counts 0 3   # a quick look
@@ -357,6 +355,8 @@ def main() -> None:
     p.add_argument("--save-base", type=Path, help="folder to keep the 0-correction network's checkpoint in")
     p.add_argument("--json", type=Path, default=Path("bench/results/corrections.json"))
     args = p.parse_args()
+    if args.test_gap < 1:
+        p.error(f"--test-gap must be at least 1 (1 keeps only the test frames themselves out), got {args.test_gap}")
     if args.threads:
         torch.set_num_threads(args.threads)
     report: dict[str, Any] = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
