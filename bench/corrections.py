@@ -281,7 +281,8 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
                   f"usefulness {ranking['spearman_usefulness_error']:.3f}, uncertainty "
                   f"{ranking['spearman_uncertainty_error']:.3f}, disagreement "
                   f"{ranking['spearman_disagreement_error']:.3f}", flush=True)
-            candidates = {i: d for i, d in doubts.items() if i not in near(test_indices, args.test_gap)}
+            too_near = near(test_indices, args.test_gap)
+            candidates = {i: d for i, d in doubts.items() if i not in too_near}
             before = {i: d for i, d in candidates.items() if i < min(test_indices)}
             for label, pool in ((SUGGESTED, candidates), (SUGGESTED_BEFORE, before)):
                 picks = suggest_frames(pool, 3)

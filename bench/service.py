@@ -23,8 +23,8 @@
   access log on and written to a file, as many processes), answering every request with a
   fixed body of that export's size from a bare ASGI app, none of our code. Each export's line
   gives its p50 and p99 beside the floor's and their ratio (target: p50 within 1.3 times the
-  floor with one process), and beside FastAPI's floor: the same body from a FastAPI app with one `async def`
-  route and nothing else, the least any FastAPI app pays. With the latencies, the CPU time of
+  floor with one process), and beside FastAPI's floor: the same body from a FastAPI app with
+  one `async def` route and nothing else, the least any FastAPI app pays. With the latencies, the CPU time of
   a request: the server's (its process tree, from /proc) and the load generator's own, which
   shares the cores (it runs on uvloop and reads every answer into one reused buffer, the
   least a client can spend). Each load runs `--repeats` times, alternating with its floors,
