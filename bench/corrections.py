@@ -155,6 +155,8 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             fast = dataclasses.replace(fast, corrected_validation_min=args.validation_min)
         if args.holdout_frames is not None:
             fast = dataclasses.replace(fast, holdout_frames=args.holdout_frames)
+        if args.holdout_projected:
+            fast = dataclasses.replace(fast, holdout_projected=True)
 
         images = {f.index: f.image for f in calib_frames}
         projected = {f.index: calibration.labels[f.index] for f in calib_frames}
@@ -165,7 +167,8 @@ def run_surgery(name: str, args: argparse.Namespace, entry: dict[str, Any], save
             "test_frames": test_indices,
             "config": {"epochs": fast.epochs, "corrected_weight": fast.corrected_weight,
                        "corrected_validation_min": fast.corrected_validation_min,
-                       "holdout_frames": fast.holdout_frames, "train_seeds": args.train_seeds,
+                       "holdout_frames": fast.holdout_frames, "holdout_projected": fast.holdout_projected,
+                       "train_seeds": args.train_seeds,
                        "spread": args.spread, "test_gap": args.test_gap},
             "methods": results,
             "ranking": None,
@@ -346,6 +349,9 @@ def main() -> None:
     p.add_argument("--validation-min", type=int, help="override the profile's corrected_validation_min")
     p.add_argument("--holdout-frames", type=int,
                    help="override the profile's holdout_frames (0: no early stopping, the last epoch kept)")
+    p.add_argument("--holdout-projected", action="store_true",
+                   help="with too few corrected frames to validate on, hold out projected ones for early "
+                   "stopping (the profile holds out none then)")
     p.add_argument("--anchored", action="store_true",
                    help="also, for each count but 0, calibrate anchored by the corrections (as a pipeline job "
                    "does) and train on that calibration's labels")

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -144,6 +145,8 @@ def run_surgery(name: str, args: argparse.Namespace) -> dict[str, Any]:
         fast = dataclasses.replace(profile("fast"), seed=args.seed)
         if args.epochs is not None:
             fast = dataclasses.replace(fast, epochs=args.epochs)
+        if args.holdout_projected:
+            fast = dataclasses.replace(fast, holdout_projected=True)
         as_they_are = dataclasses.replace(fast, grabcut_labels=False)
         projections = [calibration.labels[f.index] for f in calib_frames]
         ssts, ssts_train_s = trained_segmenter(calib_images, projections, fast)
@@ -263,9 +266,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frame-count", type=int, default=300)
     p.add_argument("--epochs", type=int, help="override the fast profile's epochs (for a quick look only)")
+    p.add_argument("--holdout-projected", action="store_true",
+                   help="hold out 3 projected frames for early stopping (the fast profile's earlier rule; "
+                   "it now trains every frame to the last epoch)")
+    p.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own)")
     p.add_argument("--paper-epochs", type=int, default=0, help="also train the paper profile for this many epochs")
     p.add_argument("--out", type=Path, default=Path("out/bench/table2"), help="folder for the PNGs and JSON")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     report: dict[str, Any] = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
                               "surgeries": {}}
     for name in args.surgeries:

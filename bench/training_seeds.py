@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -34,7 +35,9 @@ from ssts_engine.segmentation import MetricsAccumulator, profile
 from ssts_engine.synth import generate, preset, write_synthetic_surgery
 
 
-def run_surgery(name: str, seeds: list[int], frame_count: int) -> list[tuple[int, float, float]]:
+def run_surgery(
+    name: str, seeds: list[int], frame_count: int, holdout_projected: bool
+) -> list[tuple[int, float, float]]:
     """(seed, SSTS IoU, FSL IoU) per training seed, full frame, at the product's defaults."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -52,7 +55,7 @@ def run_surgery(name: str, seeds: list[int], frame_count: int) -> list[tuple[int
               "FSL": [truth[f.index] for f in calib_frames]}
     rows = []
     for seed in seeds:
-        fast = dataclasses.replace(profile("fast"), seed=seed)
+        fast = dataclasses.replace(profile("fast"), seed=seed, holdout_projected=holdout_projected)
         # FSL's hand-made masks are used as they are (no GrabCut refinement), as in Table II.
         configs = {"SSTS": fast, "FSL": dataclasses.replace(fast, grabcut_labels=False)}
         iou = {}
@@ -78,12 +81,18 @@ def main() -> None:
     p.add_argument("--surgeries", nargs="+", default=list(PRESETS), choices=PRESETS)
     p.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--frame-count", type=int, default=300)
+    p.add_argument("--holdout-projected", action="store_true",
+                   help="hold out 3 projected frames for early stopping (the fast profile's earlier rule; "
+                   "it now trains every frame to the last epoch)")
+    p.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own)")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     print("| surgery | training seed | SSTS IoU | FSL IoU | SSTS / FSL |")
     print("|---|---|---|---|---|")
     summary = []
     for name in args.surgeries:
-        rows = run_surgery(name, args.train_seeds, args.frame_count)
+        rows = run_surgery(name, args.train_seeds, args.frame_count, args.holdout_projected)
         ssts, fsl = [r[1] for r in rows], [r[2] for r in rows]
         summary.append(f"{name}: SSTS {statistics.mean(ssts):.4f} (sd {_spread(ssts):.4f}), FSL "
                        f"{statistics.mean(fsl):.4f} (sd {_spread(fsl):.4f}), ratio of the means "

@@ -7,8 +7,9 @@ gradient, the gradient of the paper's term, so the two are the same optimisation
 
 Two profiles: `paper` (480 px, Adam at lr 0.01, 1000 epochs, one update per epoch with all
 frames in the batch, no held-out frames, the projections as labels) and `fast` (the CPU
-default: 240 px, batches of 4, lr 1e-3 with a cosine decay, early stopping on 3 held-out
-frames, labels refined by GrabCut, tool from probability 0.75).
+default: 240 px, batches of 4, lr 1e-3 with a cosine decay over 60 epochs, early stopping
+on 3 held-out frames only where a labeller corrected enough frames, labels refined by
+GrabCut, tool from probability 0.75).
 """
 
 from __future__ import annotations
@@ -68,7 +69,13 @@ class TrainingConfig:
             projected frame's (`train`'s `corrected`): a labeller's mask is the better label.
         corrected_validation_min: from this many corrected frames on, the held-out frames are
             corrected ones (early stopping then judges the network on the labeller's masks);
-            with fewer, every corrected frame trains and projected frames are held out.
+            with fewer, every corrected frame trains and projected frames are held out, or
+            none (`holdout_projected`).
+        holdout_projected: with fewer than `corrected_validation_min` corrected frames, hold
+            out projected frames; False: hold out none, so every frame trains and the last
+            epoch is kept. Early stopping on a few projected labels judges the network on the
+            very labels whose errors it should not learn, and on the generated surgeries it
+            cost accuracy and made trainings erratic (docs/benchmarks.md).
     """
 
     input_size: int = 480
@@ -88,6 +95,7 @@ class TrainingConfig:
     grabcut_labels: bool = False
     corrected_weight: float = 3.0
     corrected_validation_min: int = 6
+    holdout_projected: bool = True
 
     def __post_init__(self) -> None:
         if self.input_size < 16 or self.input_size % 4:
@@ -136,8 +144,10 @@ def profile(name: str) -> TrainingConfig:
     fast (the CPU default) trains 19 frames in under 5 minutes on 2 CPU cores (measured
     4.4 s an epoch on 2 busy cores, ~3 s idle, so at most ~4.5 min for 60 epochs): 240 px
     input (a quarter of the paper's pixels), batches of 4 (four updates an epoch instead
-    of one), Adam at 1e-3 decayed by a cosine over 60 epochs, early stopping after 15
-    epochs without progress on 3 held-out frames, the labels refined by GrabCut
+    of one), Adam at 1e-3 decayed by a cosine over 60 epochs, the last epoch kept; from
+    `corrected_validation_min` corrected frames on, early stopping after 15 epochs without
+    progress on 3 held-out corrected frames (never on projected ones: `holdout_projected`),
+    the labels refined by GrabCut
     (`grabcut_labels`: about 5 s for 19 frames), and tool from probability 0.75, delta /
     (delta + 1), the weighted loss's equivalent of an even posterior.
 
@@ -155,6 +165,7 @@ def profile(name: str) -> TrainingConfig:
             batch_size=4,
             holdout_frames=3,
             patience=15,
+            holdout_projected=False,
             # The loss weighs tool pixels delta = 3 times, so the network's 0.5 is a tool posterior
             # of about 1/4; delta / (delta + 1) is the posterior's 1/2 (docs/segmentation.md).
             threshold=0.75,
@@ -270,7 +281,8 @@ def train(
         corrected: per frame, True where a labeller corrected the mask (`merge_training_labels`).
             Such a frame weighs `config.corrected_weight` times in the loss, is never refined by
             GrabCut, and is held out for early stopping only from `config.corrected_validation_min`
-            corrected frames on. None: no frame is corrected.
+            corrected frames on (with fewer, projected frames are held out, or none where
+            `config.holdout_projected` is False). None: no frame is corrected.
 
     Raises:
         TrainingDataError: fewer than 2 frames, counts or shapes that disagree, non-binary masks,
@@ -314,6 +326,8 @@ def train(
     # Held out first from the preferred frames, in the seeded order (a stable sort: without
     # corrections the order, and so the held-out frames, are as they always were).
     validate_on_corrected = sum(is_corrected) >= config.corrected_validation_min
+    if not (validate_on_corrected or config.holdout_projected):
+        holdout_count = 0
     order.sort(key=lambda i: is_corrected[i] != validate_on_corrected)
     heldout = tuple(sorted(order[:holdout_count]))
     kept = tuple(sorted(order[holdout_count:]))

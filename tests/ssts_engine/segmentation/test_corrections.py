@@ -138,6 +138,23 @@ def test_held_out_frames_are_corrected_ones_when_there_are_enough() -> None:
     assert (few.history.corrected_trained, few.history.corrected_heldout) == (4, 0)
 
 
+def test_without_projected_hold_out_too_few_corrections_train_every_frame_to_the_last_epoch() -> None:
+    images, masks = frames(8)
+    corrected = [True, False, True, False, True, False, False, False]
+    config = dataclasses.replace(TINY, epochs=3, holdout_frames=2, patience=1, corrected_validation_min=4,
+                                 holdout_projected=False)
+    few = train(images, masks, config, corrected=corrected)
+    assert few.heldout_frames == () and few.train_frames == tuple(range(8))
+    assert (few.history.best_epoch, len(few.history.train_loss), few.history.heldout_loss) == (3, 3, ())
+    # The same weights as a training that holds nothing out at all.
+    assert same(weights(few.model), weights(train(images, masks, dataclasses.replace(config, holdout_frames=0),
+                                                  corrected=corrected).model))
+    # With enough corrected frames it validates on them, as when projected frames may be held out.
+    corrected[6] = True
+    enough = train(images, masks, dataclasses.replace(config, epochs=1), corrected=corrected)
+    assert len(enough.heldout_frames) == 2 and all(corrected[i] for i in enough.heldout_frames)
+
+
 def test_all_frames_corrected_and_too_few_to_validate_on_still_holds_frames_out() -> None:
     images, masks = frames(4)
     config = dataclasses.replace(ONE_EPOCH, holdout_frames=1, corrected_validation_min=6)

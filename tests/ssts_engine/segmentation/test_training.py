@@ -167,6 +167,7 @@ def test_profiles() -> None:
     assert paper == TrainingConfig()
     fast = profile("fast")
     assert fast.input_size < 480 and fast.epochs < 1000 and fast.holdout_frames == 3 and fast.patience
+    assert paper.holdout_projected and not fast.holdout_projected  # fast validates on corrected frames only
     assert fast.grabcut_labels and not paper.grabcut_labels
     assert paper.threshold == 0.5 and fast.threshold == fast.pos_weight / (fast.pos_weight + 1) == 0.75
     with pytest.raises(SstsError, match=r"unknown training profile 'slow'.*paper.*fast"):
