@@ -44,7 +44,12 @@ class Window:
 
 @dataclass(frozen=True)
 class Occluder:
-    """A tissue flap in front of the tool, as a crop of the canvas that grows from an anchor."""
+    """A tissue flap in front of the tool, as a crop that grows from an anchor.
+
+    The crop is on the canvas's grid but may reach beyond it (`x0`, `y0` below 0, or its far
+    side past the canvas): a flap the frame cuts goes on outside it, so that while it grows
+    toward its anchor the frame's edge does not show inside the image as a straight cut.
+    """
 
     window: Window
     x0: int
@@ -76,16 +81,24 @@ class Smoke:
 def draw_occluder(image: F32, occluded: U8, occ: Occluder, w: float, t: float, texture: TissueTexture) -> None:
     """Draw a flap grown to `w` (0..1) over the canvas image; mark what it hides."""
     h, wd = occ.alpha.shape
+    y0, x0 = occ.y0, occ.x0
+    # The part of the crop that lies on the canvas.
+    top, left = max(0, -y0), max(0, -x0)
+    bottom, right = min(h, image.shape[0] - y0), min(wd, image.shape[1] - x0)
+    if bottom <= top or right <= left:
+        return
     s = 0.15 + 0.85 * w
     ax, ay = occ.anchor
     M = np.array([[s, 0.0, (1 - s) * ax], [0.0, s, (1 - s) * ay]], np.float32)
     alpha = cv2.warpAffine(occ.alpha, M, (wd, h), flags=cv2.INTER_LINEAR)
-    inner = cv2.warpAffine(occ.inner, M, (wd, h), flags=cv2.INTER_LINEAR)
+    inner = cv2.warpAffine(occ.inner, M, (wd, h), flags=cv2.INTER_LINEAR)[top:bottom, left:right]
     bend = cv2.warpAffine(occ.bend, M, (wd, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    y0, x0 = occ.y0, occ.x0
-    region = image[y0 : y0 + h, x0 : x0 + wd]
+    bend = bend[top:bottom, left:right]
     # Shadow of the flap on what lies behind it, toward the bottom right (lights above-left).
-    shadow = cv2.GaussianBlur(shifted(alpha, 16, 11), (0, 0), 10.0)
+    shadow = cv2.GaussianBlur(shifted(alpha, 16, 11), (0, 0), 10.0)[top:bottom, left:right]
+    alpha = alpha[top:bottom, left:right]
+    y0, x0, h, wd = y0 + top, x0 + left, bottom - top, right - left
+    region = image[y0 : y0 + h, x0 : x0 + wd]
     scale(region, 1.0 - 0.6 * shadow)
     # The flap is the same tissue seen from closer: a mirrored patch of the texture.
     tex = texture
@@ -150,6 +163,14 @@ def plan_occluders(
     """Flaps placed where `arm` (truly) will be: partial ones over its distal or proximal
     part, complete ones over everything of it in view."""
     plans = [False] * spec.occlusions_partial + [True] * spec.occlusions_complete
+    beyond = max(cam.width, cam.height) // 2  # how far past the frame a flap may go on
+    # Beyond the frame a flap ends on an ellipse around it, well inside the canvas drawn on:
+    # the canvas's straight edge would show, as the frame's did, while the flap grows.
+    grid_y, grid_x = np.ogrid[0 : cam.height + 2 * beyond, 0 : cam.width + 2 * beyond]
+    reach = beyond - 80
+    around = ((grid_x - (beyond + cam.width / 2)) / (cam.width / 2 + reach)) ** 2 + (
+        (grid_y - (beyond + cam.height / 2)) / (cam.height / 2 + reach)
+    ) ** 2 <= 1.0
     out = []
     for complete in plans:
         span = (0.35, 0.9) if complete else (0.1, 0.95)
@@ -158,6 +179,7 @@ def plan_occluders(
         distal = rng.random() < 0.65
         times = np.linspace(window.start + window.ramp, window.end - window.ramp, 5)
         body = np.zeros((cam.height, cam.width), np.uint8)
+        wide = np.zeros((cam.height + 2 * beyond, cam.width + 2 * beyond), np.uint8)  # the frame and around it
         for t in times:
             q = motion.true(np.array([t]))[0]
             bend, plane = motion.shaft_bend(np.array([t]))[0]
@@ -182,35 +204,48 @@ def plan_occluders(
             for k in range(len(p) - 1):
                 thick = int(2 * max(radius[k], radius[k + 1]) + (40 if complete else 14))
                 cv2.line(body, tuple(uv[k]), tuple(uv[k + 1]), 1, max(thick, 3))
+                cv2.line(wide, tuple(uv[k] + beyond), tuple(uv[k + 1] + beyond), 1, max(thick, 3))
         if not body.any():
             continue
-        outside = cv2.distanceTransform((body == 0).astype(np.uint8), cv2.DIST_L2, 5)
         wobble = fbm(rng, body.shape, 6.0, 2)
-        margin = (22.0 if complete else 8.0) * np.maximum(1.0 + 0.5 * wobble, 0.2)
-        full = ((outside < margin) | (body > 0)).astype(np.uint8)
-        x, y, w, h = cv2.boundingRect(full)
-        pad = 30
-        x0, y0 = max(0, x - pad), max(0, y - pad)
-        x1, y1 = min(cam.width, x + w + pad), min(cam.height, y + h + pad)
-        crop = full[y0:y1, x0:x1]
+        # The flap's anchor is drawn from its part in the frame, and the draws are the same
+        # whatever lies beyond it, so the generator's random stream does not depend on that.
+        x0, y0, full = _flap_crop(body, wobble, complete)
+        ys, xs = np.nonzero(full)
+        k = int(rng.integers(len(xs)))
+        angle = rng.uniform(0, 2 * np.pi)
+        wide &= around
+        wide_x0, wide_y0, crop = _flap_crop(wide, cv2.copyMakeBorder(wobble, *[beyond] * 4, cv2.BORDER_REFLECT_101),
+                                            complete)
+        wide_x0, wide_y0 = wide_x0 - beyond, wide_y0 - beyond
         inner = cv2.distanceTransform(crop, cv2.DIST_L2, 5)
         alpha = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), 0.8)
-        ys, xs = np.nonzero(crop)
-        k = int(rng.integers(len(xs)))
-        gy, gx = np.mgrid[0 : y1 - y0, 0 : x1 - x0].astype(np.float32)
-        angle = rng.uniform(0, 2 * np.pi)
-        ramp = (gx * math.cos(angle) + gy * math.sin(angle)) / np.float32(max(x1 - x0, y1 - y0))
+        gy, gx = np.mgrid[0 : crop.shape[0], 0 : crop.shape[1]].astype(np.float32)
+        ramp = (gx * math.cos(angle) + gy * math.sin(angle)) / np.float32(max(crop.shape))
         bend = (0.7 + 0.6 * (ramp - ramp.min())).astype(np.float32)
         out.append(
             Occluder(
                 window=window,
-                x0=x0,
-                y0=y0,
+                x0=wide_x0,
+                y0=wide_y0,
                 alpha=alpha,
                 inner=inner,
-                anchor=(float(xs[k]), float(ys[k])),
+                anchor=(float(xs[k] + x0 - wide_x0), float(ys[k] + y0 - wide_y0)),
                 brightness=float(rng.uniform(1.2, 1.6)),
                 bend=bend,
             )
         )
     return tuple(out)
+
+
+def _flap_crop(body: U8, wobble: F32, complete: bool) -> tuple[int, int, U8]:
+    """The flap over `body` (its wobbly margin around it), cropped with 30 px around it within
+    `body`'s grid: the crop's origin there, and the crop."""
+    outside = cv2.distanceTransform((body == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    margin = (22.0 if complete else 8.0) * np.maximum(1.0 + 0.5 * wobble, 0.2)
+    full = ((outside < margin) | (body > 0)).astype(np.uint8)
+    x, y, w, h = cv2.boundingRect(full)
+    pad = 30
+    x0, y0 = max(0, x - pad), max(0, y - pad)
+    x1, y1 = min(body.shape[1], x + w + pad), min(body.shape[0], y + h + pad)
+    return x0, y0, full[y0:y1, x0:x1]

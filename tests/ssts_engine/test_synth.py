@@ -21,6 +21,7 @@ from ssts_engine.kinematics import ArmJoints
 from ssts_engine.render import Tube, rasterize_tubes, tubes_for_frame
 from ssts_engine.surgery import parse_surgery
 from ssts_engine.synth import SyntheticSurgery, generate, preset, write_synthetic_surgery
+from ssts_engine.synth._events import draw_occluder
 
 from .lens_reference import reference_masks
 
@@ -305,6 +306,39 @@ def test_invivo_occlusions_hide_the_tool_from_the_ground_truth() -> None:
     fractions = [s.render(i).occlusion_fraction for i in range(0, 20, 2)]
     assert max(fractions) > 0.9
     assert min(fractions) < 0.05
+
+
+def _longest_straight_edge(mask: np.ndarray) -> int:
+    """The longest run of a mask's edge pixels along one row or column, the frame's border aside."""
+    m = mask.astype(bool)
+    best = 0
+    for a in (m, m.T):  # left and right edges along columns, then top and bottom ones along rows
+        for shift in (1, -1):
+            edge = a & ~np.roll(a, shift, axis=1)
+            edge[:, [0, -1]] = False
+            for line in edge.T:
+                changes = np.flatnonzero(np.diff(np.concatenate([[0], line.astype(np.int8), [0]])))
+                best = max(best, int(np.diff(changes)[::2].max(initial=0)))
+    return best
+
+
+def test_a_flap_the_frame_cuts_grows_without_the_cut_showing() -> None:
+    # In vivo, seed 0: two of its three flaps reach past the frame's left edge.
+    s = generate(preset("invivo", seed=0, frame_count=300))
+    frame = s.render(0).rgb
+    h, w = frame.shape[:2]
+    cut = [o for o in s._occluders
+           if o.x0 < 0 or o.y0 < 0 or o.x0 + o.alpha.shape[1] > w or o.y0 + o.alpha.shape[0] > h]
+    assert len(cut) == 2
+    for occ in s._occluders:
+        for grown in (0.2, 0.5, 1.0):
+            image = np.full((h, w, 3), 0.5, np.float32)
+            hidden = np.zeros((h, w), np.uint8)
+            draw_occluder(image, hidden, occ, grown, occ.window.start, s._texture)
+            assert hidden.any()
+            # A flap's outline wobbles; the frame's edge carried inside as it grows would be a
+            # straight cut a hundred pixels and more long.
+            assert _longest_straight_edge(hidden) < 40, (occ.x0, occ.y0, grown)
 
 
 # ----------------------------------------------------------------------------- files
