@@ -56,7 +56,8 @@ def test_train_writes_a_checkpoint_that_records_its_training(checkpoint: Path, l
     ckpt = io.read_checkpoint(checkpoint)
     assert ckpt.input_size == 240 and ckpt.training_config.epochs == 2
     assert ckpt.training_config.grabcut_labels, "the fast profile refines the labels by default"
-    assert ckpt.metadata["train_frames"] and ckpt.metadata["heldout_frames"]
+    # Without corrected frames the fast profile holds none out: all six labels train.
+    assert ckpt.metadata["train_frames"] == [0, 1, 2, 3, 4, 5] and ckpt.metadata["heldout_frames"] == []
     assert ckpt.calibration["labels"].endswith("labels")
     truth = json.loads((labels.parent / "calibration.json").read_text())["T_cam_robot"]
     assert ckpt.calibration["T_cam_robot"] == truth  # from the calibration.json beside the labels
