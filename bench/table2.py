@@ -267,8 +267,8 @@ def main() -> None:
     p.add_argument("--frame-count", type=int, default=300)
     p.add_argument("--epochs", type=int, help="override the fast profile's epochs (for a quick look only)")
     p.add_argument("--holdout-projected", action="store_true",
-                   help="hold out 3 projected frames for early stopping (the fast profile's earlier rule; "
-                   "it now trains every frame to the last epoch)")
+                   help="hold out 3 projected frames for early stopping (`holdout_projected`; the fast "
+                   "profile holds out corrected frames only, so without them every frame trains)")
     p.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own)")
     p.add_argument("--paper-epochs", type=int, default=0, help="also train the paper profile for this many epochs")
     p.add_argument("--out", type=Path, default=Path("out/bench/table2"), help="folder for the PNGs and JSON")

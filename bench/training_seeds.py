@@ -82,8 +82,8 @@ def main() -> None:
     p.add_argument("--train-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--frame-count", type=int, default=300)
     p.add_argument("--holdout-projected", action="store_true",
-                   help="hold out 3 projected frames for early stopping (the fast profile's earlier rule; "
-                   "it now trains every frame to the last epoch)")
+                   help="hold out 3 projected frames for early stopping (`holdout_projected`; the fast "
+                   "profile holds out corrected frames only, so without them every frame trains)")
     p.add_argument("--threads", type=int, help="torch's CPU threads (default: torch's own)")
     args = p.parse_args()
     if args.threads:
