@@ -74,8 +74,8 @@ class TrainingConfig:
         holdout_projected: with fewer than `corrected_validation_min` corrected frames, hold
             out projected frames; False: hold out none, so every frame trains and the last
             epoch is kept. Early stopping on a few projected labels judges the network on the
-            very labels whose errors it should not learn, and on the generated surgeries it
-            cost accuracy and made trainings erratic (docs/benchmarks.md).
+            very labels whose errors it should not learn; on the generated surgeries it cost
+            accuracy over training seeds (docs/benchmarks.md).
     """
 
     input_size: int = 480
